@@ -1,0 +1,73 @@
+"""Returns, the linear feature baseline, GAE and advantage normalisation (ALGORITHM.md).
+
+All functions take [episodes, steps] tensors. Episodes are truncated at the horizon, never
+terminated, and the value after the last step is taken as 0.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def discounted_returns(rewards: torch.Tensor, discount: float) -> torch.Tensor:
+    """R_t = sum_{k >= t} discount^(k - t) r_k, per episode."""
+    returns = torch.empty_like(rewards)
+    running = torch.zeros_like(rewards[:, 0])
+    for t in range(rewards.shape[1] - 1, -1, -1):
+        running = rewards[:, t] + discount * running
+        returns[:, t] = running
+    return returns
+
+
+def baseline_features(observations: torch.Tensor) -> torch.Tensor:
+    """[clip(s,-10,10), clip(s,-10,10)^2, t/100, (t/100)^2, (t/100)^3, 1] per step."""
+    n_episodes, horizon, _ = observations.shape
+    obs = observations.clamp(-10.0, 10.0)
+    t = (torch.arange(horizon, dtype=obs.dtype) / 100.0).expand(n_episodes, horizon)[..., None]
+    return torch.cat([obs, obs**2, t, t**2, t**3, torch.ones_like(t)], dim=-1)
+
+
+def fit_linear_baseline(
+    observations: torch.Tensor, returns: torch.Tensor, reg: float = 1e-5, max_tries: int = 5
+) -> torch.Tensor:
+    """Ridge least squares of returns on the features; the ridge grows 10x on failure."""
+    features = baseline_features(observations.double()).reshape(-1, observations.shape[-1] * 2 + 4)
+    targets = returns.double().reshape(-1)
+    gram = features.T @ features
+    rhs = features.T @ targets
+    eye = torch.eye(gram.shape[0], dtype=gram.dtype)
+    for _ in range(max_tries):
+        coeffs = torch.linalg.lstsq(gram + reg * eye, rhs).solution
+        if torch.isfinite(coeffs).all():
+            return coeffs
+        reg *= 10
+    return torch.zeros_like(rhs)
+
+
+def predict_baseline(coeffs: torch.Tensor, observations: torch.Tensor) -> torch.Tensor:
+    return (baseline_features(observations.double()) @ coeffs).to(observations.dtype)
+
+
+def gae(rewards: torch.Tensor, values: torch.Tensor, discount: float, lam: float) -> torch.Tensor:
+    """A_t = sum_k (discount*lam)^k delta_{t+k}, delta_t = r_t + discount*V_{t+1} - V_t, V_H = 0."""
+    next_values = torch.cat([values[:, 1:], torch.zeros_like(values[:, :1])], dim=1)
+    deltas = rewards + discount * next_values - values
+    return discounted_returns(deltas, discount * lam)
+
+
+def normalize(advantages: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    return (advantages - advantages.mean()) / (advantages.std() + eps)
+
+
+def compute_advantages(
+    observations: torch.Tensor,
+    rewards: torch.Tensor,
+    discount: float,
+    gae_lambda: float,
+    normalize_advantages: bool,
+) -> torch.Tensor:
+    """Advantages of one task batch, with a baseline fitted on that same batch."""
+    returns = discounted_returns(rewards, discount)
+    values = predict_baseline(fit_linear_baseline(observations, returns), observations)
+    advantages = gae(rewards, values, discount, gae_lambda)
+    return normalize(advantages) if normalize_advantages else advantages

@@ -1,0 +1,106 @@
+"""One experiment, epoch by epoch (ALGORITHM.md, "One epoch"), as a generator of metrics.
+
+The loop is written against two small interfaces, a `Sampler` (who runs the episodes) and
+a `Learner` (who holds theta), so the same loop drives the in-process engine and the Ray
+workers, and a caller can stop, checkpoint and resume between any two epochs.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from typing import Any, Protocol
+
+from core.envs import TaskRef, choose_test_tasks, sample_train_tasks
+from core.learner import UpdateStats
+from core.metrics import EpochMetrics
+from core.policy import NumpyParams
+from core.sampling import (
+    EpisodeBatch,
+    Phase,
+    RolloutRequest,
+    Sampler,
+    SeedKey,
+    mean_return,
+    success_rate,
+)
+from core.spec import ExperimentSpec
+
+N_ML1_TASKS = 50  # ML1 has 50 train and 50 test tasks for every environment
+
+
+class Learner(Protocol):
+    def policy_params(self) -> NumpyParams: ...
+    def adapt(self, batches: list[EpisodeBatch]) -> list[NumpyParams]: ...
+    def meta_update(
+        self, pre: list[EpisodeBatch], post: list[EpisodeBatch], epoch: int
+    ) -> UpdateStats: ...
+    def state_dict(self) -> dict[str, Any]: ...
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+def _requests(
+    spec: ExperimentSpec, tasks: list[TaskRef], params: list[NumpyParams], epoch: int, phase: Phase
+) -> list[RolloutRequest]:
+    return [
+        RolloutRequest(task, p, SeedKey(spec.seed, epoch, phase, slot))
+        for slot, (task, p) in enumerate(zip(tasks, params, strict=True))
+    ]
+
+
+def adapt_and_sample(
+    spec: ExperimentSpec,
+    sampler: Sampler,
+    learner: Learner,
+    tasks: list[TaskRef],
+    epoch: int,
+    phases: tuple[Phase, Phase],
+) -> tuple[list[EpisodeBatch], list[EpisodeBatch]]:
+    """D_i with theta, then D'_i with theta'_i, for every task."""
+    theta = learner.policy_params()
+    pre = sampler.sample(_requests(spec, tasks, [theta] * len(tasks), epoch, phases[0]))
+    adapted = learner.adapt(pre)
+    post = sampler.sample(_requests(spec, tasks, adapted, epoch, phases[1]))
+    return pre, post
+
+
+def run_epochs(
+    spec: ExperimentSpec, sampler: Sampler, learner: Learner, start_epoch: int = 0
+) -> Iterator[EpochMetrics]:
+    test_tasks = choose_test_tasks(N_ML1_TASKS, spec.n_test_tasks, spec.seed)
+    for epoch in range(start_epoch, spec.epochs):
+        started = time.perf_counter()
+        tasks = sample_train_tasks(N_ML1_TASKS, spec.meta_batch_size, spec.seed, epoch)
+        pre, post = adapt_and_sample(
+            spec, sampler, learner, tasks, epoch, (Phase.TRAIN_PRE, Phase.TRAIN_POST)
+        )
+        sampled = time.perf_counter()
+        stats = learner.meta_update(pre, post, epoch)
+        learned = time.perf_counter()
+
+        test_success = test_return = None
+        if spec.evaluates_at(epoch):
+            _, test_post = adapt_and_sample(
+                spec, sampler, learner, test_tasks, epoch, (Phase.TEST_PRE, Phase.TEST_POST)
+            )
+            test_success, test_return = success_rate(test_post), mean_return(test_post)
+        finished = time.perf_counter()
+
+        yield EpochMetrics(
+            epoch=epoch,
+            env_steps=(epoch + 1) * spec.env_steps_per_epoch,
+            train_success_pre=success_rate(pre),
+            train_success_post=success_rate(post),
+            train_return_pre=mean_return(pre),
+            train_return_post=mean_return(post),
+            test_success=test_success,
+            test_return=test_return,
+            mean_kl=stats.mean_kl,
+            ls_step=stats.ls_step,
+            meta_loss=stats.meta_loss,
+            spsa_weights=stats.spsa_weights,
+            sample_seconds=sampled - started,
+            learn_seconds=learned - sampled,
+            test_seconds=finished - learned,
+            epoch_seconds=finished - started,
+        )

@@ -1,0 +1,98 @@
+"""Gaussian MLP policy as pure functions of an explicit parameter dict.
+
+MAML needs the policy evaluated at adapted parameters theta'_i(theta) that carry a graph
+back to theta, so parameters are a plain `dict[str, Tensor]` passed to every call rather
+than state inside an `nn.Module`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+Params = dict[str, torch.Tensor]
+NumpyParams = dict[str, np.ndarray]
+
+OBS_DIM = 39
+ACTION_DIM = 4
+MIN_LOG_STD = math.log(1e-6)
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    hidden_sizes: tuple[int, ...]
+    output_tanh: bool = False
+    log_prob_reduction: str = "sum"  # "sum" over action dims (standard) or "mean" (authors' code)
+    obs_dim: int = OBS_DIM
+    action_dim: int = ACTION_DIM
+
+
+def init_params(config: PolicyConfig, seed: int, dtype: torch.dtype = torch.float32) -> Params:
+    """Xavier-uniform weights, zero biases, log std 0."""
+    generator = torch.Generator().manual_seed(seed)
+    sizes = (config.obs_dim, *config.hidden_sizes, config.action_dim)
+    params: Params = {}
+    for layer, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        bound = math.sqrt(6.0 / (fan_in + fan_out))
+        weight = (torch.rand(fan_out, fan_in, generator=generator, dtype=dtype) * 2 - 1) * bound
+        params[f"w{layer}"] = weight
+        params[f"b{layer}"] = torch.zeros(fan_out, dtype=dtype)
+    params["log_std"] = torch.zeros(config.action_dim, dtype=dtype)
+    return params
+
+
+def action_mean(config: PolicyConfig, params: Params, obs: torch.Tensor) -> torch.Tensor:
+    n_layers = len(config.hidden_sizes) + 1
+    x = obs
+    for layer in range(n_layers):
+        x = x @ params[f"w{layer}"].T + params[f"b{layer}"]
+        if layer < n_layers - 1 or config.output_tanh:
+            x = torch.tanh(x)
+    return x
+
+
+def log_std(params: Params) -> torch.Tensor:
+    return params["log_std"].clamp(min=MIN_LOG_STD)
+
+
+def log_prob(config: PolicyConfig, params: Params, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """log pi_theta(a|s) of a diagonal Gaussian, reduced over action dimensions."""
+    mean = action_mean(config, params, obs)
+    ls = log_std(params)
+    per_dim = -0.5 * ((actions - mean) / ls.exp()) ** 2 - ls - 0.5 * math.log(2 * math.pi)
+    return per_dim.sum(-1) if config.log_prob_reduction == "sum" else per_dim.mean(-1)
+
+
+def kl_divergence(
+    config: PolicyConfig, old: Params, new: Params, obs: torch.Tensor
+) -> torch.Tensor:
+    """Per-state KL(pi_old || pi_new) of diagonal Gaussians, summed over action dimensions."""
+    mean_old, mean_new = action_mean(config, old, obs), action_mean(config, new, obs)
+    ls_old, ls_new = log_std(old), log_std(new)
+    var_old, var_new = (2 * ls_old).exp(), (2 * ls_new).exp()
+    per_dim = ls_new - ls_old + (var_old + (mean_old - mean_new) ** 2) / (2 * var_new) - 0.5
+    return per_dim.sum(-1)
+
+
+def to_numpy(params: Params) -> NumpyParams:
+    return {name: p.detach().cpu().numpy().copy() for name, p in params.items()}
+
+
+def from_numpy(params: NumpyParams) -> Params:
+    return {name: torch.from_numpy(np.asarray(p)) for name, p in params.items()}
+
+
+def flatten(params: Params) -> torch.Tensor:
+    return torch.cat([p.reshape(-1) for p in params.values()])
+
+
+def unflatten(vector: torch.Tensor, like: Params) -> Params:
+    out: Params = {}
+    offset = 0
+    for name, p in like.items():
+        out[name] = vector[offset : offset + p.numel()].view_as(p)
+        offset += p.numel()
+    return out

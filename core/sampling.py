@@ -1,0 +1,147 @@
+"""Episode collection: K episodes of one task stepped side by side, one policy forward a step.
+
+Every random number of an episode group comes from `SeedKey` (experiment seed, epoch,
+phase, slot), so the episodes do not depend on which process collects them or in what
+order, and a group is always stepped as the same batch of K environments, so the
+forward pass sees the same input shapes (and gives the same floating-point results)
+however the work is split across workers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from core.envs import ML1Benchmark, TaskRef
+from core.policy import NumpyParams, PolicyConfig, action_mean, from_numpy, log_std
+
+
+class Phase(IntEnum):
+    TRAIN_PRE = 0
+    TRAIN_POST = 1
+    TEST_PRE = 2
+    TEST_POST = 3
+
+
+@dataclass(frozen=True)
+class SeedKey:
+    seed: int
+    epoch: int
+    phase: Phase
+    slot: int
+
+    def generator(self) -> np.random.Generator:
+        return np.random.default_rng([self.seed, self.epoch, int(self.phase), self.slot])
+
+
+@dataclass
+class EpisodeBatch:
+    """K equal-length episodes of one task (Meta-World never terminates early)."""
+
+    observations: np.ndarray  # [K, H, obs_dim] float32
+    actions: np.ndarray  # [K, H, action_dim] float32, as sampled (unclipped)
+    rewards: np.ndarray  # [K, H] float32
+    successes: np.ndarray  # [K] bool: info["success"] at any step of the episode
+
+    @property
+    def n_episodes(self) -> int:
+        return self.observations.shape[0]
+
+    @property
+    def n_steps(self) -> int:
+        return self.observations.shape[0] * self.observations.shape[1]
+
+    @property
+    def success_rate(self) -> float:
+        return float(self.successes.mean())
+
+    @property
+    def mean_return(self) -> float:
+        return float(self.rewards.sum(axis=1).mean())
+
+
+@dataclass(frozen=True)
+class RolloutRequest:
+    """One episode group: which task, with which parameters, under which seed."""
+
+    task: TaskRef
+    params: NumpyParams
+    seed: SeedKey
+
+
+class Sampler(Protocol):
+    """Collects episode groups; in-process (`LocalSampler`) or on Ray (`workers`)."""
+
+    def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]: ...
+
+
+def collect_episodes(
+    envs: list,
+    benchmark: ML1Benchmark,
+    policy: PolicyConfig,
+    request: RolloutRequest,
+    max_episode_steps: int,
+) -> EpisodeBatch:
+    """Run len(envs) episodes of `request.task` in lock-step with one batched forward a step."""
+    k = len(envs)
+    task = benchmark.task(request.task)
+    params = from_numpy(request.params)
+    std = log_std(params).exp().numpy()
+    noise = request.seed.generator().standard_normal(
+        (max_episode_steps, k, policy.action_dim), dtype=np.float32
+    )
+
+    obs_dim = policy.obs_dim
+    observations = np.empty((k, max_episode_steps, obs_dim), dtype=np.float32)
+    actions = np.empty((k, max_episode_steps, policy.action_dim), dtype=np.float32)
+    rewards = np.empty((k, max_episode_steps), dtype=np.float32)
+    successes = np.zeros(k, dtype=bool)
+
+    obs = np.empty((k, obs_dim), dtype=np.float32)
+    for e, env in enumerate(envs):
+        env.set_task(task)
+        obs[e], _ = env.reset()
+
+    with torch.inference_mode():
+        for t in range(max_episode_steps):
+            mean = action_mean(policy, params, torch.from_numpy(obs)).numpy()
+            action = mean + std * noise[t]
+            observations[:, t] = obs
+            actions[:, t] = action
+            clipped = np.clip(action, -1.0, 1.0)
+            for e, env in enumerate(envs):
+                next_obs, reward, _, _, info = env.step(clipped[e])
+                rewards[e, t] = reward
+                successes[e] |= bool(info["success"])
+                obs[e] = next_obs
+    return EpisodeBatch(observations, actions, rewards, successes)
+
+
+class LocalSampler:
+    """Collects every group in this process, with one pool of K environments."""
+
+    def __init__(
+        self, benchmark: ML1Benchmark, policy: PolicyConfig, episodes: int, max_episode_steps: int
+    ) -> None:
+        self.benchmark = benchmark
+        self.policy = policy
+        self.max_episode_steps = max_episode_steps
+        self.envs = [benchmark.make_env() for _ in range(episodes)]
+
+    def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]:
+        return [
+            collect_episodes(self.envs, self.benchmark, self.policy, r, self.max_episode_steps)
+            for r in requests
+        ]
+
+
+def success_rate(batches: list[EpisodeBatch]) -> float:
+    return float(np.mean([b.success_rate for b in batches]))
+
+
+def mean_return(batches: list[EpisodeBatch]) -> float:
+    return float(np.mean([b.mean_return for b in batches]))

@@ -1,0 +1,155 @@
+"""The experiment spec: everything that determines a run, typed and validated once.
+
+Defaults are the `standard` preset (garage / Meta-World+ MAML-TRPO values). Naming
+`preset: paper` switches every field the user did not set to the values the paper states.
+See ALGORITHM.md, "Presets".
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+ML1_TASKS: tuple[str, ...] = tuple(sorted(ALL_V3_ENVIRONMENTS))
+ALGORITHMS: tuple[str, ...] = ("maml", "maml-spsa-delta", "maml-spsa-track")
+
+Algorithm = Literal["maml", "maml-spsa-delta", "maml-spsa-track"]
+PresetName = Literal["paper", "standard"]
+HiddenSize = Annotated[int, Field(ge=1, le=1024)]
+
+# Values that differ between the presets; everything else is shared.
+PRESETS: dict[str, dict[str, Any]] = {
+    "standard": {
+        "meta_lr": 1.0,
+        "backtrack_ratio": 0.8,
+        "max_kl": 0.01,
+        "inner_lr": 0.1,
+        "hidden_sizes": (128, 128),
+    },
+    "paper": {
+        "meta_lr": 1e-3,
+        "backtrack_ratio": 0.5,
+        "max_kl": 0.01,
+        "inner_lr": 1e-4,
+        "hidden_sizes": (128,),
+    },
+}
+PAPER_EPOCHS = {"push-v3": 1200}  # the paper trains push twice as long; all else 600
+DEFAULT_EPOCHS = 600
+
+
+def canonical_task_name(name: str) -> str:
+    """Map the paper's `-v2` names onto metaworld 3's `-v3` tasks; reject unknown names."""
+    if name.endswith("-v2"):
+        name = name[: -len("-v2")] + "-v3"
+    if name not in ML1_TASKS:
+        raise ValueError(f"unknown ML1 task {name!r}; valid tasks: {', '.join(ML1_TASKS)}")
+    return name
+
+
+class ExperimentSpec(BaseModel):
+    """One experiment: task, algorithm, seed and every hyper-parameter of ALGORITHM.md."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    task: str = Field(description="ML1 task name, e.g. reach-v3 (the paper's -v2 names work)")
+    algorithm: Algorithm = "maml"
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    preset: PresetName = "standard"
+
+    # Experiment size.
+    epochs: int = Field(DEFAULT_EPOCHS, ge=1, le=100_000)
+    meta_batch_size: int = Field(10, ge=1, le=50, description="tasks per epoch (T)")
+    episodes_per_task: int = Field(10, ge=1, le=100, description="episodes per task (K)")
+    max_episode_steps: int = Field(500, ge=1, le=500)
+    eval_every: int = Field(10, ge=0, le=100_000, description="meta-test period; 0 = never")
+    n_test_tasks: int = Field(10, ge=1, le=50)
+
+    # Policy.
+    hidden_sizes: tuple[HiddenSize, ...] = Field((128, 128), min_length=1, max_length=4)
+    output_tanh: bool = False
+    log_prob_reduction: Literal["sum", "mean"] = "sum"
+
+    # Advantages.
+    discount: float = Field(0.99, gt=0.0, le=1.0)
+    gae_lambda: float = Field(1.0, ge=0.0, le=1.0)
+    normalize_advantages: bool = True
+
+    # Inner (adaptation) step.
+    inner_lr: float = Field(0.1, gt=0.0, le=10.0)
+    inner_steps: int = Field(1, ge=1, le=5)
+    first_order: bool = False
+
+    # TRPO meta-optimizer.
+    meta_lr: float = Field(1.0, gt=0.0, le=10.0)
+    max_kl: float = Field(0.01, gt=0.0, le=1.0)
+    backtrack_ratio: float = Field(0.8, gt=0.0, lt=1.0)
+    ls_max_steps: int = Field(15, ge=1, le=100)
+    cg_iters: int = Field(10, ge=1, le=100)
+    cg_damping: float = Field(1e-5, ge=0.0, le=1.0)
+
+    # Multi-task weights (SPSA variants only).
+    spsa_warmup_epochs: int = Field(50, ge=0, le=100_000)
+    spsa_alpha: float = Field(0.25, gt=0.0, le=100.0)
+    spsa_alpha_decay: float = Field(1 / 6, ge=0.0, le=2.0)
+    spsa_beta: float = Field(15.0, gt=0.0, le=100.0)
+    spsa_beta_decay: float = Field(1 / 24, ge=0.0, le=2.0)
+    spsa_schedule: Literal["decaying", "constant"] = "decaying"
+    spsa_normalize_every: int = Field(100, ge=0, le=100_000, description="0 = never")
+    spsa_min_weight: float = Field(0.1, gt=0.0, le=10.0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_from_preset(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        preset = data.get("preset", "standard")
+        values = PRESETS.get(preset)
+        if values is None:
+            return data  # the Literal check on `preset` reports it
+        filled = {**values, **data}
+        if "epochs" not in data and isinstance(data.get("task"), str):
+            try:
+                task = canonical_task_name(data["task"])
+            except ValueError:
+                return filled  # the task validator reports it
+            filled["epochs"] = PAPER_EPOCHS.get(task, DEFAULT_EPOCHS)
+        return filled
+
+    @field_validator("task")
+    @classmethod
+    def _known_task(cls, value: str) -> str:
+        return canonical_task_name(value)
+
+    @property
+    def uses_spsa(self) -> bool:
+        return self.algorithm != "maml"
+
+    @property
+    def env_steps_per_epoch(self) -> int:
+        """Training env steps of one epoch: T tasks x 2 phases x K episodes x H steps."""
+        return self.meta_batch_size * 2 * self.episodes_per_task * self.max_episode_steps
+
+    def evaluates_at(self, epoch: int) -> bool:
+        """Meta-test after every `eval_every`-th epoch and after the last one."""
+        if self.eval_every == 0:
+            return False
+        return (epoch + 1) % self.eval_every == 0 or epoch == self.epochs - 1
+
+
+def parse_overrides(pairs: list[str]) -> dict[str, Any]:
+    """`key=value` strings (from `--set`) to a dict; values are JSON where they parse as JSON."""
+    import json
+
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"expected key=value, got {pair!r}")
+        try:
+            out[key.strip()] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key.strip()] = raw
+    return out
