@@ -19,9 +19,26 @@ from pathlib import Path
 
 
 def run_one(out: Path, task: str, algorithm: str, seed: int, args: argparse.Namespace) -> int:
-    cmd = [sys.executable, "-m", "service.cli", "run", "--task", task, "--algorithm", algorithm,
-           "--seed", str(seed), "--preset", args.preset, "--epochs", str(args.epochs),
-           "--eval-every", str(args.eval_every), "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "service.cli",
+        "run",
+        "--task",
+        task,
+        "--algorithm",
+        algorithm,
+        "--seed",
+        str(seed),
+        "--preset",
+        args.preset,
+        "--epochs",
+        str(args.epochs),
+        "--eval-every",
+        str(args.eval_every),
+        "--out",
+        str(out),
+    ]
     for pair in args.set or []:
         cmd += ["--set", pair]
     cmd += args.extra
@@ -71,20 +88,26 @@ def main() -> None:
     root = Path(args.root) / args.task
     if not args.report_only:
         with ThreadPoolExecutor(args.parallel) as pool:
-            codes = list(pool.map(lambda j: run_one(root / f"{j[0]}-s{j[1]}", args.task, *j, args), jobs))
+            codes = list(
+                pool.map(lambda j: run_one(root / f"{j[0]}-s{j[1]}", args.task, *j, args), jobs)
+            )
         print("exit codes:", codes)
 
-    print(f"{'run':<26}{'epochs':>7}{'steps':>10}{'post@1-3':>10}{'post@end':>10}"
-          f"{'post max':>10}{'test@1st':>10}{'test@end':>10}{'s/epoch':>9}{'learn s':>9}")
+    print(
+        f"{'run':<26}{'epochs':>7}{'steps':>10}{'post@1-3':>10}{'post@end':>10}"
+        f"{'post max':>10}{'test@1st':>10}{'test@end':>10}{'s/epoch':>9}{'learn s':>9}"
+    )
     for algorithm, seed in jobs:
         s = summarise(root / f"{algorithm}-s{seed}")
         if s is None:
             print(f"{algorithm}-s{seed:<20} no metrics")
             continue
-        print(f"{algorithm + '-s' + str(seed):<26}{s['epochs']:>7}{s['env_steps']:>10.2e}"
-              f"{s['post_first3']:>10.3f}{s['post_last3']:>10.3f}{s['post_max']:>10.3f}"
-              f"{s['test_first']:>10.3f}{s['test_last']:>10.3f}{s['s_per_epoch']:>9.1f}"
-              f"{s['learn_s']:>9.1f}")
+        print(
+            f"{algorithm + '-s' + str(seed):<26}{s['epochs']:>7}{s['env_steps']:>10.2e}"
+            f"{s['post_first3']:>10.3f}{s['post_last3']:>10.3f}{s['post_max']:>10.3f}"
+            f"{s['test_first']:>10.3f}{s['test_last']:>10.3f}{s['s_per_epoch']:>9.1f}"
+            f"{s['learn_s']:>9.1f}"
+        )
 
 
 if __name__ == "__main__":

@@ -42,7 +42,9 @@ class ML1Benchmark:
         return self._ml1.train_classes[self.task_name]()
 
 
-def sample_train_tasks(n_train_tasks: int, meta_batch_size: int, seed: int, epoch: int) -> list[TaskRef]:
+def sample_train_tasks(
+    n_train_tasks: int, meta_batch_size: int, seed: int, epoch: int
+) -> list[TaskRef]:
     """The epoch's meta-batch: distinct train tasks, a pure function of (seed, epoch).
 
     Deriving the draw from (seed, epoch) instead of a running generator means a resumed run

@@ -113,7 +113,9 @@ class MetaLearner:
         full_step = natural_gradient_step(gradient, hvp, s.max_kl, s.cg_iters)
 
         def evaluate(vector: torch.Tensor) -> tuple[float, float, torch.Tensor]:
-            candidate = {k: v.detach().requires_grad_() for k, v in unflatten(vector, leaves).items()}
+            candidate = {
+                k: v.detach().requires_grad_() for k, v in unflatten(vector, leaves).items()
+            }
             # Values only: the first-order path gives the same numbers without the inner graph.
             new_losses, new_kls = outer_losses_and_kls(
                 self.policy, candidate, tasks, s.inner_lr, s.inner_steps, first_order=True

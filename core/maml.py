@@ -97,7 +97,9 @@ def outer_losses_and_kls(
     """Per-task surrogate losses L_i(theta) and KL_i(theta), each of shape [T]."""
     losses, kls = [], []
     for task in tasks:
-        adapted = adapt(policy, theta, task.pre, inner_lr, inner_steps, create_graph=not first_order)
+        adapted = adapt(
+            policy, theta, task.pre, inner_lr, inner_steps, create_graph=not first_order
+        )
         if first_order:
             # First-order MAML: theta'_i depends on theta only through the identity term.
             adapted = {

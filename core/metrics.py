@@ -37,9 +37,7 @@ class EpochMetrics:
     def from_row(cls, row: dict[str, Any]) -> EpochMetrics:
         weights = row.get("spsa_weights")
         values = {f.name: row[f.name] for f in fields(cls)}
-        values["spsa_weights"] = (
-            tuple(float(w) for w in weights.split(";")) if weights else None
-        )
+        values["spsa_weights"] = tuple(float(w) for w in weights.split(";")) if weights else None
         return cls(**values)
 
 
@@ -49,7 +47,9 @@ TIMING_COLUMNS: frozenset[str] = frozenset(
 )
 
 
-def write_csv(rows: list[dict[str, Any]], out: IO[str], columns: tuple[str, ...] = CSV_COLUMNS) -> None:
+def write_csv(
+    rows: list[dict[str, Any]], out: IO[str], columns: tuple[str, ...] = CSV_COLUMNS
+) -> None:
     writer = csv.DictWriter(out, fieldnames=list(columns), extrasaction="ignore")
     writer.writeheader()
     for row in rows:

@@ -7,6 +7,7 @@ than state inside an `nn.Module`.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -35,7 +36,7 @@ def init_params(config: PolicyConfig, seed: int, dtype: torch.dtype = torch.floa
     generator = torch.Generator().manual_seed(seed)
     sizes = (config.obs_dim, *config.hidden_sizes, config.action_dim)
     params: Params = {}
-    for layer, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+    for layer, (fan_in, fan_out) in enumerate(itertools.pairwise(sizes)):
         bound = math.sqrt(6.0 / (fan_in + fan_out))
         weight = (torch.rand(fan_out, fan_in, generator=generator, dtype=dtype) * 2 - 1) * bound
         params[f"w{layer}"] = weight
@@ -58,7 +59,9 @@ def log_std(params: Params) -> torch.Tensor:
     return params["log_std"].clamp(min=MIN_LOG_STD)
 
 
-def log_prob(config: PolicyConfig, params: Params, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+def log_prob(
+    config: PolicyConfig, params: Params, obs: torch.Tensor, actions: torch.Tensor
+) -> torch.Tensor:
     """log pi_theta(a|s) of a diagonal Gaussian, reduced over action dimensions."""
     mean = action_mean(config, params, obs)
     ls = log_std(params)

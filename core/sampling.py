@@ -81,17 +81,17 @@ class Sampler(Protocol):
 
 def collect_episodes(
     envs: list,
-    benchmark: ML1Benchmark,
+    task: object,
     policy: PolicyConfig,
-    request: RolloutRequest,
+    params: NumpyParams,
+    seed: SeedKey,
     max_episode_steps: int,
 ) -> EpisodeBatch:
-    """Run len(envs) episodes of `request.task` in lock-step with one batched forward a step."""
+    """Run len(envs) episodes of `task` in lock-step with one batched policy forward a step."""
     k = len(envs)
-    task = benchmark.task(request.task)
-    params = from_numpy(request.params)
-    std = log_std(params).exp().numpy()
-    noise = request.seed.generator().standard_normal(
+    torch_params = from_numpy(params)
+    std = log_std(torch_params).exp().numpy()
+    noise = seed.generator().standard_normal(
         (max_episode_steps, k, policy.action_dim), dtype=np.float32
     )
 
@@ -108,7 +108,7 @@ def collect_episodes(
 
     with torch.inference_mode():
         for t in range(max_episode_steps):
-            mean = action_mean(policy, params, torch.from_numpy(obs)).numpy()
+            mean = action_mean(policy, torch_params, torch.from_numpy(obs)).numpy()
             action = mean + std * noise[t]
             observations[:, t] = obs
             actions[:, t] = action
@@ -134,7 +134,14 @@ class LocalSampler:
 
     def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]:
         return [
-            collect_episodes(self.envs, self.benchmark, self.policy, r, self.max_episode_steps)
+            collect_episodes(
+                self.envs,
+                self.benchmark.task(r.task),
+                self.policy,
+                r.params,
+                r.seed,
+                self.max_episode_steps,
+            )
             for r in requests
         ]
 

@@ -98,7 +98,9 @@ def spsa_update(
     elif state.previous_losses is None:
         return SpsaState(state.weights, losses)  # Track's first call only stores L_n
     else:
-        weights = spsa_track_step(state.weights, state.previous_losses, losses, delta, alpha_n, beta_n)
+        weights = spsa_track_step(
+            state.weights, state.previous_losses, losses, delta, alpha_n, beta_n
+        )
     weights = weights.clamp(min=config.min_weight)
     if config.normalize_every and n % config.normalize_every == 0:
         weights = weights / weights.norm()

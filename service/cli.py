@@ -49,9 +49,18 @@ class RunRecorder:
         row = m.to_row()
         self._csv.writerow({k: "" if v is None else v for k, v in row.items()})
         self._file.flush()
-        for name in ("train_success_pre", "train_success_post", "train_return_pre",
-                     "train_return_post", "test_success", "test_return", "mean_kl", "ls_step",
-                     "meta_loss", "epoch_seconds"):
+        for name in (
+            "train_success_pre",
+            "train_success_post",
+            "train_return_pre",
+            "train_return_post",
+            "test_success",
+            "test_return",
+            "mean_kl",
+            "ls_step",
+            "meta_loss",
+            "epoch_seconds",
+        ):
             if row[name] is not None:
                 self._tb.add_scalar(name, row[name], global_step=m.env_steps)
 
@@ -62,8 +71,17 @@ class RunRecorder:
 
 def build_spec(args: argparse.Namespace) -> ExperimentSpec:
     fields: dict[str, Any] = parse_overrides(args.set or [])
-    for name in ("task", "algorithm", "seed", "preset", "epochs", "meta_batch_size",
-                 "episodes_per_task", "max_episode_steps", "eval_every"):
+    for name in (
+        "task",
+        "algorithm",
+        "seed",
+        "preset",
+        "epochs",
+        "meta_batch_size",
+        "episodes_per_task",
+        "max_episode_steps",
+        "eval_every",
+    ):
         value = getattr(args, name, None)
         if value is not None:
             fields[name] = value
@@ -97,14 +115,18 @@ def iterate_run(spec: ExperimentSpec, args: argparse.Namespace):
 
     learner = MetaLearner(spec)
     sampler = LocalSampler(
-        ML1Benchmark(spec.task, spec.seed), learner.policy, spec.episodes_per_task,
+        ML1Benchmark(spec.task, spec.seed),
+        learner.policy,
+        spec.episodes_per_task,
         spec.max_episode_steps,
     )
     yield from run_epochs(spec, sampler, learner)
 
 
 def add_spec_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--task", required=True, help="ML1 task, e.g. reach-v3 (or the paper's reach-v2)")
+    p.add_argument(
+        "--task", required=True, help="ML1 task, e.g. reach-v3 (or the paper's reach-v2)"
+    )
     p.add_argument("--algorithm", choices=ALGORITHMS, default=None)
     p.add_argument("--seed", type=int)
     p.add_argument("--preset", choices=("paper", "standard"))
@@ -113,8 +135,12 @@ def add_spec_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes-per-task", type=int)
     p.add_argument("--max-episode-steps", type=int)
     p.add_argument("--eval-every", type=int)
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="any other spec field, e.g. --set inner_lr=0.05 (repeatable)")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="any other spec field, e.g. --set inner_lr=0.05 (repeatable)",
+    )
 
 
 def make_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,163 @@
+"""The engine on real Meta-World environments."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from core.envs import ML1Benchmark, TaskRef
+from core.experiment import run_epochs
+from core.learner import MetaLearner
+from core.metrics import CSV_COLUMNS, TIMING_COLUMNS
+from core.policy import PolicyConfig, init_params, to_numpy
+from core.sampling import LocalSampler, Phase, SeedKey, collect_episodes
+from tests.conftest import metarl, tiny_spec
+
+
+class ScriptedEnv:
+    """Reports success at exactly one step (or never): isolates the success bookkeeping."""
+
+    def __init__(self, success_step: int | None) -> None:
+        self.success_step = success_step
+
+    def set_task(self, task) -> None:
+        self.t = 0
+
+    def reset(self):
+        self.t = 0
+        return np.zeros(39, dtype=np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        info = {"success": float(self.t - 1 == self.success_step)}
+        return np.zeros(39, dtype=np.float32), 0.0, False, self.t >= 10, info
+
+
+def test_an_episode_succeeds_if_success_is_set_at_any_step():
+    policy = PolicyConfig(hidden_sizes=(4,))
+    params = to_numpy(init_params(policy, 0))
+    envs = [ScriptedEnv(3), ScriptedEnv(None), ScriptedEnv(9)]
+    batch = collect_episodes(envs, None, policy, params, SeedKey(0, 0, Phase.TRAIN_PRE, 0), 10)
+    assert batch.successes.tolist() == [True, False, True]
+    assert batch.success_rate == pytest.approx(2 / 3)
+    assert batch.observations.shape == (3, 10, 39) and batch.rewards.shape == (3, 10)
+
+
+class RecordingSampler(LocalSampler):
+    def __init__(self, *args) -> None:
+        super().__init__(*args)
+        self.seen: list[tuple[Phase, TaskRef]] = []
+
+    def sample(self, requests):
+        self.seen += [(r.seed.phase, r.task) for r in requests]
+        return super().sample(requests)
+
+
+def run_tiny(spec):
+    learner = MetaLearner(spec)
+    sampler = RecordingSampler(
+        ML1Benchmark(spec.task, spec.seed),
+        learner.policy,
+        spec.episodes_per_task,
+        spec.max_episode_steps,
+    )
+    return list(run_epochs(spec, sampler, learner)), sampler
+
+
+def test_meta_train_uses_train_tasks_and_meta_test_only_held_out_tasks():
+    spec = tiny_spec(epochs=3, meta_batch_size=3, n_test_tasks=3)
+    rows, sampler = run_tiny(spec)
+    train = {ref for phase, ref in sampler.seen if phase in (Phase.TRAIN_PRE, Phase.TRAIN_POST)}
+    test = {ref for phase, ref in sampler.seen if phase in (Phase.TEST_PRE, Phase.TEST_POST)}
+    assert train and test
+    assert {r.split for r in train} == {"train"} and {r.split for r in test} == {"test"}
+    assert len(test) == 3  # the same fixed held-out tasks every evaluation
+    bench = ML1Benchmark(spec.task, spec.seed)
+    # The held-out split really holds other goals than the train split.
+    env = bench.make_env()
+    goals = {}
+    for split in ("train", "test"):
+        goals[split] = set()
+        for i in range(bench.n_tasks(split)):
+            env.set_task(bench.task(TaskRef(split, i)))
+            env.reset()
+            goals[split].add(tuple(np.round(env._target_pos, 6)))
+    assert not goals["train"] & goals["test"]
+    assert all(r.test_success is not None for r in rows)
+
+
+def strip_timings(rows):
+    return [{k: v for k, v in r.to_row().items() if k not in TIMING_COLUMNS} for r in rows]
+
+
+@pytest.mark.parametrize("algorithm", ["maml", "maml-spsa-track"])
+def test_same_spec_and_seed_give_identical_metrics(algorithm):
+    spec = tiny_spec(algorithm=algorithm, epochs=3)
+    first, _ = run_tiny(spec)
+    second, _ = run_tiny(spec)
+    assert strip_timings(first) == strip_timings(second)
+    other, _ = run_tiny(tiny_spec(algorithm=algorithm, epochs=3, seed=1))
+    assert strip_timings(other) != strip_timings(first)
+
+
+def test_a_real_learning_signal_moves_theta_and_spsa_weights():
+    rows, _ = run_tiny(
+        tiny_spec(
+            algorithm="maml-spsa-delta",
+            epochs=3,
+            spsa_alpha=5.0,
+            spsa_beta=0.05,
+            spsa_min_weight=0.01,
+        )
+    )
+    assert any(r.ls_step >= 0 for r in rows)
+    assert all(0.0 <= r.mean_kl <= 0.01 + 1e-9 for r in rows)
+    weights = [r.spsa_weights for r in rows]
+    assert weights[0] is not None and weights[-1] != (0.5, 0.5)
+
+
+@pytest.mark.parametrize("algorithm", ["maml", "maml-spsa-delta", "maml-spsa-track"])
+def test_metarl_run_end_to_end(tmp_path, algorithm):
+    out = tmp_path / algorithm
+    result = metarl(
+        "run",
+        "--task",
+        "reach-v3",
+        "--algorithm",
+        algorithm,
+        "--epochs",
+        "2",
+        "--meta-batch-size",
+        "2",
+        "--episodes-per-task",
+        "1",
+        "--max-episode-steps",
+        "50",
+        "--eval-every",
+        "1",
+        "--set",
+        "n_test_tasks=2",
+        "--set",
+        "spsa_warmup_epochs=0",
+        "--out",
+        str(out),
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.count("epoch ") == 2
+    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    assert [int(r["epoch"]) for r in rows] == [0, 1]
+    assert tuple(rows[0]) == CSV_COLUMNS
+    assert [int(r["env_steps"]) for r in rows] == [200, 400]
+    for r in rows:
+        for key in ("train_success_pre", "train_success_post", "test_success"):
+            assert 0.0 <= float(r[key]) <= 1.0
+        assert (r["spsa_weights"] == "") == (algorithm == "maml")
+    assert list(out.glob("events.out.tfevents.*"))
+
+
+def test_metarl_run_rejects_bad_input_with_a_message(tmp_path):
+    result = metarl("run", "--task", "nope-v3", "--epochs", "0", "--out", str(tmp_path / "x"))
+    assert result.returncode == 2
+    assert "unknown ML1 task 'nope-v3'" in result.stderr and "epochs" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (tmp_path / "x").exists()

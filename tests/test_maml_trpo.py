@@ -1,0 +1,162 @@
+import torch
+
+from core.maml import OuterTask, TaskData, adapt, outer_losses_and_kls
+from core.policy import PolicyConfig, flatten, init_params, log_prob, unflatten
+from core.trpo import (
+    backtracking_line_search,
+    conjugate_gradient,
+    hessian_vector_product,
+    natural_gradient_step,
+)
+
+TINY = PolicyConfig(hidden_sizes=(3,), obs_dim=2, action_dim=2)
+INNER_LR = 0.5
+
+
+def tiny_tasks(n_tasks: int = 2, n_steps: int = 6) -> tuple[dict, list[OuterTask]]:
+    torch.manual_seed(0)
+    theta = init_params(TINY, seed=0, dtype=torch.float64)
+    theta["log_std"] = torch.tensor([-0.3, 0.2], dtype=torch.float64)
+    tasks = []
+    for _ in range(n_tasks):
+        pre = TaskData(
+            torch.randn(n_steps, 2, dtype=torch.float64),
+            torch.randn(n_steps, 2, dtype=torch.float64),
+            torch.randn(n_steps, dtype=torch.float64),
+        )
+        post = TaskData(
+            torch.randn(n_steps, 2, dtype=torch.float64),
+            torch.randn(n_steps, 2, dtype=torch.float64),
+            torch.randn(n_steps, dtype=torch.float64),
+        )
+        leaves = {k: v.clone().requires_grad_() for k, v in theta.items()}
+        old = {k: v.detach() for k, v in adapt(TINY, leaves, pre, INNER_LR, 1, False).items()}
+        with torch.no_grad():
+            old_lp = log_prob(TINY, old, post.observations, post.actions)
+        tasks.append(OuterTask(pre, post, old, old_lp))
+    return theta, tasks
+
+
+def meta_objective(vector: torch.Tensor, like: dict, tasks: list[OuterTask], first_order: bool):
+    theta = unflatten(vector, like)
+    losses, _ = outer_losses_and_kls(TINY, theta, tasks, INNER_LR, 1, first_order)
+    return losses.mean()
+
+
+def test_second_order_meta_gradient_matches_finite_differences_and_first_order_differs():
+    theta, tasks = tiny_tasks()
+    x = flatten(theta).clone().requires_grad_()
+    exact = torch.autograd.grad(meta_objective(x, theta, tasks, first_order=False), x)[0]
+    first = torch.autograd.grad(meta_objective(x, theta, tasks, first_order=True), x)[0]
+
+    eps = 1e-6
+    numeric = torch.zeros_like(exact)
+    for j in range(x.numel()):
+        e = torch.zeros_like(exact)
+        e[j] = eps
+        plus = meta_objective((x + e).detach().requires_grad_(), theta, tasks, True)
+        minus = meta_objective((x - e).detach().requires_grad_(), theta, tasks, True)
+        numeric[j] = (plus - minus) / (2 * eps)
+    assert torch.allclose(exact, numeric, rtol=1e-5, atol=1e-7)
+    assert not torch.allclose(first, numeric, rtol=1e-3, atol=1e-5)
+
+
+def test_kl_hessian_vector_product_equals_full_hessian_product():
+    theta, tasks = tiny_tasks()
+    x = flatten(theta).clone().requires_grad_()
+
+    def mean_kl(v):
+        _, kls = outer_losses_and_kls(TINY, unflatten(v, theta), tasks, INNER_LR, 1, False)
+        return kls.mean()
+
+    # Away from theta the KL Hessian is not the Fisher matrix, a stronger check of the product.
+    point = (x + 0.1 * torch.randn_like(x)).detach().requires_grad_()
+    hessian = torch.autograd.functional.hessian(mean_kl, point.detach())
+    v = torch.randn_like(x)
+    hvp = hessian_vector_product(mean_kl(point), [point], damping=0.0)
+    assert torch.allclose(hvp(v), hessian @ v, rtol=1e-6, atol=1e-9)
+    damped = hessian_vector_product(mean_kl(point), [point], damping=0.1)
+    assert torch.allclose(damped(v), hessian @ v + 0.1 * v, rtol=1e-6, atol=1e-9)
+
+
+def test_conjugate_gradient_solves_an_spd_system():
+    torch.manual_seed(3)
+    m = torch.randn(6, 6, dtype=torch.float64)
+    a = m @ m.T + 6 * torch.eye(6, dtype=torch.float64)
+    b = torch.randn(6, dtype=torch.float64)
+    x = conjugate_gradient(lambda v: a @ v, b, iters=6)
+    assert torch.allclose(a @ x, b, atol=1e-8)
+    assert not torch.allclose(a @ conjugate_gradient(lambda v: a @ v, b, iters=1), b, atol=1e-3)
+
+
+def test_natural_gradient_step_meets_the_kl_bound_quadratically():
+    a = torch.diag(torch.tensor([1.0, 4.0], dtype=torch.float64))
+    g = torch.tensor([1.0, 1.0], dtype=torch.float64)
+    d = natural_gradient_step(g, lambda v: a @ v, max_kl=0.01, cg_iters=10)
+    assert torch.isclose(0.5 * d @ a @ d, torch.tensor(0.01, dtype=torch.float64))
+
+
+def quadratic(center: float, kl_scale: float):
+    def evaluate(v: torch.Tensor):
+        return float(((v - center) ** 2).sum()), float(kl_scale * (v**2).sum()), None
+
+    return evaluate
+
+
+def test_line_search_accepts_only_improving_steps_within_the_kl_bound():
+    theta = torch.zeros(2, dtype=torch.float64)
+    step = -torch.ones(2, dtype=torch.float64) * 4  # overshoots the minimum at 1
+    evaluate = quadratic(center=1.0, kl_scale=0.01)
+    seen = []
+
+    def recording(v):
+        out = evaluate(v)
+        seen.append(out)
+        return out
+
+    loss0 = evaluate(theta)[0]
+    result = backtracking_line_search(
+        recording,
+        theta,
+        step,
+        loss0,
+        None,
+        max_kl=0.02,
+        step_scale=1.0,
+        backtrack_ratio=0.5,
+        max_steps=10,
+    )
+    assert result.step >= 0
+    assert result.loss < loss0 and result.kl <= 0.02
+    # Every earlier candidate was rejected for raising the loss or exceeding max_kl.
+    for loss, kl, _ in seen[:-1]:
+        assert loss >= loss0 or kl > 0.02
+    assert torch.allclose(result.theta, theta - 0.5**result.step * step)
+
+
+def test_line_search_keeps_theta_when_nothing_fits():
+    theta = torch.tensor([1.0, 1.0], dtype=torch.float64)  # already at the minimum
+    result = backtracking_line_search(
+        quadratic(1.0, 0.0),
+        theta,
+        torch.ones(2),
+        0.0,
+        "old",
+        max_kl=0.01,
+        step_scale=1.0,
+        backtrack_ratio=0.5,
+        max_steps=5,
+    )
+    assert result.step == -1 and torch.equal(result.theta, theta) and result.extras == "old"
+    far = backtracking_line_search(
+        quadratic(-100.0, 1e3),
+        torch.zeros(2),
+        torch.ones(2) * 50,
+        quadratic(-100.0, 1e3)(torch.zeros(2))[0],
+        None,
+        max_kl=1e-9,
+        step_scale=1.0,
+        backtrack_ratio=0.5,
+        max_steps=5,
+    )
+    assert far.step == -1 and torch.equal(far.theta, torch.zeros(2))

@@ -1,0 +1,63 @@
+import pytest
+from pydantic import ValidationError
+
+from core.spec import ML1_TASKS, ExperimentSpec, parse_overrides
+
+
+def test_every_ml1_task_is_accepted_and_v2_names_alias_v3():
+    assert len(ML1_TASKS) == 50
+    for name in ("reach-v3", "push-v3", "pick-place-v3"):
+        assert ExperimentSpec(task=name).task == name
+    assert ExperimentSpec(task="pick-place-v2").task == "pick-place-v3"
+
+
+def test_unknown_task_is_rejected_with_the_valid_names():
+    with pytest.raises(ValidationError) as err:
+        ExperimentSpec(task="fly-v3")
+    message = str(err.value)
+    assert "fly-v3" in message and "reach-v3" in message and "window-open-v3" in message
+
+
+def test_presets_fill_unset_fields_and_overrides_win():
+    standard = ExperimentSpec(task="reach-v3")
+    assert (standard.meta_lr, standard.inner_lr, standard.hidden_sizes) == (1.0, 0.1, (128, 128))
+    paper = ExperimentSpec(task="reach-v3", preset="paper")
+    assert (paper.meta_lr, paper.inner_lr, paper.hidden_sizes) == (1e-3, 1e-4, (128,))
+    assert paper.backtrack_ratio == 0.5 and paper.epochs == 600
+    assert ExperimentSpec(task="push-v2", preset="paper").epochs == 1200
+    overridden = ExperimentSpec(task="reach-v3", preset="paper", inner_lr=0.05, epochs=3)
+    assert overridden.inner_lr == 0.05 and overridden.epochs == 3 and overridden.meta_lr == 1e-3
+
+
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("epochs", 0),
+        ("epochs", 10**9),
+        ("max_episode_steps", 501),
+        ("meta_batch_size", -1),
+        ("algorithm", "ppo"),
+        ("bogus_field", 1),
+        ("hidden_sizes", []),
+        ("discount", 1.5),
+    ],
+)
+def test_bad_fields_are_rejected_by_name(field, value):
+    with pytest.raises(ValidationError) as err:
+        ExperimentSpec(task="reach-v3", **{field: value})
+    assert field in str(err.value)
+
+
+def test_spec_round_trips_through_json():
+    spec = ExperimentSpec(task="reach-v3", algorithm="maml-spsa-track", seed=3, hidden_sizes=(8, 8))
+    assert ExperimentSpec.model_validate_json(spec.model_dump_json()) == spec
+
+
+def test_parse_overrides_reads_json_values():
+    assert parse_overrides(["inner_lr=0.5", "hidden_sizes=[8,8]", "spsa_schedule=constant"]) == {
+        "inner_lr": 0.5,
+        "hidden_sizes": [8, 8],
+        "spsa_schedule": "constant",
+    }
+    with pytest.raises(ValueError):
+        parse_overrides(["no_equals_sign"])
