@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +13,7 @@ from pydantic import ValidationError
 
 from core.metrics import CSV_COLUMNS, EpochMetrics
 from core.spec import ALGORITHMS, ExperimentSpec, parse_overrides
+from service.client import ApiError
 
 
 def format_validation_error(error: ValidationError) -> str:
@@ -107,28 +109,196 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def iterate_run(spec: ExperimentSpec, args: argparse.Namespace):
-    from core.envs import ML1Benchmark
-    from core.experiment import run_epochs
-    from core.learner import MetaLearner
-    from core.sampling import LocalSampler
+def iterate_run(spec: ExperimentSpec, args: argparse.Namespace) -> Iterator[EpochMetrics]:
+    if args.in_process:
+        from core.envs import ML1Benchmark
+        from core.experiment import run_epochs
+        from core.learner import MetaLearner
+        from core.sampling import LocalSampler
 
-    learner = MetaLearner(spec)
-    sampler = LocalSampler(
-        ML1Benchmark(spec.task, spec.seed),
-        learner.policy,
-        spec.episodes_per_task,
-        spec.max_episode_steps,
+        learner = MetaLearner(spec)
+        sampler = LocalSampler(
+            ML1Benchmark(spec.task, spec.seed),
+            learner.policy,
+            spec.episodes_per_task,
+            spec.max_episode_steps,
+        )
+        yield from run_epochs(spec, sampler, learner)
+        return
+
+    import ray
+
+    from workers.cluster import connect_ray
+    from workers.runner import ExperimentRunner
+
+    connect_ray(args.ray_address)
+    try:
+        with ExperimentRunner(spec, rollout_workers=args.rollout_workers) as runner:
+            yield from runner.epochs()
+    finally:
+        ray.shutdown()
+
+
+# -- the service ---------------------------------------------------------------------------
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import logging
+
+    import uvicorn
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    overrides = {
+        k: v
+        for k, v in {
+            "host": args.host,
+            "port": args.port,
+            "data_dir": args.data_dir,
+            "max_running": args.max_running,
+            "rollout_workers": args.rollout_workers,
+            "ray_address": args.ray_address,
+            "run_workers": False if args.no_workers else None,
+        }.items()
+        if v is not None
+    }
+    settings = Settings(**overrides)
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
-    yield from run_epochs(spec, sampler, learner)
+    print(
+        f"metarl serving on http://{settings.host}:{settings.port} "
+        f"(database {settings.resolved_database_url})",
+        flush=True,
+    )
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    return 0
 
 
-def add_spec_flags(p: argparse.ArgumentParser) -> None:
+def client(args: argparse.Namespace):
+    from service.client import ApiClient
+
+    return ApiClient(args.url, args.token)
+
+
+def print_experiment(e: dict[str, Any]) -> None:
+    eta = "" if e.get("eta_seconds") is None else f"  ETA {e['eta_seconds'] / 60:.1f} min"
+    print(
+        f"experiment {e['id']}: {e['status']}  {e['task']} {e['algorithm']} seed {e['seed']}  "
+        f"epoch {e['epochs_done']}/{e['epochs_total']}  steps {e['env_steps']:.2e}{eta}"
+    )
+    if e.get("error"):
+        print(f"  error: {e['error']}")
+
+
+def spec_fields(args: argparse.Namespace) -> dict[str, Any]:
+    fields: dict[str, Any] = parse_overrides(args.set or [])
+    for name in (
+        "task",
+        "algorithm",
+        "seed",
+        "preset",
+        "epochs",
+        "meta_batch_size",
+        "episodes_per_task",
+        "max_episode_steps",
+        "eval_every",
+    ):
+        value = getattr(args, name, None)
+        if value is not None:
+            fields[name] = value
+    return fields
+
+
+def cmd_submit(args: argparse.Namespace) -> int:
+    experiment = client(args).submit(spec_fields(args), args.idempotency_key)
+    print_experiment(experiment)
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    body = {
+        "tasks": args.tasks,
+        "algorithms": args.algorithms,
+        "seeds": args.seeds,
+        "settings": spec_fields(args),
+    }
+    sweep = client(args).sweep(body)
+    print(
+        f"sweep {sweep['id']}: {len(sweep['experiments'])} experiments "
+        f"({', '.join(str(e['id']) for e in sweep['experiments'])})"
+    )
+    return 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    import time
+
+    api = client(args)
+    while True:
+        experiment = api.experiment(args.id)
+        print_experiment(experiment)
+        if not args.watch or experiment["status"] in ("succeeded", "failed", "cancelled"):
+            return 0 if experiment["status"] != "failed" else 1
+        time.sleep(args.interval)
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    page = client(args).experiments(
+        status=args.status,
+        task=args.task,
+        algorithm=args.algorithm,
+        sweep=args.sweep,
+        limit=args.limit,
+    )
+    for experiment in page["items"]:
+        print_experiment(experiment)
+    print(f"({len(page['items'])} of {page['total']})")
+    return 0
+
+
+def cmd_results(args: argparse.Namespace) -> int:
+    import json
+
+    api = client(args)
+    if args.csv or args.sweep:
+        path = (
+            f"/sweeps/{args.id}/metrics.csv"
+            if args.sweep
+            else f"/experiments/{args.id}/metrics.csv"
+        )
+        text = api.csv(path)
+    else:
+        text = json.dumps(api.metrics(args.id), indent=2)
+    if args.out:
+        Path(args.out).write_text(text)
+        print(f"wrote {args.out}")
+    else:
+        sys.stdout.write(text if text.endswith("\n") else text + "\n")
+    return 0
+
+
+def cmd_cancel(args: argparse.Namespace) -> int:
+    print_experiment(client(args).cancel(args.id))
+    return 0
+
+
+def add_client_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--task", required=True, help="ML1 task, e.g. reach-v3 (or the paper's reach-v2)"
+        "--url", default=None, help="the service (default $METARL_URL or http://127.0.0.1:8000)"
     )
-    p.add_argument("--algorithm", choices=ALGORITHMS, default=None)
-    p.add_argument("--seed", type=int)
+    p.add_argument("--token", default=None, help="bearer token (default $METARL_API_TOKEN)")
+
+
+def add_spec_flags(p: argparse.ArgumentParser, per_run: bool = True) -> None:
+    """Spec flags; a sweep sets task, algorithm and seed from its own lists instead."""
+    if per_run:
+        p.add_argument(
+            "--task", required=True, help="ML1 task, e.g. reach-v3 (or the paper's reach-v2)"
+        )
+        p.add_argument("--algorithm", choices=ALGORITHMS, default=None)
+        p.add_argument("--seed", type=int)
     p.add_argument("--preset", choices=("paper", "standard"))
     p.add_argument("--epochs", type=int)
     p.add_argument("--meta-batch-size", type=int)
@@ -150,7 +320,76 @@ def make_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run one experiment in this process")
     add_spec_flags(run)
     run.add_argument("--out", required=True, help="output folder for metrics.csv and TensorBoard")
+    run.add_argument(
+        "--rollout-workers",
+        type=int,
+        default=None,
+        help="rollout actors (default: the CPUs Ray has)",
+    )
+    run.add_argument(
+        "--ray-address",
+        default=None,
+        help="join this Ray cluster (default: $RAY_ADDRESS, else a local Ray)",
+    )
+    run.add_argument(
+        "--in-process",
+        action="store_true",
+        help="no Ray: sample and learn in this process (debugging)",
+    )
     run.set_defaults(func=cmd_run)
+
+    serve = sub.add_parser("serve", help="start the service: API, worker pool, local Ray")
+    serve.add_argument("--host", default=None, help="default $METARL_HOST or 127.0.0.1")
+    serve.add_argument("--port", type=int, default=None, help="default $METARL_PORT or 8000")
+    serve.add_argument("--data-dir", default=None, help="default $METARL_DATA_DIR or ./data")
+    serve.add_argument("--max-running", type=int, default=None, help="experiments at once")
+    serve.add_argument("--rollout-workers", type=int, default=None)
+    serve.add_argument("--ray-address", default=None, help="default $RAY_ADDRESS, else local")
+    serve.add_argument("--no-workers", action="store_true", help="API only, run nothing")
+    serve.set_defaults(func=cmd_serve)
+
+    submit = sub.add_parser("submit", help="queue one experiment")
+    add_spec_flags(submit)
+    submit.add_argument("--idempotency-key", default=None)
+    add_client_flags(submit)
+    submit.set_defaults(func=cmd_submit)
+
+    sweep = sub.add_parser("sweep", help="queue tasks x algorithms x seeds")
+    sweep.add_argument("--tasks", nargs="+", required=True)
+    sweep.add_argument("--algorithms", nargs="+", required=True, choices=ALGORITHMS)
+    sweep.add_argument("--seeds", nargs="+", type=int, required=True)
+    add_spec_flags(sweep, per_run=False)
+    add_client_flags(sweep)
+    sweep.set_defaults(func=cmd_sweep)
+
+    status = sub.add_parser("status", help="one experiment's status")
+    status.add_argument("id", type=int)
+    status.add_argument("--watch", action="store_true", help="follow it until it ends")
+    status.add_argument("--interval", type=float, default=5.0)
+    add_client_flags(status)
+    status.set_defaults(func=cmd_status)
+
+    listing = sub.add_parser("list", help="list experiments")
+    listing.add_argument("--status", default=None)
+    listing.add_argument("--task", default=None)
+    listing.add_argument("--algorithm", default=None)
+    listing.add_argument("--sweep", type=int, default=None)
+    listing.add_argument("--limit", type=int, default=50)
+    add_client_flags(listing)
+    listing.set_defaults(func=cmd_list)
+
+    results = sub.add_parser("results", help="an experiment's (or a sweep's) metrics")
+    results.add_argument("id", type=int)
+    results.add_argument("--csv", action="store_true", help="CSV instead of JSON")
+    results.add_argument("--sweep", action="store_true", help="ID is a sweep: long-format CSV")
+    results.add_argument("--out", default=None, help="write to this file")
+    add_client_flags(results)
+    results.set_defaults(func=cmd_results)
+
+    cancel = sub.add_parser("cancel", help="cancel a queued or running experiment")
+    cancel.add_argument("id", type=int)
+    add_client_flags(cancel)
+    cancel.set_defaults(func=cmd_cancel)
     return parser
 
 
@@ -162,6 +401,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValidationError as error:
         print(format_validation_error(error), file=sys.stderr)
         return 2
+    except ApiError as error:
+        print(error.describe(), file=sys.stderr)
+        return 1
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -1,0 +1,95 @@
+"""The FastAPI application: migrations at start-up, the routers, the worker pool."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from fastapi.responses import JSONResponse
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from service.db import make_engine, make_sessionmaker, upgrade_to_head
+from service.routers import experiments, health, sweeps
+from service.settings import Settings
+
+log = logging.getLogger(__name__)
+
+
+class BodySizeLimit:
+    """413 for request bodies over the limit, declared or streamed, before any handler runs."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        declared = dict(scope["headers"]).get(b"content-length")
+        if declared is not None and declared.isdigit() and int(declared) > self.max_bytes:
+            await self._reject(scope, receive, send)
+            return
+        # A streamed body is read here first (it is small by then, or rejected), then replayed.
+        messages: list[Message] = []
+        received = 0
+        while True:
+            message = await receive()
+            messages.append(message)
+            received += len(message.get("body", b""))
+            if received > self.max_bytes:
+                await self._reject(scope, receive, send)
+                return
+            if message["type"] != "http.request" or not message.get("more_body", False):
+                break
+
+        async def replay() -> Message:
+            return messages.pop(0) if messages else await receive()
+
+        await self.app(scope, replay, send)
+
+    async def _reject(self, scope: Scope, receive: Receive, send: Send) -> None:
+        response = JSONResponse(
+            {"detail": f"request body over {self.max_bytes} bytes"}, status_code=413
+        )
+        await response(scope, receive, send)
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        settings.data_dir.mkdir(parents=True, exist_ok=True)
+        url = settings.resolved_database_url
+        upgrade_to_head(url)
+        engine = make_engine(url)
+        app.state.sessions = make_sessionmaker(engine)
+        app.state.pool = None
+        if settings.run_workers and settings.max_running > 0:
+            from service.pool import WorkerPool
+
+            app.state.pool = WorkerPool(settings, app.state.sessions)
+            app.state.pool.start()
+        try:
+            yield
+        finally:
+            if app.state.pool is not None:
+                log.info("stopping the worker pool: finishing running epochs")
+                app.state.pool.stop()
+            engine.dispose()
+
+    app = FastAPI(
+        title="metarl",
+        version="0.1.0",
+        lifespan=lifespan,
+        description="Meta-RL experiments (MAML-TRPO, MAML SPSA-Delta, MAML SPSA-Track) "
+        "on Meta-World ML1, queued and run on Ray.",
+    )
+    app.state.settings = settings
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    for module in (experiments, sweeps, health):
+        app.include_router(module.router)
+    return app

@@ -1,0 +1,80 @@
+"""A small client of the REST API, used by the `metarl` command line."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import httpx
+
+DEFAULT_URL = "http://127.0.0.1:8000"
+
+
+class ApiError(Exception):
+    """A non-2xx answer, with the server's reasons made readable."""
+
+    def __init__(self, status: int, detail: Any) -> None:
+        self.status = status
+        self.detail = detail
+        super().__init__(self.describe())
+
+    def describe(self) -> str:
+        if isinstance(self.detail, list):  # FastAPI validation errors
+            lines = []
+            for item in self.detail:
+                loc = [str(p) for p in item.get("loc", []) if p != "body"]
+                lines.append(f"  {'.'.join(loc) or 'body'}: {item.get('msg')}")
+            return f"rejected ({self.status}):\n" + "\n".join(lines)
+        return f"error {self.status}: {self.detail}"
+
+
+class ApiClient:
+    def __init__(
+        self, url: str | None = None, token: str | None = None, timeout: float = 30
+    ) -> None:
+        self.url = (url or os.environ.get("METARL_URL") or DEFAULT_URL).rstrip("/")
+        token = token or os.environ.get("METARL_API_TOKEN")
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self.http = httpx.Client(base_url=self.url, headers=headers, timeout=timeout)
+
+    def _call(self, method: str, path: str, **kw: Any) -> httpx.Response:
+        try:
+            response = self.http.request(method, path, **kw)
+        except httpx.TransportError as error:
+            raise ApiError(
+                0, f"cannot reach the service at {self.url} ({error}); is `metarl serve` running?"
+            ) from None
+        if response.status_code >= 400:
+            try:
+                detail = response.json().get("detail", response.text)
+            except ValueError:
+                detail = response.text
+            raise ApiError(response.status_code, detail)
+        return response
+
+    def submit(self, spec: dict[str, Any], idempotency_key: str | None = None) -> dict[str, Any]:
+        headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}
+        return self._call("POST", "/experiments", json=spec, headers=headers).json()
+
+    def sweep(self, body: dict[str, Any]) -> dict[str, Any]:
+        return self._call("POST", "/sweeps", json=body).json()
+
+    def experiment(self, experiment_id: int) -> dict[str, Any]:
+        return self._call("GET", f"/experiments/{experiment_id}").json()
+
+    def experiments(self, **filters: Any) -> dict[str, Any]:
+        params = {k: v for k, v in filters.items() if v is not None}
+        return self._call("GET", "/experiments", params=params).json()
+
+    def sweep_status(self, sweep_id: int) -> dict[str, Any]:
+        return self._call("GET", f"/sweeps/{sweep_id}").json()
+
+    def metrics(self, experiment_id: int, after: int | None = None) -> list[dict[str, Any]]:
+        params = {} if after is None else {"after": after}
+        return self._call("GET", f"/experiments/{experiment_id}/metrics", params=params).json()
+
+    def csv(self, path: str) -> str:
+        return self._call("GET", path).text
+
+    def cancel(self, experiment_id: int) -> dict[str, Any]:
+        return self._call("POST", f"/experiments/{experiment_id}/cancel").json()

@@ -1,0 +1,133 @@
+"""Database tables: experiments, sweeps, their status history, metrics and checkpoints."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any, ClassVar
+
+from sqlalchemy import (
+    JSON,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    TypeDecorator,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
+FINAL_STATUSES = frozenset({"succeeded", "failed", "cancelled"})
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """Stored as naive UTC (SQLite has no time zones), returned time-zone aware."""
+
+    impl = DateTime
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: object) -> datetime | None:
+        return None if value is None else value.astimezone(UTC).replace(tzinfo=None)
+
+    def process_result_value(self, value: datetime | None, dialect: object) -> datetime | None:
+        return None if value is None else value.replace(tzinfo=UTC)
+
+
+class Base(DeclarativeBase):
+    type_annotation_map: ClassVar = {datetime: UTCDateTime}
+
+
+class Sweep(Base):
+    __tablename__ = "sweeps"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    request: Mapped[dict[str, Any]] = mapped_column(JSON)
+    experiments: Mapped[list[Experiment]] = relationship(back_populates="sweep")
+
+
+class Experiment(Base):
+    __tablename__ = "experiments"
+    __table_args__ = (Index("ix_experiments_status_id", "status", "id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    sweep_id: Mapped[int | None] = mapped_column(ForeignKey("sweeps.id"), index=True)
+    idempotency_key: Mapped[str | None] = mapped_column(String(200), unique=True)
+    task: Mapped[str] = mapped_column(String(64), index=True)
+    algorithm: Mapped[str] = mapped_column(String(32), index=True)
+    seed: Mapped[int] = mapped_column(Integer)
+    spec: Mapped[dict[str, Any]] = mapped_column(JSON)
+    epochs: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    cancel_requested: Mapped[bool] = mapped_column(default=False)
+    error: Mapped[str | None] = mapped_column(Text)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    worker_id: Mapped[str | None] = mapped_column(String(100))
+    lease_expires_at: Mapped[datetime | None] = mapped_column()
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column()
+    finished_at: Mapped[datetime | None] = mapped_column()
+
+    sweep: Mapped[Sweep | None] = relationship(back_populates="experiments")
+    events: Mapped[list[StatusEvent]] = relationship(
+        back_populates="experiment", order_by="StatusEvent.id"
+    )
+
+
+class StatusEvent(Base):
+    __tablename__ = "status_events"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id"), index=True)
+    at: Mapped[datetime] = mapped_column(default=utcnow)
+    status: Mapped[str] = mapped_column(String(16))
+    reason: Mapped[str] = mapped_column(Text)
+    worker_id: Mapped[str | None] = mapped_column(String(100))
+
+    experiment: Mapped[Experiment] = relationship(back_populates="events")
+
+
+class MetricRow(Base):
+    """One epoch of one experiment: the columns of `core.metrics.EpochMetrics`."""
+
+    __tablename__ = "metrics"
+    __table_args__ = (UniqueConstraint("experiment_id", "epoch"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id"))
+    epoch: Mapped[int] = mapped_column(Integer)
+    env_steps: Mapped[int] = mapped_column(Integer)
+    train_success_pre: Mapped[float] = mapped_column(Float)
+    train_success_post: Mapped[float] = mapped_column(Float)
+    train_return_pre: Mapped[float] = mapped_column(Float)
+    train_return_post: Mapped[float] = mapped_column(Float)
+    test_success: Mapped[float | None] = mapped_column(Float)
+    test_return: Mapped[float | None] = mapped_column(Float)
+    mean_kl: Mapped[float] = mapped_column(Float)
+    ls_step: Mapped[int] = mapped_column(Integer)
+    meta_loss: Mapped[float] = mapped_column(Float)
+    spsa_weights: Mapped[str | None] = mapped_column(Text)
+    sample_seconds: Mapped[float] = mapped_column(Float)
+    learn_seconds: Mapped[float] = mapped_column(Float)
+    test_seconds: Mapped[float] = mapped_column(Float)
+    epoch_seconds: Mapped[float] = mapped_column(Float)
+    recorded_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Checkpoint(Base):
+    """The learner state after `epoch`, written in the same transaction as that epoch's row."""
+
+    __tablename__ = "checkpoints"
+
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id"), primary_key=True)
+    epoch: Mapped[int] = mapped_column(Integer)
+    state: Mapped[bytes] = mapped_column(LargeBinary)
+    saved_at: Mapped[datetime] = mapped_column(default=utcnow)

@@ -1,0 +1,150 @@
+"""The worker pool: claims queued experiments and runs them on Ray, epoch by epoch.
+
+`max_running` slot threads each claim one experiment at a time; a heartbeat thread keeps
+their leases alive during long epochs and returns expired leases (of dead pools) to the
+queue. Only this module writes results; the Ray actors never touch the database.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import uuid
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from core.spec import ExperimentSpec
+from service import store
+from service.settings import Settings
+
+log = logging.getLogger(__name__)
+
+
+class WorkerPool:
+    def __init__(
+        self, settings: Settings, sessions: sessionmaker[Session], worker_id: str | None = None
+    ) -> None:
+        self.settings = settings
+        self.sessions = sessions
+        self.worker_id = worker_id or f"pool-{uuid.uuid4().hex[:12]}"
+        self.stopping = threading.Event()
+        self.running: dict[int, int] = {}  # experiment id -> slot
+        self._lock = threading.Lock()
+        self._threads: list[threading.Thread] = []
+
+    # -- lifecycle -------------------------------------------------------------------------
+
+    def start(self) -> None:
+        from workers.cluster import connect_ray
+
+        connect_ray(self.settings.ray_address, self.settings.ray_num_cpus)
+        with self.sessions() as session:
+            requeued = store.requeue_expired(session, self.settings.max_attempts)
+        if requeued:
+            log.info("returned expired experiments %s to the queue", requeued)
+        self._threads = [
+            threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
+        ]
+        self._threads += [
+            threading.Thread(target=self._slot_loop, args=(slot,), name=f"slot-{slot}", daemon=True)
+            for slot in range(self.settings.max_running)
+        ]
+        for thread in self._threads:
+            thread.start()
+        log.info("worker pool %s started with %d slots", self.worker_id, self.settings.max_running)
+
+    def stop(self, timeout: float | None = None) -> None:
+        """Finish the running epochs, checkpoint, release the leases, and return."""
+        self.stopping.set()
+        for thread in self._threads:
+            thread.join(timeout)
+
+    # -- loops -----------------------------------------------------------------------------
+
+    def _heartbeat_loop(self) -> None:
+        s = self.settings
+        while not self.stopping.wait(s.heartbeat_seconds):
+            try:
+                with self.sessions() as session:
+                    with self._lock:
+                        ids = list(self.running)
+                    store.heartbeat(session, self.worker_id, ids, s.lease_seconds)
+                    store.requeue_expired(session, s.max_attempts)
+            except Exception:  # the database may be briefly unavailable; try again next beat
+                log.exception("heartbeat failed")
+
+    def _slot_loop(self, slot: int) -> None:
+        while not self.stopping.is_set():
+            try:
+                with self.sessions() as session:
+                    experiment = store.claim_next(
+                        session, self.worker_id, self.settings.lease_seconds
+                    )
+            except Exception:
+                log.exception("claiming failed")
+                experiment = None
+            if experiment is None:
+                self.stopping.wait(self.settings.poll_seconds)
+                continue
+            with self._lock:
+                self.running[experiment.id] = slot
+            try:
+                self.run_experiment(experiment.id, ExperimentSpec.model_validate(experiment.spec))
+            finally:
+                with self._lock:
+                    self.running.pop(experiment.id, None)
+
+    # -- one experiment --------------------------------------------------------------------
+
+    def run_experiment(self, experiment_id: int, spec: ExperimentSpec) -> None:
+        from workers.runner import ExperimentRunner
+
+        s = self.settings
+        try:
+            with self.sessions() as session:
+                state, next_epoch = store.resume_point(session, experiment_id)
+            with ExperimentRunner(spec, rollout_workers=s.rollout_workers) as runner:
+                if state is not None:
+                    runner.restore(state, next_epoch)
+                    log.info("experiment %d resumes at epoch %d", experiment_id, next_epoch)
+                outcome = self._train(experiment_id, spec, runner)
+            with self.sessions() as session:
+                store.finish(session, experiment_id, self.worker_id, *outcome)
+        except store.LeaseLostError:
+            log.warning("experiment %d: lease lost; another pool owns it now", experiment_id)
+        except Exception as error:
+            log.exception("experiment %d failed", experiment_id)
+            try:
+                with self.sessions() as session:
+                    store.finish(
+                        session,
+                        experiment_id,
+                        self.worker_id,
+                        "failed",
+                        "error during training",
+                        f"{type(error).__name__}: {error}",
+                    )
+            except store.LeaseLostError:
+                pass
+
+    def _train(self, experiment_id: int, spec: ExperimentSpec, runner: Any) -> tuple[str, str]:
+        """Run epochs until done, cancelled or stopping; returns (status, reason)."""
+        s = self.settings
+        for metrics in runner.epochs():
+            last = metrics.epoch == spec.epochs - 1
+            due = (metrics.epoch + 1) % s.checkpoint_every == 0 or last or self.stopping.is_set()
+            with self.sessions() as session:
+                cancel = store.record_epoch(
+                    session,
+                    experiment_id,
+                    self.worker_id,
+                    metrics,
+                    s.lease_seconds,
+                    runner.state if due else None,
+                )
+            if cancel and not last:
+                return "cancelled", f"cancelled after epoch {metrics.epoch}"
+            if self.stopping.is_set() and not last:
+                return "queued", f"worker pool shut down after epoch {metrics.epoch}; will resume"
+        return "succeeded", f"finished {spec.epochs} epochs"

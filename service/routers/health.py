@@ -1,0 +1,27 @@
+"""/health: the database answers and the worker pool is alive."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+from sqlalchemy import func, select
+
+from service.deps import SessionDep
+from service.models import Experiment
+from service.schemas import Health
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/health", response_model=Health)
+def health(request: Request, session: SessionDep) -> Health:
+    counts = dict(
+        session.execute(select(Experiment.status, func.count()).group_by(Experiment.status)).all()
+    )
+    pool = getattr(request.app.state, "pool", None)
+    return Health(
+        status="ok",
+        database="ok",
+        worker_pool=None if pool is None else pool.worker_id,
+        queued=counts.get("queued", 0),
+        running=counts.get("running", 0),
+    )

@@ -1,0 +1,143 @@
+"""/sweeps: tasks x algorithms x seeds in one transaction, and their long-format CSV."""
+
+from __future__ import annotations
+
+import itertools
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Path, Response, status
+from fastapi.exceptions import RequestValidationError
+from pydantic import ValidationError
+from sqlalchemy import select
+
+from core.spec import ExperimentSpec
+from service import store
+from service.deps import SessionDep, SettingsDep, WriteAccess
+from service.models import Experiment, MetricRow, Sweep
+from service.presenters import SWEEP_CSV_COLUMNS, present_experiments, to_csv
+from service.routers.experiments import ensure_queue_room
+from service.schemas import SweepIn, SweepOut
+
+router = APIRouter(prefix="/sweeps", tags=["sweeps"])
+
+SweepId = Annotated[int, Path(ge=0, le=2**62)]
+PER_RUN_FIELDS = ("task", "algorithm", "seed")
+
+
+def expand(sweep: SweepIn, max_size: int) -> list[ExperimentSpec]:
+    """Every combination as a validated spec; errors point at the request's fields."""
+    size = len(sweep.tasks) * len(sweep.algorithms) * len(sweep.seeds)
+    if size > max_size:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ("body", "tasks"),
+                    "type": "too_large",
+                    "msg": f"the sweep has {size} experiments; at most {max_size} are allowed",
+                    "input": size,
+                }
+            ]
+        )
+    clashes = [k for k in PER_RUN_FIELDS if k in sweep.settings]
+    if clashes:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ("body", "settings", k),
+                    "type": "extra_forbidden",
+                    "msg": f"{k!r} is set per run by the sweep's lists",
+                    "input": sweep.settings[k],
+                }
+                for k in clashes
+            ]
+        )
+    specs = []
+    for task, algorithm, seed in itertools.product(sweep.tasks, sweep.algorithms, sweep.seeds):
+        try:
+            specs.append(
+                ExperimentSpec(**sweep.settings, task=task, algorithm=algorithm, seed=seed)
+            )
+        except ValidationError as error:
+            raise RequestValidationError(
+                [{**e, "loc": ("body", *_sweep_loc(e["loc"]))} for e in error.errors()]
+            ) from None
+    return specs
+
+
+def _sweep_loc(loc: tuple) -> tuple:
+    field = loc[0] if loc else "settings"
+    plural = {"task": "tasks", "algorithm": "algorithms", "seed": "seeds"}
+    return (plural[field],) if field in plural else ("settings", *loc)
+
+
+def get_sweep(session: SessionDep, sweep_id: int) -> Sweep:
+    sweep = session.get(Sweep, sweep_id)
+    if sweep is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"sweep {sweep_id} not found")
+    return sweep
+
+
+def present_sweep(session: SessionDep, sweep: Sweep) -> SweepOut:
+    experiments = present_experiments(session, list(sweep.experiments))
+    counts: dict[str, int] = {}
+    for e in experiments:
+        counts[e.status] = counts.get(e.status, 0) + 1
+    return SweepOut(
+        id=sweep.id,
+        created_at=sweep.created_at,
+        request=sweep.request,
+        counts=counts,
+        experiments=experiments,
+        links={"self": f"/sweeps/{sweep.id}", "csv": f"/sweeps/{sweep.id}/metrics.csv"},
+    )
+
+
+@router.post(
+    "", status_code=status.HTTP_201_CREATED, response_model=SweepOut, dependencies=[WriteAccess]
+)
+def create_sweep(body: SweepIn, session: SessionDep, settings: SettingsDep) -> SweepOut:
+    specs = expand(body, settings.max_sweep_size)
+    ensure_queue_room(session, settings, len(specs))
+    sweep = Sweep(request=body.model_dump(mode="json"))
+    session.add(sweep)
+    session.flush()
+    for spec in specs:
+        store.new_experiment(session, spec, sweep_id=sweep.id)
+    session.commit()
+    session.refresh(sweep)
+    return present_sweep(session, sweep)
+
+
+@router.get("/{sweep_id}", response_model=SweepOut)
+def read_sweep(sweep_id: SweepId, session: SessionDep) -> SweepOut:
+    return present_sweep(session, get_sweep(session, sweep_id))
+
+
+@router.get(
+    "/{sweep_id}/metrics.csv",
+    response_class=Response,
+    responses={200: {"content": {"text/csv": {}}}},
+)
+def read_sweep_csv(sweep_id: SweepId, session: SessionDep) -> Response:
+    get_sweep(session, sweep_id)
+    rows = session.execute(
+        select(Experiment.id, Experiment.task, Experiment.algorithm, Experiment.seed, MetricRow)
+        .join(MetricRow, MetricRow.experiment_id == Experiment.id)
+        .where(Experiment.sweep_id == sweep_id)
+        .order_by(Experiment.id, MetricRow.epoch)
+    ).all()
+    long = [
+        {
+            "experiment_id": eid,
+            "task": task,
+            "algorithm": algorithm,
+            "seed": seed,
+            **{c: getattr(m, c) for c in SWEEP_CSV_COLUMNS[4:]},
+        }
+        for eid, task, algorithm, seed, m in rows
+    ]
+    return Response(
+        to_csv(long, SWEEP_CSV_COLUMNS),
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="sweep-{sweep_id}.csv"'},
+    )

@@ -1,0 +1,85 @@
+"""Request and response bodies of the REST API."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from core.spec import Algorithm
+
+
+class StatusEventOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    at: datetime
+    status: str
+    reason: str
+    worker_id: str | None
+
+
+class ExperimentOut(BaseModel):
+    id: int
+    status: str
+    task: str
+    algorithm: str
+    seed: int
+    sweep_id: int | None
+    spec: dict[str, Any] = Field(description="the fully resolved spec")
+    epochs_done: int
+    epochs_total: int
+    env_steps: int
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    eta_seconds: float | None
+    error: str | None
+    attempts: int
+    cancel_requested: bool
+    history: list[StatusEventOut]
+    links: dict[str, str]
+
+
+class ExperimentPage(BaseModel):
+    items: list[ExperimentOut]
+    total: int
+    limit: int
+    offset: int
+
+
+class SweepIn(BaseModel):
+    """tasks x algorithms x seeds, each with the same shared spec settings."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    tasks: list[str] = Field(min_length=1, max_length=50)
+    algorithms: list[Algorithm] = Field(min_length=1, max_length=3)
+    seeds: list[int] = Field(min_length=1, max_length=100)
+    settings: dict[str, Any] = Field(
+        default_factory=dict, description="any spec field but task, algorithm and seed"
+    )
+
+    @field_validator("tasks", "algorithms", "seeds")
+    @classmethod
+    def _distinct(cls, values: list) -> list:
+        if len(set(values)) != len(values):
+            raise ValueError("values must be distinct")
+        return values
+
+
+class SweepOut(BaseModel):
+    id: int
+    created_at: datetime
+    request: dict[str, Any]
+    counts: dict[str, int]
+    experiments: list[ExperimentOut]
+    links: dict[str, str]
+
+
+class Health(BaseModel):
+    status: str
+    database: str
+    worker_pool: str | None
+    queued: int
+    running: int

@@ -1,0 +1,51 @@
+"""Service settings: typed, read once from the environment (METARL_*) and the command line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import AliasChoices, Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="METARL_", extra="ignore")
+
+    data_dir: Path = Field(Path("data"), description="SQLite file, checkpoints, logs")
+    database_url: str | None = Field(
+        None,
+        validation_alias=AliasChoices("DATABASE_URL", "METARL_DATABASE_URL"),
+        description="any SQLAlchemy URL; default: sqlite file in data_dir",
+    )
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=1, le=65535)
+
+    # Worker pool.
+    run_workers: bool = Field(True, description="run experiments in this process")
+    max_running: int = Field(1, ge=0, le=64, description="experiments run at once")
+    rollout_workers: int | None = Field(None, ge=1, le=1024, description="default: Ray's CPUs")
+    ray_address: str | None = Field(
+        None, validation_alias=AliasChoices("RAY_ADDRESS", "METARL_RAY_ADDRESS")
+    )
+    ray_num_cpus: int | None = Field(None, ge=1, description="CPUs of a local Ray")
+    poll_seconds: float = Field(1.0, gt=0, le=60)
+    lease_seconds: float = Field(
+        120.0,
+        gt=0,
+        description="a running experiment without a heartbeat for this long goes back to the queue",
+    )
+    heartbeat_seconds: float = Field(10.0, gt=0)
+    max_attempts: int = Field(3, ge=1, le=100)
+    checkpoint_every: int = Field(1, ge=1, le=10_000, description="epochs between checkpoints")
+
+    # Limits.
+    max_body_bytes: int = Field(64 * 1024, ge=1024)
+    max_sweep_size: int = Field(500, ge=1)
+    max_queued: int = Field(10_000, ge=1)
+    api_token: str | None = Field(None, description="bearer token required for writes")
+
+    @property
+    def resolved_database_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'metarl.sqlite').resolve()}"

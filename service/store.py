@@ -1,0 +1,289 @@
+"""Every state change of an experiment, as small transactions over the database.
+
+The queue is the `experiments` table. A worker pool claims the oldest queued experiment
+with one conditional UPDATE, so two pools can never both get it; from then on every
+write of the pool is fenced by (worker_id, status='running'), so a pool that lost its
+lease (it stopped heartbeating and another pool took over) cannot write anything more.
+"""
+
+from __future__ import annotations
+
+import io
+from datetime import timedelta
+from typing import Any
+
+import numpy as np
+from sqlalchemy import delete, func, select, update
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from core.metrics import EpochMetrics
+from core.spec import ExperimentSpec
+from service.models import Checkpoint, Experiment, MetricRow, StatusEvent, utcnow
+
+
+class LeaseLostError(Exception):
+    """This pool no longer owns the experiment (lease expired, or it was cancelled/finished)."""
+
+
+def add_event(
+    session: Session, experiment_id: int, status: str, reason: str, worker_id: str | None = None
+) -> None:
+    session.add(
+        StatusEvent(experiment_id=experiment_id, status=status, reason=reason, worker_id=worker_id)
+    )
+
+
+def new_experiment(
+    session: Session,
+    spec: ExperimentSpec,
+    sweep_id: int | None = None,
+    idempotency_key: str | None = None,
+) -> Experiment:
+    """Add a queued experiment (flushed, not committed)."""
+    experiment = Experiment(
+        task=spec.task,
+        algorithm=spec.algorithm,
+        seed=spec.seed,
+        spec=spec.model_dump(mode="json"),
+        epochs=spec.epochs,
+        sweep_id=sweep_id,
+        idempotency_key=idempotency_key,
+    )
+    session.add(experiment)
+    session.flush()
+    add_event(session, experiment.id, "queued", "submitted")
+    return experiment
+
+
+def submit(
+    session: Session, spec: ExperimentSpec, idempotency_key: str | None
+) -> tuple[Experiment, bool]:
+    """Store one experiment; with a key already used, return that experiment instead."""
+    if idempotency_key is not None:
+        existing = session.scalar(
+            select(Experiment).where(Experiment.idempotency_key == idempotency_key)
+        )
+        if existing is not None:
+            return existing, False
+    try:
+        experiment = new_experiment(session, spec, idempotency_key=idempotency_key)
+        session.commit()
+    except IntegrityError:  # a concurrent request with the same key won the race
+        session.rollback()
+        existing = session.scalar(
+            select(Experiment).where(Experiment.idempotency_key == idempotency_key)
+        )
+        if existing is None:
+            raise
+        return existing, False
+    return experiment, True
+
+
+def count_queued(session: Session) -> int:
+    return session.scalar(select(func.count()).where(Experiment.status == "queued")) or 0
+
+
+def claim_next(session: Session, worker_id: str, lease_seconds: float) -> Experiment | None:
+    oldest = (
+        select(Experiment.id)
+        .where(Experiment.status == "queued")
+        .order_by(Experiment.id)
+        .limit(1)
+        .scalar_subquery()
+    )
+    now = utcnow()
+    claimed = session.execute(
+        update(Experiment)
+        .where(Experiment.id == oldest, Experiment.status == "queued")
+        .values(
+            status="running",
+            worker_id=worker_id,
+            attempts=Experiment.attempts + 1,
+            lease_expires_at=now + timedelta(seconds=lease_seconds),
+            started_at=func.coalesce(Experiment.started_at, now),
+        )
+        .returning(Experiment.id)
+    ).scalar()
+    if claimed is None:
+        session.rollback()
+        return None
+    add_event(session, claimed, "running", "claimed", worker_id)
+    session.commit()
+    return session.get(Experiment, claimed)
+
+
+def _owned(experiment_id: int, worker_id: str):
+    return (
+        Experiment.id == experiment_id,
+        Experiment.worker_id == worker_id,
+        Experiment.status == "running",
+    )
+
+
+def heartbeat(
+    session: Session, worker_id: str, experiment_ids: list[int], lease_seconds: float
+) -> None:
+    if not experiment_ids:
+        return
+    session.execute(
+        update(Experiment)
+        .where(
+            Experiment.id.in_(experiment_ids),
+            Experiment.worker_id == worker_id,
+            Experiment.status == "running",
+        )
+        .values(lease_expires_at=utcnow() + timedelta(seconds=lease_seconds))
+    )
+    session.commit()
+
+
+def record_epoch(
+    session: Session,
+    experiment_id: int,
+    worker_id: str,
+    metrics: EpochMetrics,
+    lease_seconds: float,
+    checkpoint: dict[str, Any] | None,
+) -> bool:
+    """Store one epoch's row (and a checkpoint) in one transaction; True if cancel was asked."""
+    cancel = session.execute(
+        update(Experiment)
+        .where(*_owned(experiment_id, worker_id))
+        .values(lease_expires_at=utcnow() + timedelta(seconds=lease_seconds))
+        .returning(Experiment.cancel_requested)
+    ).scalar()
+    if cancel is None:
+        session.rollback()
+        raise LeaseLostError(experiment_id)
+    session.add(MetricRow(experiment_id=experiment_id, **metrics.to_row()))
+    if checkpoint is not None:
+        session.merge(
+            Checkpoint(
+                experiment_id=experiment_id,
+                epoch=metrics.epoch,
+                state=encode_state(checkpoint),
+                saved_at=utcnow(),
+            )
+        )
+    session.commit()
+    return bool(cancel)
+
+
+def finish(
+    session: Session,
+    experiment_id: int,
+    worker_id: str,
+    status: str,
+    reason: str,
+    error: str | None = None,
+) -> None:
+    """running -> succeeded | failed | cancelled, or back to queued (released)."""
+    values: dict[str, Any] = {"status": status, "lease_expires_at": None}
+    if status == "queued":
+        values["worker_id"] = None
+    else:
+        values.update(finished_at=utcnow(), error=error)
+    done = session.execute(
+        update(Experiment).where(*_owned(experiment_id, worker_id)).values(**values)
+    )
+    if done.rowcount == 0:
+        session.rollback()
+        raise LeaseLostError(experiment_id)
+    add_event(session, experiment_id, status, reason, worker_id)
+    session.commit()
+
+
+def request_cancel(session: Session, experiment: Experiment) -> None:
+    """Queued: cancelled at once. Running: flagged; the runner stops after its epoch."""
+    if experiment.status == "queued":
+        done = session.execute(
+            update(Experiment)
+            .where(Experiment.id == experiment.id, Experiment.status == "queued")
+            .values(status="cancelled", finished_at=utcnow())
+        )
+        if done.rowcount:
+            add_event(session, experiment.id, "cancelled", "cancelled before it started")
+            session.commit()
+            return
+        session.rollback()
+        session.refresh(experiment)
+    if experiment.status == "running" and not experiment.cancel_requested:
+        session.execute(
+            update(Experiment)
+            .where(Experiment.id == experiment.id, Experiment.status == "running")
+            .values(cancel_requested=True)
+        )
+        session.commit()
+
+
+def requeue_expired(session: Session, max_attempts: int) -> list[int]:
+    """Running experiments whose lease ran out go back to the queue, or fail after max_attempts."""
+    now = utcnow()
+    expired = session.scalars(
+        select(Experiment).where(Experiment.status == "running", Experiment.lease_expires_at < now)
+    ).all()
+    touched = []
+    for experiment in expired:
+        lost = f"lease of worker {experiment.worker_id} expired"
+        if experiment.attempts >= max_attempts:
+            status, reason = "failed", f"{lost}; gave up after {experiment.attempts} attempts"
+            values: dict[str, Any] = {"finished_at": now, "error": reason}
+        elif experiment.cancel_requested:
+            status, reason, values = "cancelled", f"{lost} while cancelling", {"finished_at": now}
+        else:
+            status, reason, values = "queued", f"{lost}; will resume from its checkpoint", {}
+        done = session.execute(
+            update(Experiment)
+            .where(
+                Experiment.id == experiment.id,
+                Experiment.status == "running",
+                Experiment.lease_expires_at < now,
+            )
+            .values(status=status, worker_id=None, lease_expires_at=None, **values)
+        )
+        if done.rowcount:
+            add_event(session, experiment.id, status, reason)
+            touched.append(experiment.id)
+    session.commit()
+    return touched
+
+
+def resume_point(session: Session, experiment_id: int) -> tuple[dict[str, Any] | None, int]:
+    """The last checkpoint and the next epoch; rows after it are deleted (they will be re-run)."""
+    checkpoint = session.get(Checkpoint, experiment_id)
+    last = -1 if checkpoint is None else checkpoint.epoch
+    session.execute(
+        delete(MetricRow).where(MetricRow.experiment_id == experiment_id, MetricRow.epoch > last)
+    )
+    session.commit()
+    return (None if checkpoint is None else decode_state(checkpoint.state)), last + 1
+
+
+def encode_state(state: dict[str, Any]) -> bytes:
+    """The learner state as an .npz (no pickle): nested dicts become '/'-joined keys."""
+    flat: dict[str, np.ndarray] = {}
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}{k}/", v)
+        elif value is not None:
+            flat[prefix.rstrip("/")] = np.asarray(value)
+
+    walk("", state)
+    buffer = io.BytesIO()
+    np.savez(buffer, **flat)
+    return buffer.getvalue()
+
+
+def decode_state(blob: bytes) -> dict[str, Any]:
+    state: dict[str, Any] = {}
+    with np.load(io.BytesIO(blob), allow_pickle=False) as data:
+        for key in data.files:
+            *parents, leaf = key.split("/")
+            node = state
+            for p in parents:
+                node = node.setdefault(p, {})
+            node[leaf] = data[key]
+    return state

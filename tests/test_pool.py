@@ -1,0 +1,89 @@
+"""The queue and the worker pool on a real SQLite file and a real Ray."""
+
+from concurrent.futures import ThreadPoolExecutor
+
+from sqlalchemy import func, select
+
+from core.spec import ExperimentSpec
+from service import store
+from service.db import make_engine, make_sessionmaker, upgrade_to_head
+from service.models import Experiment, MetricRow, StatusEvent
+from service.pool import WorkerPool
+from service.settings import Settings
+from tests.conftest import TINY_FIELDS, wait_for
+
+
+def database(tmp_path):
+    url = f"sqlite:///{tmp_path / 'metarl.sqlite'}"
+    upgrade_to_head(url)
+    return url, make_sessionmaker(make_engine(url))
+
+
+def queue(sessions, n: int, **fields) -> list[int]:
+    with sessions() as session:
+        ids = [
+            store.new_experiment(
+                session, ExperimentSpec(task="reach-v3", seed=i, **{**TINY_FIELDS, **fields})
+            ).id
+            for i in range(n)
+        ]
+        session.commit()
+    return ids
+
+
+def test_claims_are_atomic_across_connections(tmp_path):
+    url, sessions = database(tmp_path)
+    ids = queue(sessions, 30)
+
+    def claim_all(worker: int) -> list[int]:
+        own = make_sessionmaker(make_engine(url))  # a connection of its own, like another pool
+        claimed = []
+        while True:
+            with own() as session:
+                experiment = store.claim_next(session, f"w{worker}", lease_seconds=60)
+            if experiment is None:
+                return claimed
+            claimed.append(experiment.id)
+
+    with ThreadPoolExecutor(12) as pool:
+        claimed = [i for part in pool.map(claim_all, range(12)) for i in part]
+    assert sorted(claimed) == ids
+    with sessions() as session:
+        running = session.scalar(select(func.count()).where(StatusEvent.status == "running"))
+        assert running == 30
+
+
+def test_two_worker_pools_on_one_database_never_run_the_same_experiment(local_ray, tmp_path):
+    url, _ = database(tmp_path)
+    settings = Settings(
+        data_dir=tmp_path, max_running=1, rollout_workers=1, poll_seconds=0.1, heartbeat_seconds=0.5
+    )
+    pools = [
+        WorkerPool(settings, make_sessionmaker(make_engine(url)), worker_id=name)
+        for name in ("pool-a", "pool-b")
+    ]
+    sessions = make_sessionmaker(make_engine(url))
+    ids = queue(sessions, 6, eval_every=0)
+    for pool in pools:
+        pool.start()
+    try:
+
+        def all_done():
+            with sessions() as session:
+                statuses = session.scalars(select(Experiment.status)).all()
+            return all(s == "succeeded" for s in statuses)
+
+        wait_for(all_done, timeout=600, interval=0.5, what="both pools to drain the queue")
+    finally:
+        for pool in pools:
+            pool.stop()
+    with sessions() as session:
+        claims = session.execute(
+            select(StatusEvent.experiment_id, StatusEvent.worker_id).where(
+                StatusEvent.status == "running"
+            )
+        ).all()
+        assert sorted(e for e, _ in claims) == ids  # each claimed exactly once
+        assert {w for _, w in claims} == {"pool-a", "pool-b"}
+        rows = session.execute(select(MetricRow.experiment_id, MetricRow.epoch)).all()
+        assert sorted(rows) == sorted((i, e) for i in ids for e in range(2))

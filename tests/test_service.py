@@ -1,0 +1,300 @@
+"""The REST service: a real `metarl serve` process, real HTTP, real SQLite, real Ray."""
+
+import csv
+import io
+import json
+import sqlite3
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx
+import pytest
+
+from core.metrics import CSV_COLUMNS
+from core.spec import ALGORITHMS, ML1_TASKS
+from tests.conftest import TINY_FIELDS, Server, metarl, wait_for
+
+TERMINAL = {"succeeded", "failed", "cancelled"}
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    server = Server(tmp_path_factory.mktemp("service")).start()
+    yield server
+    server.stop()
+
+
+@pytest.fixture
+def api(server):
+    with httpx.Client(base_url=server.url, timeout=30) as client:
+        yield client
+
+
+def count_rows(server: Server, table: str) -> int:
+    with sqlite3.connect(server.data_dir / "metarl.sqlite") as db:
+        return db.execute(f"SELECT count(*) FROM {table}").fetchone()[0]
+
+
+def finished(api: httpx.Client, experiment_id: int) -> dict | None:
+    body = api.get(f"/experiments/{experiment_id}").json()
+    return body if body["status"] in TERMINAL else None
+
+
+def test_an_experiment_runs_to_success_and_its_csv_equals_its_json(api):
+    created = api.post(
+        "/experiments",
+        json={"task": "reach-v2", "algorithm": "maml-spsa-track", "seed": 4, **TINY_FIELDS},
+    )
+    assert created.status_code == 201, created.text
+    body = created.json()
+    assert body["status"] == "queued" and body["spec"]["task"] == "reach-v3"
+    assert body["spec"]["inner_lr"] == 0.1 and body["links"]["csv"].endswith("metrics.csv")
+
+    done = wait_for(lambda: finished(api, body["id"]), what="the experiment to finish")
+    assert done["status"] == "succeeded", done
+    assert done["epochs_done"] == 2 and done["env_steps"] == 2 * 2 * 2 * 30
+    assert [e["status"] for e in done["history"]] == ["queued", "running", "succeeded"]
+
+    rows = api.get(f"/experiments/{body['id']}/metrics").json()
+    assert [r["epoch"] for r in rows] == [0, 1]
+    text = api.get(f"/experiments/{body['id']}/metrics.csv")
+    assert text.headers["content-type"].startswith("text/csv")
+    parsed = list(csv.DictReader(io.StringIO(text.text)))
+    assert tuple(parsed[0]) == CSV_COLUMNS and len(parsed) == 2
+    for from_csv, from_json in zip(parsed, rows, strict=True):
+        for key in CSV_COLUMNS:
+            value = from_json[key]
+            assert from_csv[key] == ("" if value is None else str(value)), key
+    newer = api.get(f"/experiments/{body['id']}/metrics", params={"after": 0}).json()
+    assert [r["epoch"] for r in newer] == [1]
+    assert api.get(f"/experiments/{body['id']}/metrics", params={"after": 1}).json() == []
+
+
+def test_a_sweep_creates_every_combination_and_a_long_csv(api):
+    sweep = api.post(
+        "/sweeps",
+        json={
+            "tasks": ["reach-v3", "push-v3"],
+            "algorithms": ["maml", "maml-spsa-delta"],
+            "seeds": [0, 1],
+            "settings": {**TINY_FIELDS, "eval_every": 0},
+        },
+    )
+    assert sweep.status_code == 201, sweep.text
+    body = sweep.json()
+    ids = [e["id"] for e in body["experiments"]]
+    assert len(ids) == 8
+    combos = {(e["task"], e["algorithm"], e["seed"]) for e in body["experiments"]}
+    assert len(combos) == 8
+    listed = api.get("/experiments", params={"sweep": body["id"], "limit": 3})
+    assert listed.json()["total"] == 8 and len(listed.json()["items"]) == 3
+
+    wait_for(
+        lambda: all(finished(api, i) for i in ids),
+        timeout=600,
+        interval=1,
+        what="the sweep to finish",
+    )
+    status = api.get(f"/sweeps/{body['id']}").json()
+    assert status["counts"] == {"succeeded": 8}
+    rows = list(csv.DictReader(io.StringIO(api.get(f"/sweeps/{body['id']}/metrics.csv").text)))
+    assert list(rows[0])[:5] == ["experiment_id", "task", "algorithm", "seed", "epoch"]
+    keys = [(int(r["experiment_id"]), int(r["epoch"])) for r in rows]
+    assert sorted(keys) == sorted((i, e) for i in ids for e in (0, 1))
+    assert {r["task"] for r in rows} == {"reach-v3", "push-v3"}
+
+
+BAD_BODIES = [
+    ({"task": "fly-v3"}, "task", "unknown ML1 task"),
+    ({"task": "reach-v3", "algorithm": "ppo"}, "algorithm", "Input should be"),
+    ({"task": "reach-v3", "epochs": "many"}, "epochs", "valid integer"),
+    ({"task": "reach-v3", "epochs": -5}, "epochs", "greater than or equal"),
+    ({"task": "reach-v3", "epochs": 10**12}, "epochs", "less than or equal"),
+    ({"task": "reach-v3", "max_episode_steps": 100000}, "max_episode_steps", "less than"),
+    ({"task": "reach-v3", "meta_batch_size": 0}, "meta_batch_size", "greater than"),
+    ({"task": "reach-v3", "episodes_per_task": 10**6}, "episodes_per_task", "less than"),
+    ({"task": "reach-v3", "warp_drive": True}, "warp_drive", "Extra inputs"),
+    ({"algorithm": "maml"}, "task", "Field required"),
+    ({"task": "reach-v3", "hidden_sizes": [10**6]}, "hidden_sizes", "less than"),
+]
+
+
+@pytest.mark.parametrize("body,field,reason", BAD_BODIES)
+def test_bad_specs_get_422_with_field_and_reason_and_store_nothing(
+    api, server, body, field, reason
+):
+    before = count_rows(server, "experiments")
+    response = api.post("/experiments", json=body)
+    assert response.status_code == 422
+    errors = response.json()["detail"]
+    assert any(field in map(str, e["loc"]) and reason in e["msg"] for e in errors), errors
+    assert count_rows(server, "experiments") == before
+
+
+def test_malformed_and_oversized_bodies_are_rejected(api, server):
+    before = count_rows(server, "experiments")
+    malformed = api.post(
+        "/experiments",
+        content=b'{"task": "reach-v3",',
+        headers={"content-type": "application/json"},
+    )
+    assert malformed.status_code == 422 and "JSON" in malformed.text
+    huge = api.post(
+        "/experiments",
+        content=b'{"task": "' + b"x" * 200_000 + b'"}',
+        headers={"content-type": "application/json"},
+    )
+    assert huge.status_code == 413
+
+    def chunks():
+        yield b'{"task": "reach-v3", "pad": "'
+        for _ in range(100):
+            yield b"y" * 1000
+        yield b'"}'
+
+    streamed = api.post(
+        "/experiments", content=chunks(), headers={"content-type": "application/json"}
+    )
+    assert streamed.status_code == 413
+    assert count_rows(server, "experiments") == before
+
+
+def test_bad_sweeps_get_422_and_store_nothing(api, server):
+    before = (count_rows(server, "experiments"), count_rows(server, "sweeps"))
+    cases = [
+        ({"tasks": ["reach-v3", "nope-v3"], "algorithms": ["maml"], "seeds": [0]}, "tasks"),
+        (
+            {
+                "tasks": ["reach-v3"],
+                "algorithms": ["maml"],
+                "seeds": [0],
+                "settings": {"epochs": 0},
+            },
+            "epochs",
+        ),
+        (
+            {"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [0], "settings": {"seed": 3}},
+            "seed",
+        ),
+        (
+            {"tasks": list(ML1_TASKS), "algorithms": list(ALGORITHMS), "seeds": [0, 1, 2, 3]},
+            "tasks",
+        ),  # 600 experiments, over the limit of 500
+        ({"tasks": [], "algorithms": ["maml"], "seeds": [0]}, "tasks"),
+        ({"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [1, 1]}, "seeds"),
+    ]
+    for body, field in cases:
+        response = api.post("/sweeps", json=body)
+        assert response.status_code == 422, (body, response.text)
+        assert any(field in map(str, e["loc"]) for e in response.json()["detail"]), response.text
+    assert (count_rows(server, "experiments"), count_rows(server, "sweeps")) == before
+
+
+def test_unknown_ids_are_404(api):
+    for path in (
+        "/experiments/999999",
+        "/experiments/999999/metrics",
+        "/experiments/999999/metrics.csv",
+        "/sweeps/999999",
+        "/sweeps/999999/metrics.csv",
+    ):
+        assert api.get(path).status_code == 404, path
+    assert api.post("/experiments/999999/cancel").status_code == 404
+    assert api.get("/experiments/abc").status_code == 422
+
+
+def test_concurrent_submissions_are_each_stored_once(api, server):
+    before = count_rows(server, "experiments")
+    spec = {"task": "reach-v3", **TINY_FIELDS, "epochs": 1}
+
+    def submit(i: int) -> int:
+        with httpx.Client(base_url=server.url, timeout=60) as client:
+            response = client.post("/experiments", json={**spec, "seed": 100 + i})
+            assert response.status_code == 201
+            return response.json()["id"]
+
+    with ThreadPoolExecutor(16) as pool:
+        ids = list(pool.map(submit, range(40)))
+    assert len(set(ids)) == 40
+    assert count_rows(server, "experiments") == before + 40
+
+    def retried(_: int) -> int:
+        with httpx.Client(base_url=server.url, timeout=60) as client:
+            response = client.post(
+                "/experiments",
+                json={**spec, "seed": 999},
+                headers={"Idempotency-Key": "same-request"},
+            )
+            assert response.status_code in (200, 201)
+            return response.json()["id"]
+
+    with ThreadPoolExecutor(8) as pool:
+        same = set(pool.map(retried, range(16)))
+    assert len(same) == 1
+    assert count_rows(server, "experiments") == before + 41
+    for i in [*ids, *same]:  # leave the queue empty for the tests after this one
+        api.post(f"/experiments/{i}/cancel")
+
+
+def test_cancel_a_queued_and_a_running_experiment(api):
+    long = api.post(
+        "/experiments", json={"task": "reach-v3", **TINY_FIELDS, "epochs": 200, "eval_every": 0}
+    ).json()
+    queued = api.post("/experiments", json={"task": "reach-v3", **TINY_FIELDS}).json()
+
+    wait_for(
+        lambda: api.get(f"/experiments/{long['id']}").json()["epochs_done"] >= 1,
+        what="the long experiment to train",
+    )
+    cancelled = api.post(f"/experiments/{queued['id']}/cancel")
+    assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
+
+    at_request = api.post(f"/experiments/{long['id']}/cancel").json()
+    assert at_request["cancel_requested"] and at_request["status"] == "running"
+    done = wait_for(lambda: finished(api, long["id"]), what="the running experiment to stop")
+    assert done["status"] == "cancelled"
+    assert at_request["epochs_done"] <= done["epochs_done"] <= at_request["epochs_done"] + 1
+    assert len(api.get(f"/experiments/{long['id']}/metrics").json()) == done["epochs_done"]
+
+    never = api.get(f"/experiments/{queued['id']}").json()
+    assert never["status"] == "cancelled" and never["started_at"] is None
+    assert never["epochs_done"] == 0
+    assert api.post(f"/experiments/{queued['id']}/cancel").status_code == 409
+
+
+def test_the_command_line_client(server, tmp_path):
+    url = ["--url", server.url]
+    submitted = metarl(
+        "submit",
+        "--task",
+        "reach-v3",
+        "--epochs",
+        "2",
+        "--meta-batch-size",
+        "2",
+        "--episodes-per-task",
+        "1",
+        "--max-episode-steps",
+        "30",
+        "--eval-every",
+        "0",
+        "--set",
+        "hidden_sizes=[16]",
+        *url,
+    )
+    assert submitted.returncode == 0, submitted.stderr
+    experiment_id = submitted.stdout.split()[1].rstrip(":")
+    watched = metarl("status", experiment_id, "--watch", "--interval", "0.5", *url)
+    assert watched.returncode == 0 and "succeeded" in watched.stdout.splitlines()[-1]
+    out = tmp_path / "results.csv"
+    results = metarl("results", experiment_id, "--csv", "--out", str(out), *url)
+    assert results.returncode == 0 and len(out.read_text().strip().splitlines()) == 3
+    as_json = metarl("results", experiment_id, *url)
+    assert [row["epoch"] for row in json.loads(as_json.stdout)] == [0, 1]
+    listing = metarl("list", "--status", "succeeded", *url)
+    assert f"experiment {experiment_id}:" in listing.stdout
+
+    rejected = metarl("submit", "--task", "nope-v3", "--epochs", "0", *url)
+    assert rejected.returncode == 1 and "Traceback" not in rejected.stderr
+    assert "task: Value error, unknown ML1 task" in rejected.stderr and "epochs:" in rejected.stderr
+    unreachable = metarl("list", "--url", "http://127.0.0.1:9")
+    assert unreachable.returncode == 1 and "cannot reach the service" in unreachable.stderr

@@ -1,0 +1,197 @@
+"""Rollout actors and the learner on a real Ray runtime."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import ray
+
+from core.envs import ML1Benchmark
+from core.experiment import run_epochs
+from core.learner import MetaLearner
+from core.metrics import TIMING_COLUMNS
+from core.sampling import LocalSampler
+from tests.conftest import ROOT, metarl, tiny_spec
+from workers.runner import ExperimentRunner
+
+SPEC = tiny_spec(
+    algorithm="maml-spsa-delta",
+    epochs=3,
+    meta_batch_size=4,
+    episodes_per_task=2,
+    max_episode_steps=40,
+)
+
+
+def values(rows):
+    return [{k: v for k, v in r.to_row().items() if k not in TIMING_COLUMNS} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def in_process_reference():
+    learner = MetaLearner(SPEC)
+    sampler = LocalSampler(
+        ML1Benchmark(SPEC.task, SPEC.seed),
+        learner.policy,
+        SPEC.episodes_per_task,
+        SPEC.max_episode_steps,
+    )
+    return values(run_epochs(SPEC, sampler, learner))
+
+
+@pytest.mark.parametrize("n_workers", [1, 2])
+def test_metrics_do_not_depend_on_the_number_of_rollout_actors(
+    local_ray, in_process_reference, n_workers
+):
+    with ExperimentRunner(SPEC, rollout_workers=n_workers) as runner:
+        assert len(runner.sampler.workers) == n_workers
+        assert values(runner.epochs()) == in_process_reference
+
+
+def test_more_rollout_actors_than_cpus_are_capped_instead_of_waiting_forever(local_ray):
+    with ExperimentRunner(tiny_spec(epochs=1), rollout_workers=5) as runner:
+        assert len(runner.sampler.workers) == 2
+        assert len(list(runner.epochs())) == 1
+
+
+def kill_after(delay: float, target) -> threading.Thread:
+    thread = threading.Thread(target=lambda: (time.sleep(delay), ray.kill(target())))
+    thread.start()
+    return thread
+
+
+def test_a_killed_rollout_actor_is_replaced_and_changes_nothing(local_ray, in_process_reference):
+    with ExperimentRunner(SPEC, rollout_workers=2) as runner:
+        rows, killer = [], None
+        for m in runner.epochs():
+            rows.append(m)
+            if killer is None:  # kill during the next epoch's sampling
+                killer = kill_after(0.05, lambda: runner.sampler.workers[0])
+        killer.join()
+        assert runner.sampler.replacements == 1
+        assert values(rows) == in_process_reference
+
+
+def test_a_killed_learner_is_rebuilt_from_the_last_epoch(local_ray, in_process_reference):
+    with ExperimentRunner(SPEC, rollout_workers=2) as runner:
+        rows, killer = [], None
+        for m in runner.epochs():
+            rows.append(m)
+            if killer is None:
+                killer = kill_after(0.05, lambda: runner.learner.actor)
+        killer.join()
+        assert runner.learner_restarts == 1
+        assert values(rows) == in_process_reference
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def ray_node(*args: str) -> subprocess.Popen:
+    env = {**os.environ, "RAY_worker_niceness": "0"}
+    env.pop("RAY_ADDRESS", None)
+    return subprocess.Popen(
+        [
+            os.path.join(os.path.dirname(sys.executable), "ray"),
+            "start",
+            "--block",
+            "--num-cpus=1",
+            "--disable-usage-stats",
+            *args,
+        ],
+        env=env,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
+PLACEMENT_SCRIPT = """
+import json
+from tests.conftest import tiny_spec
+from workers.cluster import connect_ray
+from workers.runner import ExperimentRunner
+connect_ray()
+with ExperimentRunner(tiny_spec(epochs=1), rollout_workers=2) as runner:
+    rows = list(runner.epochs())
+    print(json.dumps({"nodes": runner.sampler.node_ids(), "epochs": len(rows)}))
+"""
+
+
+def test_two_node_cluster_on_loopback_through_ray_address(tmp_path):
+    port = free_port()
+    address = f"127.0.0.1:{port}"
+    nodes = [
+        ray_node(
+            "--head", f"--port={port}", "--node-ip-address=127.0.0.1", "--include-dashboard=false"
+        )
+    ]
+    try:
+        time.sleep(5)
+        nodes.append(ray_node(f"--address={address}", "--node-ip-address=127.0.0.1"))
+        env = {"RAY_ADDRESS": address}
+        check = [
+            sys.executable,
+            "-c",
+            "import ray; ray.init(); "
+            "import sys; sys.exit(len([n for n in ray.nodes() if n['Alive']]) != 2)",
+        ]
+        deadline = time.time() + 60
+        while (
+            subprocess.run(
+                check, env={**os.environ, **env}, cwd=ROOT, capture_output=True
+            ).returncode
+            != 0
+        ):
+            assert time.time() < deadline, "the second node never joined"
+            time.sleep(2)
+
+        placed = subprocess.run(
+            [sys.executable, "-c", PLACEMENT_SCRIPT],
+            env={**os.environ, **env},
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert placed.returncode == 0, placed.stderr[-3000:]
+        report = json.loads(placed.stdout.strip().splitlines()[-1])
+        assert report["epochs"] == 1 and len(set(report["nodes"])) == 2
+
+        out = tmp_path / "cluster-run"
+        result = metarl(
+            "run",
+            "--task",
+            "reach-v3",
+            "--epochs",
+            "2",
+            "--meta-batch-size",
+            "2",
+            "--episodes-per-task",
+            "1",
+            "--max-episode-steps",
+            "30",
+            "--eval-every",
+            "0",
+            "--rollout-workers",
+            "2",
+            "--out",
+            str(out),
+            env=env,
+        )
+        assert result.returncode == 0, result.stderr[-3000:]
+        assert len((out / "metrics.csv").read_text().strip().splitlines()) == 3
+    finally:
+        for node in reversed(nodes):
+            os.killpg(node.pid, signal.SIGTERM)
+        for node in nodes:
+            node.wait(timeout=60)

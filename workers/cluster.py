@@ -1,0 +1,25 @@
+"""Connect to Ray: join a cluster (`RAY_ADDRESS` / an address) or start a local one."""
+
+from __future__ import annotations
+
+import os
+
+import ray
+
+
+def connect_ray(address: str | None = None, num_cpus: int | None = None) -> None:
+    """Idempotent. Nodes of a joined cluster must have this package installed (same image)."""
+    if ray.is_initialized():
+        return
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    if address:
+        ray.init(address=address, log_to_driver=False)
+    else:
+        # Ray starts its workers at nice 15, which starves rollouts on a machine that also
+        # runs the API and the driver; experiments are this machine's main work.
+        os.environ.setdefault("RAY_worker_niceness", "0")
+        ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+
+
+def cluster_cpus() -> int:
+    return int(ray.cluster_resources().get("CPU", 1))

@@ -1,0 +1,62 @@
+"""The learner actor: the core `MetaLearner` in its own Ray process, and a local proxy for it."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import ray
+import torch
+
+from core.learner import MetaLearner, UpdateStats
+from core.policy import NumpyParams
+from core.sampling import EpisodeBatch
+from core.spec import ExperimentSpec
+
+
+class LearnerActor(MetaLearner):
+    def __init__(self, spec: ExperimentSpec, threads: int) -> None:
+        # Ray pins OMP_NUM_THREADS=1 in its workers; the learner runs between rollout phases,
+        # when the cores are free, so it takes them all.
+        torch.set_num_threads(threads)
+        super().__init__(spec)
+
+
+# num_cpus=0: learning and sampling alternate, so the learner must not hold a core the
+# rollout actors need.
+RemoteLearnerActor = ray.remote(num_cpus=0)(LearnerActor)
+
+
+class RemoteLearner:
+    """Implements `core.experiment.Learner` by calling the actor; can be rebuilt from a state."""
+
+    def __init__(self, spec: ExperimentSpec, threads: int | None = None) -> None:
+        self.spec = spec
+        self.threads = threads or os.cpu_count() or 1
+        self.actor = RemoteLearnerActor.remote(spec, self.threads)
+
+    def policy_params(self) -> NumpyParams:
+        return ray.get(self.actor.policy_params.remote())
+
+    def adapt(self, batches: list[EpisodeBatch]) -> list[NumpyParams]:
+        return ray.get(self.actor.adapt.remote(batches))
+
+    def meta_update(
+        self, pre: list[EpisodeBatch], post: list[EpisodeBatch], epoch: int
+    ) -> UpdateStats:
+        return ray.get(self.actor.meta_update.remote(pre, post, epoch))
+
+    def state_dict(self) -> dict[str, Any]:
+        return ray.get(self.actor.state_dict.remote())
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        ray.get(self.actor.load_state_dict.remote(state))
+
+    def replace(self, state: dict[str, Any]) -> None:
+        """A fresh actor holding `state` (after the old one died)."""
+        ray.kill(self.actor)
+        self.actor = RemoteLearnerActor.remote(self.spec, self.threads)
+        self.load_state_dict(state)
+
+    def shutdown(self) -> None:
+        ray.kill(self.actor)

@@ -1,0 +1,111 @@
+"""Rollout actors and the sampler that spreads episode groups over them.
+
+An actor builds its ML1 benchmark and its K environments once, then collects whole episode
+groups (K episodes of one task in lock-step) for parameters it is handed by object ref.
+The sampler keeps every actor busy with one group at a time, so faster actors take more
+groups; a group's episodes depend only on its `SeedKey`, so neither the split nor a
+re-run after an actor death changes a single number.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+
+import ray
+import torch
+from ray.exceptions import RayActorError
+
+from core.envs import ML1Benchmark, TaskRef
+from core.policy import NumpyParams, PolicyConfig
+from core.sampling import EpisodeBatch, RolloutRequest, SeedKey, collect_episodes
+
+log = logging.getLogger(__name__)
+
+
+class RolloutWorker:
+    def __init__(
+        self, task_name: str, seed: int, policy: PolicyConfig, episodes: int, max_steps: int
+    ) -> None:
+        torch.set_num_threads(1)  # one env loop per core; intra-op threads only contend
+        self.benchmark = ML1Benchmark(task_name, seed)
+        self.policy = policy
+        self.max_steps = max_steps
+        self.envs = [self.benchmark.make_env() for _ in range(episodes)]
+
+    def sample(self, task: TaskRef, seed: SeedKey, params: NumpyParams) -> EpisodeBatch:
+        return collect_episodes(
+            self.envs, self.benchmark.task(task), self.policy, params, seed, self.max_steps
+        )
+
+    def node_id(self) -> str:
+        return ray.get_runtime_context().get_node_id()
+
+
+RemoteRolloutWorker = ray.remote(num_cpus=1)(RolloutWorker)
+
+
+class RaySampler:
+    """A pool of rollout actors for one experiment; implements `core.sampling.Sampler`."""
+
+    def __init__(
+        self,
+        task_name: str,
+        seed: int,
+        policy: PolicyConfig,
+        episodes: int,
+        max_steps: int,
+        n_workers: int,
+        max_replacements: int = 5,
+    ) -> None:
+        self._args = (task_name, seed, policy, episodes, max_steps)
+        self.workers = [RemoteRolloutWorker.remote(*self._args) for _ in range(n_workers)]
+        self.replacements_left = max_replacements
+        self.replacements = 0
+
+    def _replace(self, index: int, error: Exception) -> None:
+        if self.replacements_left <= 0:
+            raise RuntimeError(f"rollout actors keep dying; giving up: {error}") from error
+        self.replacements_left -= 1
+        self.replacements += 1
+        log.warning("rollout actor %d died (%s); starting a replacement", index, error)
+        self.workers[index] = RemoteRolloutWorker.remote(*self._args)
+
+    def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]:
+        # Each distinct parameter set goes to the object store once per phase.
+        refs: dict[int, ray.ObjectRef] = {}
+        for r in requests:
+            if id(r.params) not in refs:
+                refs[id(r.params)] = ray.put(r.params)
+
+        pending = deque(range(len(requests)))
+        results: list[EpisodeBatch | None] = [None] * len(requests)
+        in_flight: dict[ray.ObjectRef, tuple[int, int]] = {}  # call -> (worker, request)
+
+        def submit(worker: int) -> None:
+            if pending:
+                i = pending.popleft()
+                r = requests[i]
+                call = self.workers[worker].sample.remote(r.task, r.seed, refs[id(r.params)])
+                in_flight[call] = (worker, i)
+
+        for w in range(len(self.workers)):
+            submit(w)
+        while in_flight:
+            done, _ = ray.wait(list(in_flight), num_returns=1)
+            worker, i = in_flight.pop(done[0])
+            try:
+                results[i] = ray.get(done[0])
+            except RayActorError as error:
+                pending.appendleft(i)
+                self._replace(worker, error)
+            submit(worker)
+        return results  # type: ignore[return-value]
+
+    def node_ids(self) -> list[str]:
+        return ray.get([w.node_id.remote() for w in self.workers])
+
+    def shutdown(self) -> None:
+        for w in self.workers:
+            ray.kill(w)
+        self.workers = []
