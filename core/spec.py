@@ -106,7 +106,7 @@ class ExperimentSpec(BaseModel):
         if not isinstance(data, dict):
             return data
         preset = data.get("preset", "standard")
-        values = PRESETS.get(preset)
+        values = PRESETS.get(preset) if isinstance(preset, str) else None
         if values is None:
             return data  # the Literal check on `preset` reports it
         filled = {**values, **data}

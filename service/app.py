@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import Any
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -57,6 +61,21 @@ class BodySizeLimit:
         await response(scope, receive, send)
 
 
+def json_safe(value: Any) -> Any:
+    """Echoed inputs may hold Infinity or NaN (Python's JSON reads them); JSON cannot."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return value
+
+
+async def validation_error(request: Request, error: RequestValidationError) -> JSONResponse:
+    return JSONResponse({"detail": json_safe(jsonable_encoder(error.errors()))}, status_code=422)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
 
@@ -89,6 +108,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         "on Meta-World ML1, queued and run on Ray.",
     )
     app.state.settings = settings
+    app.add_exception_handler(RequestValidationError, validation_error)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     for module in (experiments, sweeps, health):
         app.include_router(module.router)

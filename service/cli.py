@@ -21,7 +21,10 @@ def format_validation_error(error: ValidationError) -> str:
     for item in error.errors():
         where = ".".join(str(p) for p in item["loc"]) or "spec"
         lines.append(f"  {where}: {item['msg']}")
-    return "invalid experiment spec:\n" + "\n".join(lines)
+    what = {"ExperimentSpec": "experiment spec", "Settings": "settings"}.get(
+        error.title, error.title
+    )
+    return f"invalid {what}:\n" + "\n".join(lines)
 
 
 def format_progress(m: EpochMetrics, epochs: int, seconds_so_far: float, epochs_done: int) -> str:
@@ -143,11 +146,7 @@ def iterate_run(spec: ExperimentSpec, args: argparse.Namespace) -> Iterator[Epoc
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    import logging
-
-    import uvicorn
-
-    from service.app import create_app
+    from service.server import serve
     from service.settings import Settings
 
     overrides = {
@@ -163,16 +162,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         }.items()
         if v is not None
     }
-    settings = Settings(**overrides)
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-    )
-    print(
-        f"metarl serving on http://{settings.host}:{settings.port} "
-        f"(database {settings.resolved_database_url})",
-        flush=True,
-    )
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    serve(Settings(**overrides))
     return 0
 
 

@@ -9,7 +9,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
 class Settings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="METARL_", extra="ignore")
+    model_config = SettingsConfigDict(env_prefix="METARL_", extra="ignore", populate_by_name=True)
 
     data_dir: Path = Field(Path("data"), description="SQLite file, checkpoints, logs")
     database_url: str | None = Field(

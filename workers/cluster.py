@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import signal
+import threading
 
 import ray
 
@@ -12,6 +14,10 @@ def connect_ray(address: str | None = None, num_cpus: int | None = None) -> None
     if ray.is_initialized():
         return
     address = address or os.environ.get("RAY_ADDRESS") or None
+    # A Ray driver replaces the SIGTERM handler with sys.exit; the caller's own handler
+    # (the server's graceful shutdown) must survive it.
+    main_thread = threading.current_thread() is threading.main_thread()
+    sigterm = signal.getsignal(signal.SIGTERM) if main_thread else None
     if address:
         ray.init(address=address, log_to_driver=False)
     else:
@@ -19,6 +25,8 @@ def connect_ray(address: str | None = None, num_cpus: int | None = None) -> None
         # runs the API and the driver; experiments are this machine's main work.
         os.environ.setdefault("RAY_worker_niceness", "0")
         ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+    if sigterm is not None:
+        signal.signal(signal.SIGTERM, sigterm)
 
 
 def cluster_cpus() -> int:

@@ -1,0 +1,272 @@
+"""Nothing lost: kill -9, SIGTERM, a frozen worker pool, write protection, fuzzed input."""
+
+import json
+import signal
+import sqlite3
+import time
+from urllib.parse import quote
+
+import httpx
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from core.envs import ML1Benchmark
+from core.experiment import run_epochs
+from core.learner import MetaLearner
+from core.metrics import TIMING_COLUMNS
+from core.sampling import LocalSampler
+from core.spec import ExperimentSpec
+from tests.conftest import Server, wait_for
+
+FIELDS = dict(
+    task="reach-v3",
+    algorithm="maml-spsa-track",
+    seed=7,
+    epochs=8,
+    meta_batch_size=2,
+    episodes_per_task=2,
+    max_episode_steps=150,
+    eval_every=3,
+    n_test_tasks=2,
+    hidden_sizes=[16],
+    spsa_warmup_epochs=1,
+)
+FAST_LEASE = {"METARL_LEASE_SECONDS": "6", "METARL_HEARTBEAT_SECONDS": "1"}
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """The same experiment run uninterrupted, in-process."""
+    spec = ExperimentSpec(**FIELDS)
+    learner = MetaLearner(spec)
+    sampler = LocalSampler(
+        ML1Benchmark(spec.task, spec.seed),
+        learner.policy,
+        spec.episodes_per_task,
+        spec.max_episode_steps,
+    )
+    return [without_timings(m.to_row()) for m in run_epochs(spec, sampler, learner)]
+
+
+def without_timings(row: dict) -> dict:
+    return {k: v for k, v in row.items() if k not in TIMING_COLUMNS}
+
+
+def get(server: Server, path: str, **params):
+    return httpx.get(f"{server.url}{path}", params=params, timeout=30).json()
+
+
+def submit(server: Server) -> int:
+    response = httpx.post(f"{server.url}/experiments", json=FIELDS, timeout=30)
+    assert response.status_code == 201, response.text
+    return response.json()["id"]
+
+
+def wait_epochs(server: Server, experiment_id: int, n: int) -> None:
+    wait_for(
+        lambda: get(server, f"/experiments/{experiment_id}")["epochs_done"] >= n, what=f"{n} epochs"
+    )
+
+
+def wait_finished(server: Server, experiment_id: int, timeout: float = 300) -> dict:
+    return wait_for(
+        lambda: (
+            (e := get(server, f"/experiments/{experiment_id}"))["status"]
+            in ("succeeded", "failed", "cancelled")
+            and e
+        ),
+        timeout=timeout,
+        what="the experiment to finish",
+    )
+
+
+def assert_complete_and_equal(server: Server, experiment_id: int, reference) -> None:
+    rows = get(server, f"/experiments/{experiment_id}/metrics")
+    assert [r["epoch"] for r in rows] == list(range(FIELDS["epochs"]))  # each epoch once
+    assert [without_timings(r) for r in rows] == reference
+    with sqlite3.connect(server.data_dir / "metarl.sqlite") as db:
+        assert (
+            db.execute(
+                "SELECT count(*) FROM metrics WHERE experiment_id = ?", (experiment_id,)
+            ).fetchone()[0]
+            == FIELDS["epochs"]
+        )
+
+
+def test_kill_9_during_training_then_restart_resumes_with_identical_metrics(tmp_path, reference):
+    first = Server(tmp_path, FAST_LEASE).start()
+    experiment_id = submit(first)
+    wait_epochs(first, experiment_id, 2)
+    first.stop(signal.SIGKILL)
+    with sqlite3.connect(tmp_path / "metarl.sqlite") as db:
+        assert db.execute("SELECT status FROM experiments").fetchone()[0] == "running"
+
+    second = Server(tmp_path, FAST_LEASE).start()
+    try:
+        done = wait_finished(second, experiment_id)
+        assert done["status"] == "succeeded", done
+        assert done["attempts"] == 2
+        reasons = [(e["status"], e["reason"]) for e in done["history"]]
+        assert any(s == "queued" and "expired" in r for s, r in reasons), reasons
+        assert_complete_and_equal(second, experiment_id, reference)
+    finally:
+        second.stop()
+
+
+def test_sigterm_finishes_the_epoch_releases_the_lease_and_resumes(tmp_path, reference):
+    first = Server(tmp_path).start()
+    experiment_id = submit(first)
+    wait_epochs(first, experiment_id, 2)
+    assert first.stop(signal.SIGTERM) == 0
+    with sqlite3.connect(tmp_path / "metarl.sqlite") as db:
+        status, worker, lease = db.execute(
+            "SELECT status, worker_id, lease_expires_at FROM experiments"
+        ).fetchone()
+        assert (status, worker, lease) == ("queued", None, None)
+        reason = db.execute("SELECT reason FROM status_events ORDER BY id DESC").fetchone()[0]
+        assert "shut down" in reason
+        assert (
+            db.execute("SELECT count(*) FROM status_events WHERE status = 'failed'").fetchone()[0]
+            == 0
+        )
+
+    second = Server(tmp_path).start()
+    try:
+        done = wait_finished(second, experiment_id)
+        assert done["status"] == "succeeded" and done["attempts"] == 2
+        assert_complete_and_equal(second, experiment_id, reference)
+    finally:
+        second.stop()
+
+
+def test_a_frozen_pool_loses_its_experiment_to_another_pool(tmp_path, reference):
+    frozen = Server(tmp_path, FAST_LEASE).start()
+    experiment_id = submit(frozen)
+    wait_epochs(frozen, experiment_id, 1)
+    frozen.process.send_signal(signal.SIGSTOP)  # alive, but no heartbeats and no writes
+    other = Server(tmp_path, FAST_LEASE).start()
+    try:
+        done = wait_finished(other, experiment_id)
+        assert done["status"] == "succeeded"
+        owners = [e["worker_id"] for e in done["history"] if e["status"] == "running"]
+        assert len(owners) == 2 and owners[0] != owners[1]
+        frozen.process.send_signal(signal.SIGCONT)  # it wakes up and must write nothing more
+        time.sleep(5)
+        assert_complete_and_equal(other, experiment_id, reference)
+        assert get(other, f"/experiments/{experiment_id}")["status"] == "succeeded"
+    finally:
+        frozen.process.send_signal(signal.SIGCONT)
+        frozen.stop()
+        other.stop()
+
+
+@pytest.fixture(scope="module")
+def api_only(tmp_path_factory):
+    server = Server(
+        tmp_path_factory.mktemp("api"),
+        {"METARL_RUN_WORKERS": "false", "METARL_API_TOKEN": "s3cret"},
+    ).start()
+    yield server
+    server.stop()
+
+
+def test_with_a_token_writes_need_it_and_reads_do_not(api_only):
+    url = api_only.url
+    body = {"task": "reach-v3", "epochs": 1}
+    for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": "Basic s3cret"}):
+        assert httpx.post(f"{url}/experiments", json=body, headers=headers).status_code == 401
+        assert (
+            httpx.post(
+                f"{url}/sweeps",
+                headers=headers,
+                json={"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [0]},
+            ).status_code
+            == 401
+        )
+    assert httpx.get(f"{url}/experiments").json()["total"] == 0
+    created = httpx.post(
+        f"{url}/experiments", json=body, headers={"Authorization": "Bearer s3cret"}
+    )
+    assert created.status_code == 201
+    experiment_id = created.json()["id"]
+    assert httpx.post(f"{url}/experiments/{experiment_id}/cancel").status_code == 401
+    assert httpx.get(f"{url}/experiments/{experiment_id}").json()["status"] == "queued"
+    assert httpx.get(f"{url}/experiments/{experiment_id}/metrics.csv").status_code == 200
+    assert httpx.get(f"{url}/health").status_code == 200
+
+
+json_values = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(min_value=-(2**70), max_value=2**70)
+    | st.floats(allow_nan=False)
+    | st.text(max_size=30),
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=10), children, max_size=4)
+    ),
+    max_leaves=8,
+)
+spec_keys = st.sampled_from([*ExperimentSpec.model_fields, "bogus", ""])
+bodies = st.dictionaries(spec_keys, json_values, max_size=8) | json_values
+AUTH = {"Authorization": "Bearer s3cret"}
+
+
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(body=bodies, key=st.one_of(st.none(), st.text(max_size=250)))
+def test_fuzzed_experiment_bodies_never_give_a_server_error(api_only, body, key):
+    headers = dict(AUTH)
+    if key is not None and key.isprintable() and key.isascii() and key.strip() == key and key:
+        headers["Idempotency-Key"] = key
+    # json.dumps, unlike httpx, writes Infinity: the server must cope with it too.
+    response = httpx.post(
+        f"{api_only.url}/experiments",
+        content=json.dumps(body),
+        headers={**headers, "content-type": "application/json"},
+        timeout=30,
+    )
+    assert response.status_code in (200, 201, 413, 422, 429), (body, response.text)
+
+
+@settings(
+    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    body=st.dictionaries(
+        st.sampled_from(["tasks", "algorithms", "seeds", "settings", "x"]), json_values, max_size=5
+    ),
+    path=st.sampled_from(
+        [
+            "/experiments/{}",
+            "/experiments/{}/metrics",
+            "/experiments/{}/metrics.csv",
+            "/sweeps/{}",
+            "/sweeps/{}/metrics.csv",
+        ]
+    ),
+    ident=st.one_of(st.integers(min_value=-(2**70), max_value=2**70), st.text(max_size=12)),
+    query=st.dictionaries(
+        st.sampled_from(["after", "status", "limit", "offset", "sweep", "task"]),
+        st.one_of(st.integers(-(2**70), 2**70), st.text(max_size=12)),
+        max_size=3,
+    ),
+)
+def test_fuzzed_sweeps_paths_and_queries_never_give_a_server_error(
+    api_only, body, path, ident, query
+):
+    url = api_only.url
+    sweep = httpx.post(
+        f"{url}/sweeps",
+        content=json.dumps(body),
+        headers={**AUTH, "content-type": "application/json"},
+        timeout=30,
+    )
+    assert sweep.status_code in (201, 422, 429), (body, sweep.text)
+    target = path.format(quote(str(ident), safe=""))
+    for response in (
+        httpx.get(f"{url}{target}", params=query, timeout=30),
+        httpx.get(f"{url}/experiments", params=query, timeout=30),
+    ):
+        assert response.status_code < 500, (target, query, response.text)
