@@ -15,7 +15,7 @@ from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.db import make_engine, make_sessionmaker, upgrade_to_head
-from service.routers import experiments, health, sweeps
+from service.routers import dashboard, experiments, health, results, sweeps
 from service.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -110,6 +110,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.add_exception_handler(RequestValidationError, validation_error)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
-    for module in (experiments, sweeps, health):
+    for module in (experiments, sweeps, results, health, dashboard):
         app.include_router(module.router)
     return app

@@ -28,13 +28,15 @@ def format_validation_error(error: ValidationError) -> str:
 
 
 def format_progress(m: EpochMetrics, epochs: int, seconds_so_far: float, epochs_done: int) -> str:
+    """One line per epoch: a progress bar, success before/after adaptation and at meta-test."""
     eta = seconds_so_far / max(epochs_done, 1) * (epochs - m.epoch - 1)
+    filled = round(20 * (m.epoch + 1) / epochs)
     test = "  -  " if m.test_success is None else f"{m.test_success:.2f}"
     return (
-        f"epoch {m.epoch + 1:>4}/{epochs}  steps {m.env_steps:.2e}  "
-        f"success pre {m.train_success_pre:.2f} post {m.train_success_post:.2f} test {test}  "
-        f"kl {m.mean_kl:.4f} ls {m.ls_step:>2}  {m.epoch_seconds:6.1f} s  "
-        f"ETA {int(eta // 60)}m{int(eta % 60):02d}s"
+        f"[{'#' * filled}{'.' * (20 - filled)}] epoch {m.epoch + 1:>4}/{epochs}  "
+        f"steps {m.env_steps:.2e}  success pre {m.train_success_pre:.2f} "
+        f"post {m.train_success_post:.2f} test {test}  kl {m.mean_kl:.4f} ls {m.ls_step:>2}  "
+        f"{m.epoch_seconds:6.1f} s  ETA {int(eta // 60)}m{int(eta % 60):02d}s"
     )
 
 

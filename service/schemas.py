@@ -77,6 +77,13 @@ class SweepOut(BaseModel):
     links: dict[str, str]
 
 
+class SweepSummary(BaseModel):
+    id: int
+    created_at: datetime
+    counts: dict[str, int]
+    links: dict[str, str]
+
+
 class Health(BaseModel):
     status: str
     database: str

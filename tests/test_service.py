@@ -5,9 +5,11 @@ import io
 import json
 import sqlite3
 from concurrent.futures import ThreadPoolExecutor
+from xml.etree import ElementTree
 
 import httpx
 import pytest
+from PIL import Image
 
 from core.metrics import CSV_COLUMNS
 from core.spec import ALGORITHMS, ML1_TASKS
@@ -34,6 +36,15 @@ def count_rows(server: Server, table: str) -> int:
         return db.execute(f"SELECT count(*) FROM {table}").fetchone()[0]
 
 
+def assert_valid_plots(api: httpx.Client, experiment_id: int) -> None:
+    svg = api.get(f"/experiments/{experiment_id}/plot.svg")
+    assert svg.status_code == 200 and svg.headers["content-type"] == "image/svg+xml"
+    assert ElementTree.fromstring(svg.content).tag.endswith("svg")
+    png = api.get(f"/experiments/{experiment_id}/plot.png")
+    assert png.headers["content-type"] == "image/png"
+    assert Image.open(io.BytesIO(png.content)).size[0] > 100
+
+
 def finished(api: httpx.Client, experiment_id: int) -> dict | None:
     body = api.get(f"/experiments/{experiment_id}").json()
     return body if body["status"] in TERMINAL else None
@@ -53,6 +64,7 @@ def test_an_experiment_runs_to_success_and_its_csv_equals_its_json(api):
     assert done["status"] == "succeeded", done
     assert done["epochs_done"] == 2 and done["env_steps"] == 2 * 2 * 2 * 30
     assert [e["status"] for e in done["history"]] == ["queued", "running", "succeeded"]
+    assert_valid_plots(api, body["id"])
 
     rows = api.get(f"/experiments/{body['id']}/metrics").json()
     assert [r["epoch"] for r in rows] == [0, 1]
@@ -101,6 +113,12 @@ def test_a_sweep_creates_every_combination_and_a_long_csv(api):
     keys = [(int(r["experiment_id"]), int(r["epoch"])) for r in rows]
     assert sorted(keys) == sorted((i, e) for i in ids for e in (0, 1))
     assert {r["task"] for r in rows} == {"reach-v3", "push-v3"}
+    plot = api.get(f"/sweeps/{body['id']}/plot.svg")
+    assert ElementTree.fromstring(plot.content).tag.endswith("svg")
+    report = api.get(f"/sweeps/{body['id']}/report").json()
+    assert report["tasks"] == ["push-v3", "reach-v3"] and report["unfinished"] == []
+    assert set(report["table"]["train"]) == {"maml", "maml-spsa-delta"}
+    assert "| maml-spsa-delta |" in api.get(f"/sweeps/{body['id']}/report?format=md").text
 
 
 BAD_BODIES = [
@@ -245,6 +263,8 @@ def test_cancel_a_queued_and_a_running_experiment(api):
         lambda: api.get(f"/experiments/{long['id']}").json()["epochs_done"] >= 1,
         what="the long experiment to train",
     )
+    assert_valid_plots(api, long["id"])  # running
+    assert_valid_plots(api, queued["id"])  # no metrics yet
     cancelled = api.post(f"/experiments/{queued['id']}/cancel")
     assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
 

@@ -24,7 +24,8 @@ def connect_ray(address: str | None = None, num_cpus: int | None = None) -> None
         # Ray starts its workers at nice 15, which starves rollouts on a machine that also
         # runs the API and the driver; experiments are this machine's main work.
         os.environ.setdefault("RAY_worker_niceness", "0")
-        ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+        # "local": always a new instance, never a `ray start` cluster found on this machine.
+        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
     if sigterm is not None:
         signal.signal(signal.SIGTERM, sigterm)
 

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import itertools
+from collections import Counter
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Path, Response, status
+from fastapi import APIRouter, HTTPException, Path, Query, Response, status
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 from sqlalchemy import select
@@ -16,7 +17,7 @@ from service.deps import SessionDep, SettingsDep, WriteAccess
 from service.models import Experiment, MetricRow, Sweep
 from service.presenters import SWEEP_CSV_COLUMNS, present_experiments, to_csv
 from service.routers.experiments import ensure_queue_room
-from service.schemas import SweepIn, SweepOut
+from service.schemas import SweepIn, SweepOut, SweepSummary
 
 router = APIRouter(prefix="/sweeps", tags=["sweeps"])
 
@@ -77,16 +78,17 @@ def get_sweep(session: SessionDep, sweep_id: int) -> Sweep:
     return sweep
 
 
+def status_counts(sweep: Sweep) -> dict[str, int]:
+    return dict(Counter(e.status for e in sweep.experiments))
+
+
 def present_sweep(session: SessionDep, sweep: Sweep) -> SweepOut:
     experiments = present_experiments(session, list(sweep.experiments))
-    counts: dict[str, int] = {}
-    for e in experiments:
-        counts[e.status] = counts.get(e.status, 0) + 1
     return SweepOut(
         id=sweep.id,
         created_at=sweep.created_at,
         request=sweep.request,
-        counts=counts,
+        counts=status_counts(sweep),
         experiments=experiments,
         links={"self": f"/sweeps/{sweep.id}", "csv": f"/sweeps/{sweep.id}/metrics.csv"},
     )
@@ -106,6 +108,31 @@ def create_sweep(body: SweepIn, session: SessionDep, settings: SettingsDep) -> S
     session.commit()
     session.refresh(sweep)
     return present_sweep(session, sweep)
+
+
+@router.get("", response_model=list[SweepSummary])
+def list_sweeps(
+    session: SessionDep,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Annotated[int, Query(ge=0, le=2**62)] = 0,
+) -> list[SweepSummary]:
+    sweeps = session.scalars(select(Sweep).order_by(Sweep.id.desc()).limit(limit).offset(offset))
+    out = []
+    for sweep in sweeps:
+        out.append(
+            SweepSummary(
+                id=sweep.id,
+                created_at=sweep.created_at,
+                counts=status_counts(sweep),
+                links={
+                    "self": f"/sweeps/{sweep.id}",
+                    "csv": f"/sweeps/{sweep.id}/metrics.csv",
+                    "plot": f"/sweeps/{sweep.id}/plot.svg",
+                    "report": f"/sweeps/{sweep.id}/report?format=html",
+                },
+            )
+        )
+    return out
 
 
 @router.get("/{sweep_id}", response_model=SweepOut)

@@ -1,0 +1,65 @@
+"""Success-rate curves as in the paper's figures: EMA 0.8, one panel per task, one colour per
+algorithm, the mean over seeds with a band for the spread (min to max)."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from core.report import PHASES, Run, ema
+
+COLOURS = {"maml": "tab:blue", "maml-spsa-delta": "tab:orange", "maml-spsa-track": "tab:green"}
+STYLES = {"train": "-", "test": "--"}
+
+
+def _curve(run: Run, phase: str) -> tuple[np.ndarray, np.ndarray]:
+    points = [(r["env_steps"], r[PHASES[phase]]) for r in run.rows if r[PHASES[phase]] is not None]
+    if not points:
+        return np.empty(0), np.empty(0)
+    steps, values = zip(*points, strict=True)
+    return np.asarray(steps, float), np.asarray(ema(list(values)))
+
+
+def render(runs: list[Run], fmt: str, title: str) -> bytes:
+    """SVG or PNG bytes; an empty figure with a note when there is nothing to draw yet."""
+    tasks = sorted({r.task for r in runs}) or ["(no metrics yet)"]
+    # Figure, not pyplot: requests render in parallel threads and pyplot is global state.
+    fig = Figure(figsize=(5 * len(tasks), 3.6))
+    axes = fig.subplots(1, len(tasks), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        for algorithm in sorted({r.algorithm for r in runs if r.task == task}):
+            group = [r for r in runs if r.task == task and r.algorithm == algorithm]
+            for phase in PHASES:
+                curves = [c for c in (_curve(r, phase) for r in group) if c[0].size]
+                if not curves:
+                    continue
+                n = min(c[0].size for c in curves)  # runs still training are shorter
+                steps = curves[0][0][:n]
+                values = np.stack([c[1][:n] for c in curves])
+                ax.plot(
+                    steps,
+                    values.mean(0),
+                    STYLES[phase],
+                    color=COLOURS.get(algorithm),
+                    label=f"{algorithm} {phase} (n={len(curves)})",
+                )
+                if len(curves) > 1:
+                    ax.fill_between(
+                        steps, values.min(0), values.max(0), alpha=0.2, color=COLOURS.get(algorithm)
+                    )
+        ax.set_title(task)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("success rate (EMA 0.8)")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, loc="lower right")
+        else:
+            ax.text(0.5, 0.5, "no metrics yet", ha="center", va="center", transform=ax.transAxes)
+    fig.suptitle(title)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=fmt)
+    return buffer.getvalue()

@@ -1,0 +1,80 @@
+"""Curves and the paper's table: plots of experiments and sweeps, and the sweep report."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Path, Query, Response
+from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
+from sqlalchemy import select
+
+from core.report import Run, build_report, to_markdown
+from service.deps import SessionDep
+from service.models import Experiment, MetricRow
+from service.plots import render
+from service.presenters import metric_dicts
+from service.routers.experiments import ExperimentId, get_experiment
+from service.routers.sweeps import SweepId, get_sweep
+
+router = APIRouter(tags=["results"])
+MEDIA = {"svg": "image/svg+xml", "png": "image/png"}
+Format = Annotated[str, Path(pattern="^(svg|png)$")]
+
+
+def load_runs(session: SessionDep, experiments: list[Experiment]) -> list[Run]:
+    rows: dict[int, list[MetricRow]] = {e.id: [] for e in experiments}
+    query = (
+        select(MetricRow)
+        .where(MetricRow.experiment_id.in_(list(rows)))
+        .order_by(MetricRow.experiment_id, MetricRow.epoch)
+    )
+    for row in session.scalars(query):
+        rows[row.experiment_id].append(row)
+    return [
+        Run(e.id, e.task, e.algorithm, e.seed, e.status == "succeeded", metric_dicts(rows[e.id]))
+        for e in experiments
+    ]
+
+
+@router.get(
+    "/experiments/{experiment_id}/plot.{fmt}",
+    response_class=Response,
+    responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}},
+)
+def experiment_plot(experiment_id: ExperimentId, fmt: Format, session: SessionDep) -> Response:
+    experiment = get_experiment(session, experiment_id)
+    title = f"experiment {experiment.id}: {experiment.algorithm} seed {experiment.seed}"
+    return Response(render(load_runs(session, [experiment]), fmt, title), media_type=MEDIA[fmt])
+
+
+@router.get(
+    "/sweeps/{sweep_id}/plot.{fmt}",
+    response_class=Response,
+    responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}},
+)
+def sweep_plot(sweep_id: SweepId, fmt: Format, session: SessionDep) -> Response:
+    sweep = get_sweep(session, sweep_id)
+    runs = load_runs(session, list(sweep.experiments))
+    return Response(render(runs, fmt, f"sweep {sweep.id}"), media_type=MEDIA[fmt])
+
+
+@router.get("/sweeps/{sweep_id}/report")
+def sweep_report(
+    sweep_id: SweepId,
+    session: SessionDep,
+    format: Annotated[Literal["json", "md", "html"], Query()] = "json",
+    threshold: Annotated[float, Query(ge=0.0, le=1.0)] = 0.5,
+) -> Response:
+    sweep = get_sweep(session, sweep_id)
+    report = build_report(load_runs(session, list(sweep.experiments)), threshold)
+    if format == "md":
+        return PlainTextResponse(to_markdown(report), media_type="text/markdown")
+    if format == "html":
+        import html
+
+        return HTMLResponse(
+            f"<!doctype html><title>sweep {sweep.id} report</title>"
+            f"<pre>{html.escape(to_markdown(report))}</pre>"
+        )
+    return JSONResponse(asdict(report))

@@ -1,0 +1,116 @@
+"""The dashboard in a real headless Chromium (Debian's chromium + chromedriver, via selenium)."""
+
+import os
+import shutil
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.conftest import ROOT, TINY_FIELDS, Server, wait_for
+
+CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+if not Path(CHROMEDRIVER).exists():
+    if os.environ.get("CI"):
+        raise RuntimeError("CI must install Debian's chromium and chromium-driver")
+    pytest.skip("chromium-driver is not installed", allow_module_level=True)
+
+from selenium import webdriver  # noqa: E402
+from selenium.webdriver.chrome.service import Service  # noqa: E402
+from selenium.webdriver.common.by import By  # noqa: E402
+from selenium.webdriver.support.ui import Select  # noqa: E402
+
+ARTIFACTS = ROOT / "artifacts"
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    server = Server(tmp_path_factory.mktemp("dashboard")).start()
+    yield server
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    options = webdriver.ChromeOptions()
+    for flag in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--window-size=1400,1200",
+    ):
+        options.add_argument(flag)
+    options.binary_location = shutil.which("chromium") or "/usr/bin/chromium"
+    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+    yield driver
+    driver.quit()
+
+
+def test_dashboard_lists_progress_validates_submits_and_cancels(server, browser):
+    api = httpx.Client(base_url=server.url, timeout=30)
+    long = api.post(
+        "/experiments", json={"task": "reach-v3", **TINY_FIELDS, "epochs": 300, "eval_every": 0}
+    ).json()
+    wait_for(
+        lambda: api.get(f"/experiments/{long['id']}").json()["epochs_done"] >= 1,
+        what="training to start",
+    )
+
+    browser.get(server.url + "/")
+    row = f'tr[data-id="{long["id"]}"]'
+
+    def epochs_shown():
+        cells = browser.find_elements(By.CSS_SELECTOR, f"{row} .epochs")
+        return int(cells[0].text.split("/")[0]) if cells and cells[0].text else None
+
+    first = wait_for(epochs_shown, timeout=60, what="the running experiment in the page")
+    status = browser.find_element(By.CSS_SELECTOR, f"{row} .status").text
+    assert status == "running"
+    wait_for(lambda: (epochs_shown() or 0) > first, timeout=120, what="progress to advance")
+    wait_for(
+        lambda: "plot.svg" in (browser.find_element(By.ID, "curve").get_attribute("src") or ""),
+        what="the live curve",
+    )
+
+    form = browser.find_element(By.ID, "submit")
+    epochs = form.find_element(By.NAME, "epochs")
+    epochs.clear()
+    epochs.send_keys("-3")
+    before = api.get("/experiments").json()["total"]
+    form.find_element(By.CSS_SELECTOR, "button").click()
+    error = wait_for(
+        lambda: browser.find_element(By.CSS_SELECTOR, '[data-for="epochs"]').text,
+        what="the validation error next to the field",
+    )
+    assert "greater than or equal to 1" in error
+    assert api.get("/experiments").json()["total"] == before
+
+    Select(form.find_element(By.NAME, "algorithm")).select_by_visible_text("maml-spsa-delta")
+    epochs.clear()
+    epochs.send_keys("1")
+    settings = form.find_element(By.NAME, "settings")
+    settings.clear()
+    settings.send_keys('{"meta_batch_size": 2, "episodes_per_task": 1, "max_episode_steps": 20}')
+    form.find_element(By.CSS_SELECTOR, "button").click()
+    result = wait_for(
+        lambda: "created" in (t := browser.find_element(By.ID, "submit-result").text) and t,
+        what="the created experiment",
+    )
+    created = int(result.split()[-1])
+    body = api.get(f"/experiments/{created}").json()
+    assert body["algorithm"] == "maml-spsa-delta" and body["epochs_total"] == 1
+
+    ARTIFACTS.mkdir(exist_ok=True)
+    browser.save_screenshot(str(ARTIFACTS / "dashboard.png"))
+
+    browser.find_element(By.CSS_SELECTOR, f"{row} button.cancel").click()
+    wait_for(
+        lambda: api.get(f"/experiments/{long['id']}").json()["cancel_requested"],
+        what="the cancel button to work",
+    )
+    assert (ARTIFACTS / "dashboard.png").stat().st_size > 10_000
