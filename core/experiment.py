@@ -11,12 +11,13 @@ import time
 from collections.abc import Iterator
 from typing import Any, Protocol
 
-from core.envs import TaskRef, choose_test_tasks, sample_train_tasks
-from core.learner import UpdateStats
+from core.envs import ML1Benchmark, TaskRef, choose_test_tasks, sample_train_tasks
+from core.learner import MetaLearner, UpdateStats
 from core.metrics import EpochMetrics
 from core.policy import NumpyParams
 from core.sampling import (
     EpisodeBatch,
+    LocalSampler,
     Phase,
     RolloutRequest,
     Sampler,
@@ -104,3 +105,16 @@ def run_epochs(
             test_seconds=finished - learned,
             epoch_seconds=finished - started,
         )
+
+
+def local_sampler(
+    spec: ExperimentSpec, learner: MetaLearner, sampler_type: type[LocalSampler] = LocalSampler
+) -> LocalSampler:
+    benchmark = ML1Benchmark(spec.task, spec.seed)
+    return sampler_type(benchmark, learner.policy, spec.episodes_per_task, spec.max_episode_steps)
+
+
+def run_in_process(spec: ExperimentSpec) -> Iterator[EpochMetrics]:
+    """The whole experiment in this process: no Ray (tests, debugging, references)."""
+    learner = MetaLearner(spec)
+    yield from run_epochs(spec, local_sampler(spec, learner), learner)

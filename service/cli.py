@@ -77,22 +77,7 @@ class RunRecorder:
 
 
 def build_spec(args: argparse.Namespace) -> ExperimentSpec:
-    fields: dict[str, Any] = parse_overrides(args.set or [])
-    for name in (
-        "task",
-        "algorithm",
-        "seed",
-        "preset",
-        "epochs",
-        "meta_batch_size",
-        "episodes_per_task",
-        "max_episode_steps",
-        "eval_every",
-    ):
-        value = getattr(args, name, None)
-        if value is not None:
-            fields[name] = value
-    return ExperimentSpec(**fields)
+    return ExperimentSpec(**spec_fields(args))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -116,19 +101,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def iterate_run(spec: ExperimentSpec, args: argparse.Namespace) -> Iterator[EpochMetrics]:
     if args.in_process:
-        from core.envs import ML1Benchmark
-        from core.experiment import run_epochs
-        from core.learner import MetaLearner
-        from core.sampling import LocalSampler
+        from core.experiment import run_in_process
 
-        learner = MetaLearner(spec)
-        sampler = LocalSampler(
-            ML1Benchmark(spec.task, spec.seed),
-            learner.policy,
-            spec.episodes_per_task,
-            spec.max_episode_steps,
-        )
-        yield from run_epochs(spec, sampler, learner)
+        yield from run_in_process(spec)
         return
 
     import ray

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 from typing import Any
 
+from fastapi import Response
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
@@ -69,11 +70,21 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
     return out
 
 
+def metric_dict(row: MetricRow) -> dict[str, Any]:
+    return {c: getattr(row, c) for c in CSV_COLUMNS}
+
+
 def metric_dicts(rows: list[MetricRow]) -> list[dict[str, Any]]:
-    return [{c: getattr(r, c) for c in CSV_COLUMNS} for r in rows]
+    return [metric_dict(r) for r in rows]
 
 
-def to_csv(rows: list[dict[str, Any]], columns: tuple[str, ...] = CSV_COLUMNS) -> str:
+def csv_response(
+    rows: list[dict[str, Any]], filename: str, columns: tuple[str, ...] = CSV_COLUMNS
+) -> Response:
     buffer = io.StringIO()
     write_csv(rows, buffer, columns)
-    return buffer.getvalue()
+    return Response(
+        buffer.getvalue(),
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="{filename}"'},
+    )

@@ -146,6 +146,24 @@ def wait_for(predicate, timeout: float = 300, interval: float = 0.3, what: str =
     raise AssertionError(f"timed out waiting for {what}")
 
 
+def tiny_flags(max_steps: int = 30, eval_every: int = 0) -> list[str]:
+    """`metarl run|submit` flags of a seconds-long experiment: 2 epochs, 2 tasks, 1 episode."""
+    return [
+        "--task",
+        "reach-v3",
+        "--epochs",
+        "2",
+        "--meta-batch-size",
+        "2",
+        "--episodes-per-task",
+        "1",
+        "--max-episode-steps",
+        str(max_steps),
+        "--eval-every",
+        str(eval_every),
+    ]
+
+
 TINY_FIELDS = dict(
     epochs=2,
     meta_batch_size=2,

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from core.envs import ML1Benchmark, TaskRef
-from core.experiment import run_epochs
+from core.experiment import local_sampler, run_epochs
 from core.learner import MetaLearner
 from core.metrics import CSV_COLUMNS, TIMING_COLUMNS
 from core.policy import PolicyConfig, init_params, to_numpy
 from core.sampling import LocalSampler, Phase, SeedKey, collect_episodes
-from tests.conftest import metarl, tiny_spec
+from tests.conftest import metarl, tiny_flags, tiny_spec
 
 
 class ScriptedEnv:
@@ -55,12 +55,7 @@ class RecordingSampler(LocalSampler):
 
 def run_tiny(spec):
     learner = MetaLearner(spec)
-    sampler = RecordingSampler(
-        ML1Benchmark(spec.task, spec.seed),
-        learner.policy,
-        spec.episodes_per_task,
-        spec.max_episode_steps,
-    )
+    sampler = local_sampler(spec, learner, RecordingSampler)
     return list(run_epochs(spec, sampler, learner)), sampler
 
 
@@ -121,20 +116,9 @@ def test_metarl_run_end_to_end(tmp_path, algorithm):
     out = tmp_path / algorithm
     result = metarl(
         "run",
-        "--task",
-        "reach-v3",
+        *tiny_flags(max_steps=50, eval_every=1),
         "--algorithm",
         algorithm,
-        "--epochs",
-        "2",
-        "--meta-batch-size",
-        "2",
-        "--episodes-per-task",
-        "1",
-        "--max-episode-steps",
-        "50",
-        "--eval-every",
-        "1",
         "--set",
         "n_test_tasks=2",
         "--set",

@@ -11,11 +11,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from core.envs import ML1Benchmark
-from core.experiment import run_epochs
-from core.learner import MetaLearner
+from core.experiment import run_in_process
 from core.metrics import TIMING_COLUMNS
-from core.sampling import LocalSampler
 from core.spec import ExperimentSpec
 from tests.conftest import Server, wait_for
 
@@ -38,15 +35,7 @@ FAST_LEASE = {"METARL_LEASE_SECONDS": "6", "METARL_HEARTBEAT_SECONDS": "1"}
 @pytest.fixture(scope="module")
 def reference():
     """The same experiment run uninterrupted, in-process."""
-    spec = ExperimentSpec(**FIELDS)
-    learner = MetaLearner(spec)
-    sampler = LocalSampler(
-        ML1Benchmark(spec.task, spec.seed),
-        learner.policy,
-        spec.episodes_per_task,
-        spec.max_episode_steps,
-    )
-    return [without_timings(m.to_row()) for m in run_epochs(spec, sampler, learner)]
+    return [without_timings(m.to_row()) for m in run_in_process(ExperimentSpec(**FIELDS))]
 
 
 def without_timings(row: dict) -> dict:

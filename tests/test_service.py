@@ -13,7 +13,7 @@ from PIL import Image
 
 from core.metrics import CSV_COLUMNS
 from core.spec import ALGORITHMS, ML1_TASKS
-from tests.conftest import TINY_FIELDS, Server, metarl, wait_for
+from tests.conftest import TINY_FIELDS, Server, metarl, tiny_flags, wait_for
 
 TERMINAL = {"succeeded", "failed", "cancelled"}
 
@@ -285,18 +285,7 @@ def test_the_command_line_client(server, tmp_path):
     url = ["--url", server.url]
     submitted = metarl(
         "submit",
-        "--task",
-        "reach-v3",
-        "--epochs",
-        "2",
-        "--meta-batch-size",
-        "2",
-        "--episodes-per-task",
-        "1",
-        "--max-episode-steps",
-        "30",
-        "--eval-every",
-        "0",
+        *tiny_flags(),
         "--set",
         "hidden_sizes=[16]",
         *url,

@@ -12,12 +12,9 @@ import time
 import pytest
 import ray
 
-from core.envs import ML1Benchmark
-from core.experiment import run_epochs
-from core.learner import MetaLearner
+from core.experiment import run_in_process
 from core.metrics import TIMING_COLUMNS
-from core.sampling import LocalSampler
-from tests.conftest import ROOT, metarl, tiny_spec
+from tests.conftest import ROOT, metarl, tiny_flags, tiny_spec
 from workers.runner import ExperimentRunner
 
 SPEC = tiny_spec(
@@ -35,14 +32,7 @@ def values(rows):
 
 @pytest.fixture(scope="module")
 def in_process_reference():
-    learner = MetaLearner(SPEC)
-    sampler = LocalSampler(
-        ML1Benchmark(SPEC.task, SPEC.seed),
-        learner.policy,
-        SPEC.episodes_per_task,
-        SPEC.max_episode_steps,
-    )
-    return values(run_epochs(SPEC, sampler, learner))
+    return values(run_in_process(SPEC))
 
 
 @pytest.mark.parametrize("n_workers", [1, 2])
@@ -170,18 +160,7 @@ def test_two_node_cluster_on_loopback_through_ray_address(tmp_path):
         out = tmp_path / "cluster-run"
         result = metarl(
             "run",
-            "--task",
-            "reach-v3",
-            "--epochs",
-            "2",
-            "--meta-batch-size",
-            "2",
-            "--episodes-per-task",
-            "1",
-            "--max-episode-steps",
-            "30",
-            "--eval-every",
-            "0",
+            *tiny_flags(),
             "--rollout-workers",
             "2",
             "--out",

@@ -11,7 +11,7 @@ from core.spec import ExperimentSpec
 from service import store
 from service.deps import SessionDep, SettingsDep, WriteAccess
 from service.models import FINAL_STATUSES, Experiment, MetricRow
-from service.presenters import metric_dicts, present_experiments, to_csv
+from service.presenters import csv_response, metric_dicts, present_experiments
 from service.schemas import ExperimentOut, ExperimentPage
 
 router = APIRouter(prefix="/experiments", tags=["experiments"])
@@ -115,12 +115,8 @@ def read_metrics(
 def read_metrics_csv(
     experiment_id: ExperimentId, session: SessionDep, after: After = None
 ) -> Response:
-    body = to_csv(metric_dicts(metric_rows(session, experiment_id, after)))
-    return Response(
-        body,
-        media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="experiment-{experiment_id}.csv"'},
-    )
+    rows = metric_dicts(metric_rows(session, experiment_id, after))
+    return csv_response(rows, f"experiment-{experiment_id}.csv")
 
 
 @router.post("/{experiment_id}/cancel", response_model=ExperimentOut, dependencies=[WriteAccess])

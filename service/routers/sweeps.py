@@ -15,7 +15,7 @@ from core.spec import ExperimentSpec
 from service import store
 from service.deps import SessionDep, SettingsDep, WriteAccess
 from service.models import Experiment, MetricRow, Sweep
-from service.presenters import SWEEP_CSV_COLUMNS, present_experiments, to_csv
+from service.presenters import SWEEP_CSV_COLUMNS, csv_response, metric_dict, present_experiments
 from service.routers.experiments import ensure_queue_room
 from service.schemas import SweepIn, SweepOut, SweepSummary
 
@@ -159,12 +159,8 @@ def read_sweep_csv(sweep_id: SweepId, session: SessionDep) -> Response:
             "task": task,
             "algorithm": algorithm,
             "seed": seed,
-            **{c: getattr(m, c) for c in SWEEP_CSV_COLUMNS[4:]},
+            **metric_dict(m),
         }
         for eid, task, algorithm, seed, m in rows
     ]
-    return Response(
-        to_csv(long, SWEEP_CSV_COLUMNS),
-        media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="sweep-{sweep_id}.csv"'},
-    )
+    return csv_response(long, f"sweep-{sweep_id}.csv", SWEEP_CSV_COLUMNS)
