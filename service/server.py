@@ -41,6 +41,10 @@ def serve(settings: Settings) -> None:
         flush=True,
     )
     config = uvicorn.Config(
-        create_app(settings), host=settings.host, port=settings.port, log_level="info"
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_level="info",
+        access_log=settings.access_log,
     )
     GracefulServer(config).run()

@@ -19,6 +19,7 @@ class Settings(BaseSettings):
     )
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=1, le=65535)
+    access_log: bool = Field(False, description="log every request (costs CPU under polling)")
 
     # Worker pool.
     run_workers: bool = Field(True, description="run experiments in this process")

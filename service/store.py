@@ -180,8 +180,8 @@ def finish(
 ) -> None:
     """running -> succeeded | failed | cancelled, or back to queued (released)."""
     values: dict[str, Any] = {"status": status, "lease_expires_at": None}
-    if status == "queued":
-        values["worker_id"] = None
+    if status == "queued":  # released on shutdown: that claim does not count as an attempt
+        values.update(worker_id=None, attempts=Experiment.attempts - 1)
     else:
         values.update(finished_at=utcnow(), error=error)
     done = session.execute(

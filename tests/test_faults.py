@@ -123,7 +123,8 @@ def test_sigterm_finishes_the_epoch_releases_the_lease_and_resumes(tmp_path, ref
     second = Server(tmp_path).start()
     try:
         done = wait_finished(second, experiment_id)
-        assert done["status"] == "succeeded" and done["attempts"] == 2
+        assert done["status"] == "succeeded"
+        assert done["attempts"] == 1  # a graceful release does not use up an attempt
         assert_complete_and_equal(second, experiment_id, reference)
     finally:
         second.stop()
