@@ -47,10 +47,21 @@ TIMING_COLUMNS: frozenset[str] = frozenset(
 )
 
 
+class CsvWriter:
+    """Rows of metrics as CSV: the header first, missing values as empty fields."""
+
+    def __init__(self, out: IO[str], columns: tuple[str, ...] = CSV_COLUMNS) -> None:
+        self.columns = columns
+        self._writer = csv.DictWriter(out, fieldnames=list(columns), extrasaction="ignore")
+        self._writer.writeheader()
+
+    def write(self, row: dict[str, Any]) -> None:
+        self._writer.writerow({k: "" if row.get(k) is None else row[k] for k in self.columns})
+
+
 def write_csv(
     rows: list[dict[str, Any]], out: IO[str], columns: tuple[str, ...] = CSV_COLUMNS
 ) -> None:
-    writer = csv.DictWriter(out, fieldnames=list(columns), extrasaction="ignore")
-    writer.writeheader()
+    writer = CsvWriter(out, columns)
     for row in rows:
-        writer.writerow({k: "" if row.get(k) is None else row[k] for k in columns})
+        writer.write(row)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -11,7 +10,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from core.metrics import CSV_COLUMNS, EpochMetrics
+from core.metrics import CsvWriter, EpochMetrics
 from core.spec import ALGORITHMS, ExperimentSpec, parse_overrides
 from service.client import ApiError
 
@@ -48,13 +47,12 @@ class RunRecorder:
 
         out.mkdir(parents=True, exist_ok=True)
         self._file = (out / "metrics.csv").open("w", newline="")
-        self._csv = csv.DictWriter(self._file, fieldnames=list(CSV_COLUMNS))
-        self._csv.writeheader()
+        self._csv = CsvWriter(self._file)
         self._tb = SummaryWriter(log_dir=str(out))
 
     def record(self, m: EpochMetrics) -> None:
         row = m.to_row()
-        self._csv.writerow({k: "" if v is None else v for k, v in row.items()})
+        self._csv.write(row)
         self._file.flush()
         for name in (
             "train_success_pre",
