@@ -132,31 +132,35 @@ def _fmt(value: float | None, pattern: str = "{:.3f}") -> str:
     return "-" if value is None else pattern.format(value)
 
 
-def to_markdown(report: Report) -> str:
-    lines = [f"Maximum success rate, mean ± std over seeds (threshold {report.threshold})", ""]
-    for phase in PHASES:
-        lines += [
-            f"### {phase}",
-            "",
-            "| algorithm | "
-            + " | ".join([*report.tasks, "mean", "vs maml", "steps to threshold"])
-            + " |",
-            "|---" * (len(report.tasks) + 4) + "|",
+def table_rows(report: Report, phase: str) -> list[list[str]]:
+    """One phase of the table as text cells, the header first (shared by md and html)."""
+    header = ["algorithm", *report.tasks, "mean", "vs maml", "steps to threshold"]
+    rows = [header]
+    for algorithm, cells in report.table[phase].items():
+        row = [algorithm]
+        row += [
+            f"{_fmt(cells[t].mean)} ± {_fmt(cells[t].std)} (n={cells[t].n_seeds})"
+            for t in report.tasks
         ]
-        for algorithm, cells in report.table[phase].items():
-            row = [
-                f"{_fmt(cells[t].mean)} ± {_fmt(cells[t].std)} (n={cells[t].n_seeds})"
-                for t in report.tasks
-            ]
-            steps = ", ".join(
-                f"{t}: {_fmt(cells[t].steps_to_threshold, '{:.2e}')}" for t in report.tasks
-            )
-            row += [
-                _fmt(cells["mean"].mean),
-                _fmt(report.relative_to_maml[phase][algorithm], "{:+.1%}"),
-                steps,
-            ]
-            lines.append(f"| {algorithm} | " + " | ".join(row) + " |")
+        row += [
+            _fmt(cells["mean"].mean),
+            _fmt(report.relative_to_maml[phase][algorithm], "{:+.1%}"),
+            ", ".join(f"{t}: {_fmt(cells[t].steps_to_threshold, '{:.2e}')}" for t in report.tasks),
+        ]
+        rows.append(row)
+    return rows
+
+
+def report_caption(report: Report) -> str:
+    return f"Maximum success rate, mean ± std over seeds (threshold {report.threshold})"
+
+
+def to_markdown(report: Report) -> str:
+    lines = [report_caption(report), ""]
+    for phase in PHASES:
+        header, *rows = table_rows(report, phase)
+        lines += [f"### {phase}", "", "| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+        lines += ["| " + " | ".join(row) + " |" for row in rows]
         lines.append("")
     if report.unfinished:
         lines.append(f"Not finished (left out): experiments {report.unfinished}")

@@ -90,18 +90,19 @@ class WorkerPool:
             with self._lock:
                 self.running[experiment.id] = slot
             try:
-                self.run_experiment(experiment.id, ExperimentSpec.model_validate(experiment.spec))
+                self.run_experiment(experiment.id, experiment.spec)
             finally:
                 with self._lock:
                     self.running.pop(experiment.id, None)
 
     # -- one experiment --------------------------------------------------------------------
 
-    def run_experiment(self, experiment_id: int, spec: ExperimentSpec) -> None:
+    def run_experiment(self, experiment_id: int, stored_spec: dict[str, Any]) -> None:
         from workers.runner import ExperimentRunner
 
         s = self.settings
         try:
+            spec = ExperimentSpec.model_validate(stored_spec)
             with self.sessions() as session:
                 state, next_epoch = store.resume_point(session, experiment_id)
             with ExperimentRunner(spec, rollout_workers=s.rollout_workers) as runner:

@@ -119,6 +119,9 @@ def test_a_sweep_creates_every_combination_and_a_long_csv(api):
     assert report["tasks"] == ["push-v3", "reach-v3"] and report["unfinished"] == []
     assert set(report["table"]["train"]) == {"maml", "maml-spsa-delta"}
     assert "| maml-spsa-delta |" in api.get(f"/sweeps/{body['id']}/report?format=md").text
+    page = api.get(f"/sweeps/{body['id']}/report?format=html")
+    assert page.headers["content-type"].startswith("text/html")
+    assert page.text.count("<table>") == 2 and "<td>maml-spsa-delta</td>" in page.text
 
 
 BAD_BODIES = [

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 from dataclasses import asdict
 from typing import Annotated, Literal
 
@@ -9,7 +10,7 @@ from fastapi import APIRouter, Path, Query, Response
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 from sqlalchemy import select
 
-from core.report import Run, build_report, to_markdown
+from core.report import PHASES, Report, Run, build_report, report_caption, table_rows, to_markdown
 from service.deps import SessionDep
 from service.models import Experiment, MetricRow
 from service.plots import render
@@ -35,6 +36,29 @@ def load_runs(session: SessionDep, experiments: list[Experiment]) -> list[Run]:
         Run(e.id, e.task, e.algorithm, e.seed, e.status == "succeeded", metric_dicts(rows[e.id]))
         for e in experiments
     ]
+
+
+def report_html(sweep_id: int, report: Report) -> str:
+    parts = [
+        f"<!doctype html><meta charset='utf-8'><title>sweep {sweep_id} report</title>",
+        "<style>body{font:14px system-ui}td,th{padding:3px 8px;text-align:left;"
+        "border-bottom:1px solid #ddd}table{border-collapse:collapse}</style>",
+        f"<h1>sweep {sweep_id}</h1><p>{html.escape(report_caption(report))}</p>",
+    ]
+    for phase in PHASES:
+        header, *rows = table_rows(report, phase)
+        parts.append(
+            f"<h2>{phase}</h2><table><tr>"
+            + "".join(f"<th>{html.escape(h)}</th>" for h in header)
+            + "</tr>"
+        )
+        parts += [
+            "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in rows
+        ]
+        parts.append("</table>")
+    if report.unfinished:
+        parts.append(f"<p>Not finished (left out): experiments {report.unfinished}</p>")
+    return "".join(parts)
 
 
 @router.get(
@@ -71,10 +95,5 @@ def sweep_report(
     if format == "md":
         return PlainTextResponse(to_markdown(report), media_type="text/markdown")
     if format == "html":
-        import html
-
-        return HTMLResponse(
-            f"<!doctype html><title>sweep {sweep.id} report</title>"
-            f"<pre>{html.escape(to_markdown(report))}</pre>"
-        )
+        return HTMLResponse(report_html(sweep.id, report))
     return JSONResponse(asdict(report))
