@@ -30,15 +30,23 @@ def baseline_features(observations: torch.Tensor) -> torch.Tensor:
 def fit_linear_baseline(
     observations: torch.Tensor, returns: torch.Tensor, reg: float = 1e-5, max_tries: int = 5
 ) -> torch.Tensor:
-    """Ridge least squares of returns on the features; the ridge grows 10x on failure."""
+    """Ridge least squares of returns on the features; the ridge grows 10x on failure.
+
+    Solves the regularised normal equations (F^T F + reg I) c = F^T R with `solve`, not
+    `lstsq`: LAPACK's gelsy gives results that depend on where the arrays sit in memory,
+    which made the same update differ between processes in its last bits.
+    """
     features = baseline_features(observations.double()).reshape(-1, observations.shape[-1] * 2 + 4)
     targets = returns.double().reshape(-1)
     gram = features.T @ features
     rhs = features.T @ targets
     eye = torch.eye(gram.shape[0], dtype=gram.dtype)
     for _ in range(max_tries):
-        coeffs = torch.linalg.lstsq(gram + reg * eye, rhs).solution
-        if torch.isfinite(coeffs).all():
+        try:
+            coeffs = torch.linalg.solve(gram + reg * eye, rhs)
+        except RuntimeError:  # singular even with the ridge
+            coeffs = None
+        if coeffs is not None and torch.isfinite(coeffs).all():
             return coeffs
         reg *= 10
     return torch.zeros_like(rhs)

@@ -11,6 +11,8 @@ import time
 from collections.abc import Iterator
 from typing import Any, Protocol
 
+import torch
+
 from core.envs import ML1Benchmark, TaskRef, choose_test_tasks, sample_train_tasks
 from core.learner import MetaLearner, UpdateStats
 from core.metrics import EpochMetrics
@@ -115,6 +117,11 @@ def local_sampler(
 
 
 def run_in_process(spec: ExperimentSpec) -> Iterator[EpochMetrics]:
-    """The whole experiment in this process: no Ray (tests, debugging, references)."""
+    """The whole experiment in this process: no Ray (tests, debugging, references).
+
+    Single-threaded like the Ray learner (workers.learner.LEARNER_THREADS), so that both
+    paths give the same numbers bit for bit.
+    """
+    torch.set_num_threads(1)
     learner = MetaLearner(spec)
     yield from run_epochs(spec, local_sampler(spec, learner), learner)

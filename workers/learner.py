@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 import ray
@@ -16,11 +15,14 @@ from core.spec import ExperimentSpec
 
 class LearnerActor(MetaLearner):
     def __init__(self, spec: ExperimentSpec, threads: int) -> None:
-        # Ray pins OMP_NUM_THREADS=1 in its workers; the learner runs between rollout phases,
-        # when the cores are free, so it takes them all.
         torch.set_num_threads(threads)
         super().__init__(spec)
 
+
+# A fixed thread count, not the machine's cores: the count sets how reductions are split,
+# so it decides the last bits of every update. With it fixed, a run resumed on another
+# machine, or on the in-process path, gives the same numbers bit for bit.
+LEARNER_THREADS = 1
 
 # num_cpus=0: learning and sampling alternate, so the learner must not hold a core the
 # rollout actors need.
@@ -30,9 +32,9 @@ RemoteLearnerActor = ray.remote(num_cpus=0)(LearnerActor)
 class RemoteLearner:
     """Implements `core.experiment.Learner` by calling the actor; can be rebuilt from a state."""
 
-    def __init__(self, spec: ExperimentSpec, threads: int | None = None) -> None:
+    def __init__(self, spec: ExperimentSpec, threads: int = LEARNER_THREADS) -> None:
         self.spec = spec
-        self.threads = threads or os.cpu_count() or 1
+        self.threads = threads
         self.actor = RemoteLearnerActor.remote(spec, self.threads)
 
     def policy_params(self) -> NumpyParams:

@@ -19,7 +19,7 @@ from core.learner import policy_config
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
 from workers.cluster import cluster_cpus
-from workers.learner import RemoteLearner
+from workers.learner import LEARNER_THREADS, RemoteLearner
 from workers.rollout import RaySampler
 
 log = logging.getLogger(__name__)
@@ -30,7 +30,7 @@ class ExperimentRunner:
         self,
         spec: ExperimentSpec,
         rollout_workers: int | None = None,
-        learner_threads: int | None = None,
+        learner_threads: int = LEARNER_THREADS,
         max_learner_restarts: int = 3,
     ) -> None:
         self.spec = spec
