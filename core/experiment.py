@@ -14,7 +14,7 @@ from typing import Any, Protocol
 import torch
 
 from core.envs import ML1Benchmark, TaskRef, choose_test_tasks, sample_train_tasks
-from core.learner import MetaLearner, UpdateStats
+from core.learner import LEARNER_THREADS, MetaLearner, UpdateStats
 from core.metrics import EpochMetrics
 from core.policy import NumpyParams
 from core.sampling import (
@@ -119,9 +119,8 @@ def local_sampler(
 def run_in_process(spec: ExperimentSpec) -> Iterator[EpochMetrics]:
     """The whole experiment in this process: no Ray (tests, debugging, references).
 
-    Single-threaded like the Ray learner (workers.learner.LEARNER_THREADS), so that both
-    paths give the same numbers bit for bit.
+    The learner uses LEARNER_THREADS threads, as on Ray, so both paths agree bit for bit.
     """
-    torch.set_num_threads(1)
+    torch.set_num_threads(LEARNER_THREADS)
     learner = MetaLearner(spec)
     yield from run_epochs(spec, local_sampler(spec, learner), learner)

@@ -25,6 +25,11 @@ from core.spec import ExperimentSpec
 from core.spsa import SpsaConfig, SpsaState, spsa_active, spsa_update, weighted_meta_loss
 from core.trpo import backtracking_line_search, hessian_vector_product, natural_gradient_step
 
+# A fixed thread count for every learner, not the machine's cores: the count decides how
+# reductions are split, hence the last bits of every update. Fixed, a run resumed on another
+# machine, or on the in-process path, gives the same numbers bit for bit.
+LEARNER_THREADS = 2
+
 
 def policy_config(spec: ExperimentSpec) -> PolicyConfig:
     return PolicyConfig(

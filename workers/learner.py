@@ -7,7 +7,7 @@ from typing import Any
 import ray
 import torch
 
-from core.learner import MetaLearner, UpdateStats
+from core.learner import LEARNER_THREADS, MetaLearner, UpdateStats
 from core.policy import NumpyParams
 from core.sampling import EpisodeBatch
 from core.spec import ExperimentSpec
@@ -18,11 +18,6 @@ class LearnerActor(MetaLearner):
         torch.set_num_threads(threads)
         super().__init__(spec)
 
-
-# A fixed thread count, not the machine's cores: the count sets how reductions are split,
-# so it decides the last bits of every update. With it fixed, a run resumed on another
-# machine, or on the in-process path, gives the same numbers bit for bit.
-LEARNER_THREADS = 1
 
 # num_cpus=0: learning and sampling alternate, so the learner must not hold a core the
 # rollout actors need.

@@ -15,11 +15,11 @@ from typing import Any
 from ray.exceptions import RayActorError
 
 from core.experiment import run_epochs
-from core.learner import policy_config
+from core.learner import LEARNER_THREADS, policy_config
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
 from workers.cluster import cluster_cpus
-from workers.learner import LEARNER_THREADS, RemoteLearner
+from workers.learner import RemoteLearner
 from workers.rollout import RaySampler
 
 log = logging.getLogger(__name__)
