@@ -11,19 +11,21 @@ from core.spec import ExperimentSpec
 ROOT = Path(__file__).resolve().parents[1]
 
 
+# A seconds-long experiment on a real Meta-World task (spec fields, as sent over HTTP).
+TINY_FIELDS = dict(
+    epochs=2,
+    meta_batch_size=2,
+    episodes_per_task=1,
+    max_episode_steps=30,
+    eval_every=1,
+    n_test_tasks=2,
+    hidden_sizes=[16],
+)
+
+
 def tiny_spec(**overrides) -> ExperimentSpec:
-    """2 epochs, 2 tasks, 1 episode of 50 steps: seconds on a real Meta-World task."""
-    values = dict(
-        task="reach-v3",
-        epochs=2,
-        meta_batch_size=2,
-        episodes_per_task=1,
-        max_episode_steps=50,
-        eval_every=1,
-        n_test_tasks=2,
-        hidden_sizes=(16,),
-        spsa_warmup_epochs=0,
-    )
+    """TINY_FIELDS with 50-step episodes and SPSA active from the first epoch."""
+    values = {**TINY_FIELDS, "task": "reach-v3", "max_episode_steps": 50, "spsa_warmup_epochs": 0}
     values.update(overrides)
     return ExperimentSpec(**values)
 
@@ -162,14 +164,3 @@ def tiny_flags(max_steps: int = 30, eval_every: int = 0) -> list[str]:
         "--eval-every",
         str(eval_every),
     ]
-
-
-TINY_FIELDS = dict(
-    epochs=2,
-    meta_batch_size=2,
-    episodes_per_task=1,
-    max_episode_steps=30,
-    eval_every=1,
-    n_test_tasks=2,
-    hidden_sizes=[16],
-)
