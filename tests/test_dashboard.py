@@ -64,16 +64,26 @@ def test_dashboard_lists_progress_validates_submits_and_cancels(server, browser)
     browser.get(server.url + "/")
     row = f'tr[data-id="{long["id"]}"]'
 
+    def text(selector: str) -> str | None:
+        # One script call: the table is re-rendered every 2 s, so an element found in one
+        # call can be stale by the next.
+        return browser.execute_script(
+            "const e = document.querySelector(arguments[0]); return e && e.textContent;",
+            selector,
+        )
+
     def epochs_shown():
-        cells = browser.find_elements(By.CSS_SELECTOR, f"{row} .epochs")
-        return int(cells[0].text.split("/")[0]) if cells and cells[0].text else None
+        shown = text(f"{row} .epochs")
+        return int(shown.split("/")[0]) if shown else None
 
     first = wait_for(epochs_shown, timeout=60, what="the running experiment in the page")
-    status = browser.find_element(By.CSS_SELECTOR, f"{row} .status").text
-    assert status == "running"
+    assert text(f"{row} .status") == "running"
     wait_for(lambda: (epochs_shown() or 0) > first, timeout=120, what="progress to advance")
     wait_for(
-        lambda: "plot.svg" in (browser.find_element(By.ID, "curve").get_attribute("src") or ""),
+        lambda: (
+            "plot.svg"
+            in (browser.execute_script("return document.getElementById('curve').src") or "")
+        ),
         what="the live curve",
     )
 
@@ -83,10 +93,7 @@ def test_dashboard_lists_progress_validates_submits_and_cancels(server, browser)
     epochs.send_keys("-3")
     before = api.get("/experiments").json()["total"]
     form.find_element(By.CSS_SELECTOR, "button").click()
-    error = wait_for(
-        lambda: browser.find_element(By.CSS_SELECTOR, '[data-for="epochs"]').text,
-        what="the validation error next to the field",
-    )
+    error = wait_for(lambda: text('[data-for="epochs"]'), what="the error next to the field")
     assert "greater than or equal to 1" in error
     assert api.get("/experiments").json()["total"] == before
 
@@ -108,7 +115,7 @@ def test_dashboard_lists_progress_validates_submits_and_cancels(server, browser)
     ARTIFACTS.mkdir(exist_ok=True)
     browser.save_screenshot(str(ARTIFACTS / "dashboard.png"))
 
-    browser.find_element(By.CSS_SELECTOR, f"{row} button.cancel").click()
+    browser.execute_script("document.querySelector(arguments[0]).click()", f"{row} button.cancel")
     wait_for(
         lambda: api.get(f"/experiments/{long['id']}").json()["cancel_requested"],
         what="the cancel button to work",
