@@ -33,13 +33,6 @@ class EpochMetrics:
         row["spsa_weights"] = None if weights is None else ";".join(f"{w:.6g}" for w in weights)
         return row
 
-    @classmethod
-    def from_row(cls, row: dict[str, Any]) -> EpochMetrics:
-        weights = row.get("spsa_weights")
-        values = {f.name: row[f.name] for f in fields(cls)}
-        values["spsa_weights"] = tuple(float(w) for w in weights.split(";")) if weights else None
-        return cls(**values)
-
 
 CSV_COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(EpochMetrics))
 TIMING_COLUMNS: frozenset[str] = frozenset(
