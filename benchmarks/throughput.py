@@ -21,7 +21,6 @@ import numpy as np
 import torch
 
 from core.envs import ML1Benchmark, TaskRef, sample_train_tasks
-from core.learner import policy_config
 from core.policy import init_params, to_numpy
 from core.sampling import Phase, RolloutRequest, SeedKey, collect_episodes
 from core.spec import ExperimentSpec
@@ -55,7 +54,7 @@ def paper_runner(spec: ExperimentSpec, episodes: int) -> float:
     torch.set_num_threads(1)
     bench = ML1Benchmark(spec.task, spec.seed)
     env = bench.make_env()
-    policy = policy_config(spec)
+    policy = spec.policy_config()
     params = to_numpy(init_params(policy, spec.seed))
     started = time.perf_counter()
     for e in range(episodes):
@@ -86,7 +85,7 @@ def ray_phase(spec: ExperimentSpec, sampler, learner) -> tuple[float, float, flo
     )
     post_seconds = time.perf_counter() - started
     started = time.perf_counter()
-    learner.meta_update(pre, post, 0)
+    learner.meta_update(pre, post, 0, [t.index for t in tasks])
     learn_seconds = time.perf_counter() - started
     steps = sum(b.n_steps for b in pre)
     return steps / pre_seconds, pre_seconds + post_seconds, learn_seconds
@@ -118,7 +117,7 @@ def main() -> None:
     for task in args.tasks:
         spec = ExperimentSpec(task=task)  # standard preset: T=10, K=10, 500 steps
         sampler = RaySampler(
-            task, spec.seed, policy_config(spec), spec.episodes_per_task, HORIZON, cpus
+            task, spec.seed, spec.policy_config(), spec.episodes_per_task, HORIZON, cpus
         )
         learner = RemoteLearner(spec)
         sampler.node_ids()  # wait until the actors are up

@@ -6,7 +6,11 @@ terminated, and the value after the last step is taken as 0.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import torch
+
+Scaling = Literal["std", "variance"]
 
 
 def discounted_returns(rewards: torch.Tensor, discount: float) -> torch.Tensor:
@@ -63,8 +67,17 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, discount: float, lam: float
     return discounted_returns(deltas, discount * lam)
 
 
-def normalize(advantages: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
-    return (advantages - advantages.mean()) / (advantages.std() + eps)
+def normalize(
+    advantages: torch.Tensor, scaling: Scaling = "std", eps: float = 1e-8
+) -> torch.Tensor:
+    """(A - mean) / (std + eps), or / (var + eps) as garage's and Meta-World+'s MAML-TRPO do.
+
+    Dividing by the variance is not a normalisation (the result's std is 1/std(A)); it is
+    offered because those baselines do it, so their numbers can be reproduced.
+    """
+    centred = advantages - advantages.mean()
+    spread = advantages.std() if scaling == "std" else advantages.var()
+    return centred / (spread + eps)
 
 
 def compute_advantages(
@@ -72,10 +85,11 @@ def compute_advantages(
     rewards: torch.Tensor,
     discount: float,
     gae_lambda: float,
-    normalize_advantages: bool,
+    scaling: Scaling | None,
 ) -> torch.Tensor:
-    """Advantages of one task batch, with a baseline fitted on that same batch."""
+    """Advantages of one task batch, with a baseline fitted on that same batch; normalised
+    unless `scaling` is None."""
     returns = discounted_returns(rewards, discount)
     values = predict_baseline(fit_linear_baseline(observations, returns), observations)
     advantages = gae(rewards, values, discount, gae_lambda)
-    return normalize(advantages) if normalize_advantages else advantages
+    return advantages if scaling is None else normalize(advantages, scaling)

@@ -11,9 +11,11 @@ from dataclasses import dataclass
 from typing import Literal
 
 import metaworld
-import numpy as np
+
+from core import streams
 
 Split = Literal["train", "test"]
+N_ML1_TASKS = 50  # ML1 has 50 train and 50 test tasks for every environment
 
 
 @dataclass(frozen=True)
@@ -50,7 +52,7 @@ def sample_train_tasks(
     Deriving the draw from (seed, epoch) instead of a running generator means a resumed run
     draws the same tasks without having to checkpoint any RNG.
     """
-    rng = np.random.default_rng([seed, epoch, 0x7A5C])
+    rng = streams.task_draw(seed, epoch)
     replace = meta_batch_size > n_train_tasks
     picks = rng.choice(n_train_tasks, size=meta_batch_size, replace=replace)
     return [TaskRef("train", int(i)) for i in picks]
@@ -58,6 +60,6 @@ def sample_train_tasks(
 
 def choose_test_tasks(n_test_tasks_available: int, n_test_tasks: int, seed: int) -> list[TaskRef]:
     """The experiment's fixed held-out tasks for meta-test."""
-    rng = np.random.default_rng([seed, 0x7E57])
+    rng = streams.test_tasks(seed)
     picks = rng.permutation(n_test_tasks_available)[:n_test_tasks]
     return [TaskRef("test", int(i)) for i in sorted(picks)]

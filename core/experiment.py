@@ -13,7 +13,7 @@ from typing import Any, Protocol
 
 import torch
 
-from core.envs import ML1Benchmark, TaskRef, choose_test_tasks, sample_train_tasks
+from core.envs import N_ML1_TASKS, ML1Benchmark, TaskRef, choose_test_tasks, sample_train_tasks
 from core.learner import LEARNER_THREADS, MetaLearner, UpdateStats
 from core.metrics import EpochMetrics
 from core.policy import NumpyParams
@@ -29,14 +29,12 @@ from core.sampling import (
 )
 from core.spec import ExperimentSpec
 
-N_ML1_TASKS = 50  # ML1 has 50 train and 50 test tasks for every environment
-
 
 class Learner(Protocol):
     def policy_params(self) -> NumpyParams: ...
     def adapt(self, batches: list[EpisodeBatch]) -> list[NumpyParams]: ...
     def meta_update(
-        self, pre: list[EpisodeBatch], post: list[EpisodeBatch], epoch: int
+        self, pre: list[EpisodeBatch], post: list[EpisodeBatch], epoch: int, task_indices: list[int]
     ) -> UpdateStats: ...
     def state_dict(self) -> dict[str, Any]: ...
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
@@ -67,10 +65,24 @@ def adapt_and_sample(
     return pre, post
 
 
+def meta_test(
+    spec: ExperimentSpec,
+    sampler: Sampler,
+    learner: Learner,
+    tasks: list[TaskRef],
+    epoch: int,
+    phases: tuple[Phase, Phase],
+) -> tuple[float, float]:
+    """(success, return) after one inner step on each held-out task."""
+    _, post = adapt_and_sample(spec, sampler, learner, tasks, epoch, phases)
+    return success_rate(post), mean_return(post)
+
+
 def run_epochs(
     spec: ExperimentSpec, sampler: Sampler, learner: Learner, start_epoch: int = 0
 ) -> Iterator[EpochMetrics]:
     test_tasks = choose_test_tasks(N_ML1_TASKS, spec.n_test_tasks, spec.seed)
+    final_tasks = choose_test_tasks(N_ML1_TASKS, spec.final_test_tasks, spec.seed)
     for epoch in range(start_epoch, spec.epochs):
         started = time.perf_counter()
         tasks = sample_train_tasks(N_ML1_TASKS, spec.meta_batch_size, spec.seed, epoch)
@@ -78,15 +90,19 @@ def run_epochs(
             spec, sampler, learner, tasks, epoch, (Phase.TRAIN_PRE, Phase.TRAIN_POST)
         )
         sampled = time.perf_counter()
-        stats = learner.meta_update(pre, post, epoch)
+        task_indices = [t.index for t in tasks]
+        stats = learner.meta_update(pre, post, epoch, task_indices)
         learned = time.perf_counter()
 
-        test_success = test_return = None
+        test_success = test_return = final_success = final_return = None
         if spec.evaluates_at(epoch):
-            _, test_post = adapt_and_sample(
+            test_success, test_return = meta_test(
                 spec, sampler, learner, test_tasks, epoch, (Phase.TEST_PRE, Phase.TEST_POST)
             )
-            test_success, test_return = success_rate(test_post), mean_return(test_post)
+        if epoch == spec.epochs - 1 and final_tasks:
+            final_success, final_return = meta_test(
+                spec, sampler, learner, final_tasks, epoch, (Phase.FINAL_PRE, Phase.FINAL_POST)
+            )
         finished = time.perf_counter()
 
         yield EpochMetrics(
@@ -106,14 +122,21 @@ def run_epochs(
             learn_seconds=learned - sampled,
             test_seconds=finished - learned,
             epoch_seconds=finished - started,
+            mean_surrogate=stats.mean_surrogate,
+            relative_weights=stats.relative_weights,
+            weight_signal=stats.weight_signal,
+            weight_signal_corr=stats.weight_signal_corr,
+            train_tasks=tuple(task_indices),
+            final_test_success=final_success,
+            final_test_return=final_return,
         )
 
 
-def local_sampler(
-    spec: ExperimentSpec, learner: MetaLearner, sampler_type: type[LocalSampler] = LocalSampler
-) -> LocalSampler:
+def local_sampler(spec: ExperimentSpec) -> LocalSampler:
     benchmark = ML1Benchmark(spec.task, spec.seed)
-    return sampler_type(benchmark, learner.policy, spec.episodes_per_task, spec.max_episode_steps)
+    return LocalSampler(
+        benchmark, spec.policy_config(), spec.episodes_per_task, spec.max_episode_steps
+    )
 
 
 def run_in_process(spec: ExperimentSpec) -> Iterator[EpochMetrics]:
@@ -123,4 +146,4 @@ def run_in_process(spec: ExperimentSpec) -> Iterator[EpochMetrics]:
     """
     torch.set_num_threads(LEARNER_THREADS)
     learner = MetaLearner(spec)
-    yield from run_epochs(spec, local_sampler(spec, learner), learner)
+    yield from run_epochs(spec, local_sampler(spec), learner)

@@ -2,17 +2,18 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import torch
 
+from core import weighting
+from core.envs import N_ML1_TASKS
 from core.maml import OuterTask, TaskData, adapt, outer_losses_and_kls, task_data
 from core.policy import (
     NumpyParams,
     Params,
-    PolicyConfig,
     flatten,
     from_numpy,
     init_params,
@@ -22,7 +23,6 @@ from core.policy import (
 )
 from core.sampling import EpisodeBatch
 from core.spec import ExperimentSpec
-from core.spsa import SpsaConfig, SpsaState, spsa_active, spsa_update, weighted_meta_loss
 from core.trpo import backtracking_line_search, hessian_vector_product, natural_gradient_step
 
 # A fixed thread count for every learner, not the machine's cores: the count decides how
@@ -31,49 +31,36 @@ from core.trpo import backtracking_line_search, hessian_vector_product, natural_
 LEARNER_THREADS = 2
 
 
-def policy_config(spec: ExperimentSpec) -> PolicyConfig:
-    return PolicyConfig(
-        hidden_sizes=tuple(spec.hidden_sizes),
-        output_tanh=spec.output_tanh,
-        log_prob_reduction=spec.log_prob_reduction,
-    )
-
-
-def spsa_config(spec: ExperimentSpec) -> SpsaConfig:
-    return SpsaConfig(
-        variant="delta" if spec.algorithm == "maml-spsa-delta" else "track",
-        warmup_epochs=spec.spsa_warmup_epochs,
-        alpha=spec.spsa_alpha,
-        alpha_decay=spec.spsa_alpha_decay,
-        beta=spec.spsa_beta,
-        beta_decay=spec.spsa_beta_decay,
-        schedule=spec.spsa_schedule,
-        normalize_every=spec.spsa_normalize_every,
-        min_weight=spec.spsa_min_weight,
-    )
-
-
 @dataclass(frozen=True)
 class UpdateStats:
     mean_kl: float
     ls_step: int
-    meta_loss: float
-    spsa_weights: tuple[float, ...] | None
+    meta_loss: float  # the objective the line search minimised (weighted for SPSA)
+    mean_surrogate: float  # mean_i L_i at the accepted theta: comparable across algorithms
+    spsa_weights: tuple[float, ...] | None  # x after the update, every entry
+    relative_weights: tuple[float, ...] | None  # r_i as applied this epoch, slot order
+    weight_signal: tuple[float, ...] | None  # l_i of this epoch, slot order
+    weight_signal_corr: float | None  # Pearson's r of the two above
 
 
 class MetaLearner:
     def __init__(self, spec: ExperimentSpec) -> None:
         self.spec = spec
-        self.policy = policy_config(spec)
+        self.policy = spec.policy_config()
         self.theta: Params = init_params(self.policy, spec.seed)
-        self.spsa_config = spsa_config(spec) if spec.uses_spsa else None
-        self.spsa = SpsaState.initial(spec.meta_batch_size) if spec.uses_spsa else None
+        self.weighting = spec.weighting_config() if spec.uses_spsa else None
+        self.weights = (
+            None
+            if self.weighting is None
+            else weighting.initial_state(self.weighting, spec.meta_batch_size, N_ML1_TASKS)
+        )
 
     # -- per-task adaptation -------------------------------------------------------------
 
     def _task_data(self, batch: EpisodeBatch) -> TaskData:
         s = self.spec
-        return task_data(batch, s.discount, s.gae_lambda, s.normalize_advantages)
+        scaling = s.advantage_scaling if s.normalize_advantages else None
+        return task_data(batch, s.discount, s.gae_lambda, scaling)
 
     def _adapt(self, theta: Params, data: TaskData) -> Params:
         leaves = {k: v.detach().requires_grad_() for k, v in theta.items()}
@@ -89,13 +76,12 @@ class MetaLearner:
 
     # -- meta-update -----------------------------------------------------------------------
 
-    def _objective(self, losses: torch.Tensor, epoch: int) -> torch.Tensor:
-        if self.spsa is not None and spsa_active(self.spsa_config, epoch):
-            return weighted_meta_loss(self.spsa.weights.to(losses.dtype), losses)
-        return losses.mean()
-
     def meta_update(
-        self, pre: list[EpisodeBatch], post: list[EpisodeBatch], epoch: int
+        self,
+        pre: list[EpisodeBatch],
+        post: list[EpisodeBatch],
+        epoch: int,
+        task_indices: list[int],
     ) -> UpdateStats:
         s = self.spec
         tasks = []
@@ -106,13 +92,26 @@ class MetaLearner:
                 old_lp = log_prob(self.policy, old, post_data.observations, post_data.actions)
             tasks.append(OuterTask(pre_data, post_data, old, old_lp))
 
+        config, state = self.weighting, self.weights
+        weighted = config is not None and weighting.is_active(config, epoch)
+        index = applied = None
+        if config is not None and state is not None:
+            index = weighting.entries(config, len(tasks), task_indices)
+            applied = weighting.applied_values(config, state, index, s.seed, epoch)
+
+        def objective(losses: torch.Tensor) -> torch.Tensor:
+            if weighted:
+                assert config is not None and applied is not None
+                return weighting.objective(config, applied, losses)
+            return losses.mean()
+
         leaves = {k: v.detach().requires_grad_() for k, v in self.theta.items()}
         params = list(leaves.values())
         losses, kls = outer_losses_and_kls(
             self.policy, leaves, tasks, s.inner_lr, s.inner_steps, s.first_order
         )
-        objective = self._objective(losses, epoch)
-        grads = torch.autograd.grad(objective, params, retain_graph=True)
+        objective_before = objective(losses)
+        grads = torch.autograd.grad(objective_before, params, retain_graph=True)
         gradient = torch.cat([g.reshape(-1) for g in grads])
         hvp = hessian_vector_product(kls.mean(), params, s.cg_damping)
         full_step = natural_gradient_step(gradient, hvp, s.max_kl, s.cg_iters)
@@ -126,13 +125,13 @@ class MetaLearner:
                 self.policy, candidate, tasks, s.inner_lr, s.inner_steps, first_order=True
             )
             new_losses, new_kls = new_losses.detach(), new_kls.detach()
-            return float(self._objective(new_losses, epoch)), float(new_kls.mean()), new_losses
+            return float(objective(new_losses)), float(new_kls.mean()), new_losses
 
         result = backtracking_line_search(
             evaluate,
             flatten(leaves).detach(),
             full_step,
-            loss_before=float(objective.detach()),
+            loss_before=float(objective_before.detach()),
             extras_before=losses.detach(),
             max_kl=s.max_kl,
             step_scale=s.meta_lr,
@@ -140,13 +139,38 @@ class MetaLearner:
             max_steps=s.ls_max_steps,
         )
         self.theta = {k: v.detach().clone() for k, v in unflatten(result.theta, leaves).items()}
-        if self.spsa is not None and result.step >= 0:
-            self.spsa = spsa_update(self.spsa, result.extras, epoch, s.seed, self.spsa_config)
-        return UpdateStats(
+        surrogate: torch.Tensor = result.extras  # type: ignore[assignment]
+        stats = UpdateStats(
             mean_kl=result.kl,
             ls_step=result.step,
             meta_loss=result.loss,
-            spsa_weights=None if self.spsa is None else tuple(self.spsa.weights.tolist()),
+            mean_surrogate=float(surrogate.mean()),
+            spsa_weights=None,
+            relative_weights=None,
+            weight_signal=None,
+            weight_signal_corr=None,
+        )
+        if config is None or state is None or index is None or applied is None:
+            return stats
+
+        signal = weighting.task_signal(
+            config,
+            surrogate,
+            torch.tensor([b.mean_return for b in post]),
+            torch.tensor([b.success_rate for b in post]),
+            s.max_episode_steps,
+        )
+        # The paper's signal is measured at the accepted theta: no step, no measurement.
+        # A difficulty signal does not depend on the step, so it always counts.
+        if config.signal != "surrogate" or result.step >= 0:
+            self.weights = weighting.update(config, state, index, signal, epoch, s.seed)
+        relative = weighting.relative_weights(config, applied)
+        return replace(
+            stats,
+            spsa_weights=tuple(self.weights.values.tolist()),
+            relative_weights=tuple(relative.tolist()),
+            weight_signal=tuple(signal.tolist()),
+            weight_signal_corr=weighting.correlation(relative, signal),
         )
 
     # -- checkpointing ---------------------------------------------------------------------
@@ -158,17 +182,17 @@ class MetaLearner:
         pure functions of (seed, epoch), so there is no other state to keep.
         """
         state: dict[str, Any] = {"theta": self.policy_params()}
-        if self.spsa is not None:
-            state["spsa_weights"] = self.spsa.weights.numpy().copy()
-            prev = self.spsa.previous_losses
+        if self.weights is not None:
+            state["spsa_weights"] = self.weights.values.numpy().copy()
+            prev = self.weights.previous_signal
             state["spsa_previous_losses"] = None if prev is None else prev.numpy().copy()
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.theta = {k: v.clone() for k, v in from_numpy(state["theta"]).items()}
-        if self.spsa is not None:
+        if self.weights is not None:
             prev = state.get("spsa_previous_losses")
-            self.spsa = SpsaState(
+            self.weights = weighting.WeightState(
                 torch.from_numpy(np.array(state["spsa_weights"])),
                 None if prev is None else torch.from_numpy(np.array(prev)),
             )

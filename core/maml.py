@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import torch
 
-from core.advantages import compute_advantages
+from core.advantages import Scaling, compute_advantages
 from core.policy import Params, PolicyConfig, kl_divergence, log_prob
 from core.sampling import EpisodeBatch
 
@@ -29,11 +29,11 @@ class TaskData:
 
 
 def task_data(
-    batch: EpisodeBatch, discount: float, gae_lambda: float, normalize_advantages: bool
+    batch: EpisodeBatch, discount: float, gae_lambda: float, scaling: Scaling | None
 ) -> TaskData:
     obs = torch.from_numpy(batch.observations)
     advantages = compute_advantages(
-        obs, torch.from_numpy(batch.rewards), discount, gae_lambda, normalize_advantages
+        obs, torch.from_numpy(batch.rewards), discount, gae_lambda, scaling
     )
     return TaskData(
         observations=obs.reshape(-1, obs.shape[-1]),

@@ -20,24 +20,45 @@ class EpochMetrics:
     mean_kl: float
     ls_step: int  # accepted line-search index, -1 if none
     meta_loss: float
-    spsa_weights: tuple[float, ...] | None  # None for MAML
+    spsa_weights: tuple[float, ...] | None  # the weighting's x after the update; None for MAML
     sample_seconds: float
     learn_seconds: float
-    test_seconds: float
+    test_seconds: float  # the meta-tests of this epoch, the final one included
     epoch_seconds: float
+    # Added with the weighting options; rows stored before them hold None.
+    mean_surrogate: float | None  # unweighted mean_i L_i: comparable across algorithms
+    relative_weights: tuple[float, ...] | None  # weight of each slot's L_i in J (mean 1)
+    weight_signal: tuple[float, ...] | None  # per-slot signal l_i that fed the update
+    weight_signal_corr: float | None  # Pearson's r of relative_weights and weight_signal
+    train_tasks: tuple[int, ...] | None  # ML1 train-task index of each slot
+    final_test_success: float | None  # last epoch only: meta-test on `final_test_tasks`
+    final_test_return: float | None
 
     def to_row(self) -> dict[str, Any]:
-        """Flat, JSON- and CSV-ready values: weights joined by ';', missing values None."""
+        """JSON-ready values: vectors as lists, missing values None."""
         row = asdict(self)
-        weights = row["spsa_weights"]
-        row["spsa_weights"] = None if weights is None else ";".join(f"{w:.6g}" for w in weights)
+        for name in VECTOR_COLUMNS:
+            if row[name] is not None:
+                row[name] = list(row[name])
         return row
 
 
 CSV_COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(EpochMetrics))
+VECTOR_COLUMNS: frozenset[str] = frozenset(
+    {"spsa_weights", "relative_weights", "weight_signal", "train_tasks"}
+)
 TIMING_COLUMNS: frozenset[str] = frozenset(
     {"sample_seconds", "learn_seconds", "test_seconds", "epoch_seconds"}
 )
+
+
+def csv_value(value: Any) -> Any:
+    """Empty for missing values; vectors joined by ';' at full precision (repr)."""
+    if value is None:
+        return ""
+    if isinstance(value, list | tuple):
+        return ";".join(repr(v) for v in value)
+    return value
 
 
 class CsvWriter:
@@ -49,7 +70,7 @@ class CsvWriter:
         self._writer.writeheader()
 
     def write(self, row: dict[str, Any]) -> None:
-        self._writer.writerow({k: "" if row.get(k) is None else row[k] for k in self.columns})
+        self._writer.writerow({k: csv_value(row.get(k)) for k in self.columns})
 
 
 def write_csv(
@@ -58,3 +79,25 @@ def write_csv(
     writer = CsvWriter(out, columns)
     for row in rows:
         writer.write(row)
+
+
+INTEGER_COLUMNS: frozenset[str] = frozenset({"epoch", "env_steps", "ls_step"})
+
+
+def parse_csv_row(row: dict[str, str]) -> dict[str, Any]:
+    """A `metrics.csv` row back to row values: numbers, vectors as lists, empty as None."""
+
+    def number(text: str, name: str) -> int | float:
+        return int(text) if name in INTEGER_COLUMNS or name == "train_tasks" else float(text)
+
+    out: dict[str, Any] = {}
+    for name, text in row.items():
+        if text == "" or text is None:
+            out[name] = None
+        elif name in VECTOR_COLUMNS:
+            out[name] = [number(v, name) for v in text.split(";")]
+        elif name in CSV_COLUMNS:
+            out[name] = number(text, name)
+        else:
+            out[name] = text  # columns a long CSV adds (arm, task, ...)
+    return out

@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -26,7 +27,7 @@ MIN_LOG_STD = math.log(1e-6)
 class PolicyConfig:
     hidden_sizes: tuple[int, ...]
     output_tanh: bool = False
-    log_prob_reduction: str = "sum"  # "sum" over action dims (standard) or "mean" (authors' code)
+    log_prob_reduction: Literal["sum", "mean"] = "sum"  # over action dims; "mean": authors' code
     obs_dim: int = OBS_DIM
     action_dim: int = ACTION_DIM
 
@@ -72,12 +73,13 @@ def log_prob(
 def kl_divergence(
     config: PolicyConfig, old: Params, new: Params, obs: torch.Tensor
 ) -> torch.Tensor:
-    """Per-state KL(pi_old || pi_new) of diagonal Gaussians, summed over action dimensions."""
+    """Per-state KL(pi_old || pi_new) of diagonal Gaussians, reduced over action dimensions
+    as `log_prob` is (summed: the exact KL; averaged: the authors' per-dimension scale)."""
     mean_old, mean_new = action_mean(config, old, obs), action_mean(config, new, obs)
     ls_old, ls_new = log_std(old), log_std(new)
     var_old, var_new = (2 * ls_old).exp(), (2 * ls_new).exp()
     per_dim = ls_new - ls_old + (var_old + (mean_old - mean_new) ** 2) / (2 * var_new) - 0.5
-    return per_dim.sum(-1)
+    return per_dim.sum(-1) if config.log_prob_reduction == "sum" else per_dim.mean(-1)
 
 
 def to_numpy(params: Params) -> NumpyParams:

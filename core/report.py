@@ -1,16 +1,27 @@
-"""The paper's Table I from stored metrics: max success per run, averaged over seeds.
+"""The paper's Table I and a reviewer's evaluation, from stored metrics.
 
-Per algorithm and phase (train = post-adaptation meta-train, test = meta-test): the maximum
-success rate over a run's epochs, mean and spread over seeds per task, then the mean over
-tasks; the relative change against `maml`; and the env steps and wall time at which a run
-first reaches a success threshold. Unfinished runs are reported apart, never averaged in.
+Table I, per arm (an algorithm with its weighting options) and phase (train = post-adaptation
+meta-train, test = meta-test): the maximum success rate over a run's epochs, mean and spread
+over seeds per task, then the mean over tasks; the relative change against `maml`; and the
+env steps and wall time at which a run first reaches a success threshold.
+
+The maximum over noisy evaluations grows with their number, so it is biased upwards. The
+evaluation section adds, per run, the mean of the last 3 meta-tests and the final meta-test
+on all held-out tasks, and for each of the three statistics, across seeds, each arm's mean
+difference to the baseline with a 95 % paired bootstrap interval (seeds paired: the same
+seed gives both arms the same initial policy and task draws).
+
+Unfinished runs are reported apart, never averaged in.
 """
 
 from __future__ import annotations
 
+import html
 import statistics
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 PHASES = {"train": "train_success_post", "test": "test_success"}
 
@@ -19,7 +30,7 @@ PHASES = {"train": "train_success_post", "test": "test_success"}
 class Run:
     experiment_id: int
     task: str
-    algorithm: str
+    arm: str  # the algorithm, with its weighting options (`ExperimentSpec.arm`) or a label
     seed: int
     finished: bool
     rows: list[dict[str, Any]]  # metric rows ordered by epoch
@@ -36,6 +47,46 @@ def ema(values: list[float], coefficient: float = 0.8) -> list[float]:
 def max_success(run: Run, phase: str) -> float | None:
     values = [r[PHASES[phase]] for r in run.rows if r[PHASES[phase]] is not None]
     return max(values) if values else None
+
+
+def last_mean(run: Run, k: int = 3) -> float | None:
+    """Mean meta-test success of the run's last k evaluations."""
+    values = [r["test_success"] for r in run.rows if r["test_success"] is not None][-k:]
+    return statistics.fmean(values) if values else None
+
+
+def final_score(run: Run) -> float | None:
+    """The final meta-test on all held-out tasks (the last epoch's row)."""
+    return run.rows[-1].get("final_test_success") if run.rows else None
+
+
+EVALUATION_STATISTICS = {
+    "max": ("max over meta-tests (the paper's)", lambda run: max_success(run, "test")),
+    "last3": ("mean of the last 3 meta-tests", last_mean),
+    "final": ("final meta-test, all held-out tasks", final_score),
+}
+
+
+@dataclass(frozen=True)
+class Interval:
+    mean: float
+    low: float
+    high: float
+    n: int  # paired seeds
+
+
+def paired_bootstrap(
+    differences: list[float], resamples: int = 10_000, level: float = 0.95, seed: int = 0
+) -> Interval | None:
+    """Mean of per-seed differences and its percentile bootstrap interval (seeds resampled)."""
+    if not differences:
+        return None
+    d = np.asarray(differences, dtype=float)
+    picks = np.random.default_rng(seed).integers(0, len(d), size=(resamples, len(d)))
+    means = d[picks].mean(axis=1)
+    tail = (1 - level) / 2
+    low, high = np.quantile(means, [tail, 1 - tail])
+    return Interval(float(d.mean()), float(low), float(high), len(d))
 
 
 def first_reach(run: Run, phase: str, threshold: float) -> tuple[int | None, float | None]:
@@ -68,32 +119,72 @@ class Cell:
 
 
 @dataclass
+class Evaluation:
+    """One statistic of one arm on one task: over seeds, and paired against the baseline."""
+
+    mean: float | None
+    std: float | None
+    n_seeds: int
+    versus_baseline: Interval | None
+
+
+@dataclass
 class Report:
     threshold: float
     tasks: list[str]
-    algorithms: list[str]
-    # table[phase][algorithm][task or "mean"]
+    arms: list[str]
+    baseline: str
+    # table[phase][arm][task or "mean"]
     table: dict[str, dict[str, dict[str, Cell]]] = field(default_factory=dict)
     relative_to_maml: dict[str, dict[str, float | None]] = field(default_factory=dict)
+    # evaluation[task][statistic][arm]
+    evaluation: dict[str, dict[str, dict[str, Evaluation]]] = field(default_factory=dict)
     unfinished: list[int] = field(default_factory=list)
 
 
-def build_report(runs: list[Run], threshold: float = 0.5) -> Report:
+def evaluate(finished: list[Run], task: str, arms: list[str], baseline: str) -> dict:
+    out: dict[str, dict[str, Evaluation]] = {}
+    for name, (_, statistic) in EVALUATION_STATISTICS.items():
+        per_arm: dict[str, dict[int, float]] = {
+            arm: {
+                r.seed: v
+                for r in finished
+                if r.task == task and r.arm == arm and (v := statistic(r)) is not None
+            }
+            for arm in arms
+        }
+        base = per_arm.get(baseline, {})
+        out[name] = {}
+        for arm, by_seed in per_arm.items():
+            values = list(by_seed.values())
+            paired = [v - base[s] for s, v in sorted(by_seed.items()) if s in base]
+            out[name][arm] = Evaluation(
+                _mean(values),
+                _std(values),
+                len(values),
+                None if arm == baseline else paired_bootstrap(paired),
+            )
+    return out
+
+
+def build_report(runs: list[Run], threshold: float = 0.5, baseline: str = "maml") -> Report:
     finished = [r for r in runs if r.finished]
     tasks = sorted({r.task for r in runs})
-    algorithms = sorted({r.algorithm for r in runs}, key=lambda a: (a != "maml", a))
+    arms = sorted({r.arm for r in runs}, key=lambda a: (a != baseline, a))
     report = Report(
         threshold,
         tasks,
-        algorithms,
+        arms,
+        baseline,
         unfinished=sorted(r.experiment_id for r in runs if not r.finished),
     )
+    report.evaluation = {task: evaluate(finished, task, arms, baseline) for task in tasks}
     for phase in PHASES:
         report.table[phase] = {}
-        for algorithm in algorithms:
+        for arm in arms:
             cells: dict[str, Cell] = {}
             for task in tasks:
-                group = [r for r in finished if r.task == task and r.algorithm == algorithm]
+                group = [r for r in finished if r.task == task and r.arm == arm]
                 maxima = [m for r in group if (m := max_success(r, phase)) is not None]
                 reached = [first_reach(r, phase, threshold) for r in group]
                 reached = [x for x in reached if x[0] is not None]
@@ -115,13 +206,13 @@ def build_report(runs: list[Run], threshold: float = 0.5) -> Report:
                 None,
                 0,
             )
-            report.table[phase][algorithm] = cells
-        baseline = report.table[phase].get("maml", {}).get("mean")
+            report.table[phase][arm] = cells
+        base = report.table[phase].get(baseline, {}).get("mean")
         report.relative_to_maml[phase] = {
             a: (
                 None
-                if baseline is None or baseline.mean in (None, 0) or cells["mean"].mean is None
-                else cells["mean"].mean / baseline.mean - 1
+                if base is None or base.mean in (None, 0) or cells["mean"].mean is None
+                else cells["mean"].mean / base.mean - 1
             )
             for a, cells in report.table[phase].items()
         }
@@ -133,20 +224,41 @@ def _fmt(value: float | None, pattern: str = "{:.3f}") -> str:
 
 
 def table_rows(report: Report, phase: str) -> list[list[str]]:
-    """One phase of the table as text cells, the header first (shared by md and html)."""
-    header = ["algorithm", *report.tasks, "mean", "vs maml", "steps to threshold"]
+    """One phase of Table I as text cells, the header first."""
+    header = ["arm", *report.tasks, "mean", f"vs {report.baseline}", "steps to threshold"]
     rows = [header]
-    for algorithm, cells in report.table[phase].items():
-        row = [algorithm]
+    for arm, cells in report.table[phase].items():
+        row = [arm]
         row += [
             f"{_fmt(cells[t].mean)} ± {_fmt(cells[t].std)} (n={cells[t].n_seeds})"
             for t in report.tasks
         ]
         row += [
             _fmt(cells["mean"].mean),
-            _fmt(report.relative_to_maml[phase][algorithm], "{:+.1%}"),
+            _fmt(report.relative_to_maml[phase][arm], "{:+.1%}"),
             ", ".join(f"{t}: {_fmt(cells[t].steps_to_threshold, '{:.2e}')}" for t in report.tasks),
         ]
+        rows.append(row)
+    return rows
+
+
+def _interval(interval: Interval | None) -> str:
+    if interval is None:
+        return "-"
+    return f"{interval.mean:+.3f} [{interval.low:+.3f}, {interval.high:+.3f}] (n={interval.n})"
+
+
+def evaluation_rows(report: Report, task: str) -> list[list[str]]:
+    """Meta-test statistics of one task as text cells, the header first."""
+    header = ["arm"]
+    for label, _ in EVALUATION_STATISTICS.values():
+        header += [label, f"minus {report.baseline}, 95 % CI"]
+    rows = [header]
+    for arm in report.arms:
+        row = [arm]
+        for name in EVALUATION_STATISTICS:
+            e = report.evaluation[task][name][arm]
+            row += [f"{_fmt(e.mean)} ± {_fmt(e.std)} (n={e.n_seeds})", _interval(e.versus_baseline)]
         rows.append(row)
     return rows
 
@@ -155,13 +267,54 @@ def report_caption(report: Report) -> str:
     return f"Maximum success rate, mean ± std over seeds (threshold {report.threshold})"
 
 
+EVALUATION_CAPTION = (
+    "Meta-test success per run, mean ± std over seeds, and the mean paired difference to "
+    "the baseline with its 95 % bootstrap interval (10,000 resamples of the seeds)"
+)
+
+
+def sections(report: Report) -> list[tuple[str, str, list[list[str]]]]:
+    """(heading, caption, rows) of every table of the report, in order."""
+    out = [
+        (f"Table I, {phase}", report_caption(report), table_rows(report, phase)) for phase in PHASES
+    ]
+    out += [
+        (f"Evaluation, {task}", EVALUATION_CAPTION, evaluation_rows(report, task))
+        for task in report.tasks
+    ]
+    return out
+
+
+def _unfinished_note(report: Report) -> str:
+    return f"Not finished (left out): runs {report.unfinished}" if report.unfinished else ""
+
+
 def to_markdown(report: Report) -> str:
-    lines = [report_caption(report), ""]
-    for phase in PHASES:
-        header, *rows = table_rows(report, phase)
-        lines += [f"### {phase}", "", "| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    lines: list[str] = []
+    for heading, caption, (header, *rows) in sections(report):
+        lines += [f"### {heading}", "", caption, ""]
+        lines += ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
         lines += ["| " + " | ".join(row) + " |" for row in rows]
         lines.append("")
     if report.unfinished:
-        lines.append(f"Not finished (left out): experiments {report.unfinished}")
+        lines.append(_unfinished_note(report))
     return "\n".join(lines)
+
+
+def to_html(report: Report, title: str) -> str:
+    e = html.escape
+    parts = [
+        f"<!doctype html><meta charset='utf-8'><title>{e(title)} report</title>",
+        "<style>body{font:14px system-ui}td,th{padding:3px 8px;text-align:left;"
+        "border-bottom:1px solid #ddd}table{border-collapse:collapse}</style>",
+        f"<h1>{e(title)}</h1>",
+    ]
+    for heading, caption, (header, *rows) in sections(report):
+        parts.append(f"<h2>{e(heading)}</h2><p>{e(caption)}</p><table><tr>")
+        parts += [f"<th>{e(h)}</th>" for h in header]
+        parts.append("</tr>")
+        parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in rows]
+        parts.append("</table>")
+    if report.unfinished:
+        parts.append(f"<p>{e(_unfinished_note(report))}</p>")
+    return "".join(parts)

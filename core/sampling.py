@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from core import streams
 from core.envs import ML1Benchmark, TaskRef
 from core.policy import NumpyParams, PolicyConfig, action_mean, from_numpy, log_std
 
@@ -25,6 +26,8 @@ class Phase(IntEnum):
     TRAIN_POST = 1
     TEST_PRE = 2
     TEST_POST = 3
+    FINAL_PRE = 4  # the final meta-test on `final_test_tasks` held-out tasks
+    FINAL_POST = 5
 
 
 @dataclass(frozen=True)
@@ -35,7 +38,7 @@ class SeedKey:
     slot: int
 
     def generator(self) -> np.random.Generator:
-        return np.random.default_rng([self.seed, self.epoch, int(self.phase), self.slot])
+        return streams.action_noise(self.seed, self.epoch, int(self.phase), self.slot)
 
 
 @dataclass

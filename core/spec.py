@@ -10,13 +10,28 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 from metaworld.env_dict import ALL_V3_ENVIRONMENTS
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+
+from core.policy import PolicyConfig
+from core.spsa import SpsaConfig
+from core.weighting import WeightingConfig
 
 ML1_TASKS: tuple[str, ...] = tuple(sorted(ALL_V3_ENVIRONMENTS))
 ALGORITHMS: tuple[str, ...] = ("maml", "maml-spsa-delta", "maml-spsa-track")
 
 Algorithm = Literal["maml", "maml-spsa-delta", "maml-spsa-track"]
 PresetName = Literal["paper", "standard"]
+Weighting = Literal["paper", "uncertainty", "tilted"]
+WeightsBy = Literal["slot", "task"]
+WeightSignal = Literal["surrogate", "return-gap", "failure-rate"]
+AdvantageScaling = Literal["std", "variance"]
 HiddenSize = Annotated[int, Field(ge=1, le=1024)]
 
 # Values that differ between the presets; everything else is shared.
@@ -65,7 +80,14 @@ class ExperimentSpec(BaseModel):
     episodes_per_task: int = Field(10, ge=1, le=100, description="episodes per task (K)")
     max_episode_steps: int = Field(500, ge=1, le=500)
     eval_every: int = Field(10, ge=0, le=100_000, description="meta-test period; 0 = never")
-    n_test_tasks: int = Field(10, ge=1, le=50)
+    n_test_tasks: int = Field(10, ge=1, le=50, description="held-out tasks of each meta-test")
+    final_test_tasks: int = Field(
+        50,
+        ge=0,
+        le=50,
+        description="held-out tasks of the final meta-test after the last epoch (all 50 by "
+        "default: the score a reviewer accepts); 0 = none",
+    )
 
     # Policy.
     hidden_sizes: tuple[HiddenSize, ...] = Field((128, 128), min_length=1, max_length=4)
@@ -76,6 +98,11 @@ class ExperimentSpec(BaseModel):
     discount: float = Field(0.99, gt=0.0, le=1.0)
     gae_lambda: float = Field(1.0, ge=0.0, le=1.0)
     normalize_advantages: bool = True
+    advantage_scaling: AdvantageScaling = Field(
+        "std",
+        description="how normalised advantages are scaled after centring: divided by their "
+        "std, or by their variance (garage's and Meta-World+'s MAML-TRPO)",
+    )
 
     # Inner (adaptation) step.
     inner_lr: float = Field(0.1, gt=0.0, le=10.0)
@@ -100,6 +127,33 @@ class ExperimentSpec(BaseModel):
     spsa_normalize_every: int = Field(100, ge=0, le=100_000, description="0 = never")
     spsa_min_weight: float = Field(0.1, gt=0.0, le=10.0)
 
+    # Which weighting the SPSA algorithms tune (ignored by maml); see core/weighting.py.
+    weighting: Weighting = Field(
+        "paper",
+        description="paper: w of F(w; L); uncertainty: softmax(-ln w^2), easy tasks up; "
+        "tilted: softmax(eta), hard tasks up",
+    )
+    weights_by: WeightsBy = Field(
+        "slot", description="one weight per meta-batch slot (the paper) or per ML1 train task"
+    )
+    weight_signal: WeightSignal = Field(
+        "surrogate",
+        description="what feeds the weight update: the per-task surrogate loss (the paper), "
+        "the post-adaptation return gap 1 - R'/R_max, or the failure rate",
+    )
+    weight_permutation: bool = Field(
+        False, description="control: apply a random permutation of the weights each epoch"
+    )
+    weight_gain: float = Field(0.5, gt=0.0, le=100.0, description="SPSA gain a (new weightings)")
+    weight_perturbation: float = Field(
+        0.15, gt=0.0, le=10.0, description="SPSA perturbation c (new weightings)"
+    )
+    tilt_temperature: float = Field(0.25, gt=0.0, le=100.0, description="tau of the tilted weights")
+    tilt_clip: float = Field(4.0, gt=0.0, le=100.0, description="|eta| bound of the tilted weights")
+    uncertainty_floor: float = Field(
+        1e-2, gt=0.0, lt=1.0, description="w^2 floor of the uncertainty weights (s >= ln floor)"
+    )
+
     @model_validator(mode="before")
     @classmethod
     def _fill_from_preset(cls, data: Any) -> Any:
@@ -123,9 +177,64 @@ class ExperimentSpec(BaseModel):
     def _known_task(cls, value: str) -> str:
         return canonical_task_name(value)
 
+    @field_validator("weights_by")
+    @classmethod
+    def _track_needs_slots(cls, value: str, info: ValidationInfo) -> str:
+        if value == "task" and info.data.get("algorithm") == "maml-spsa-track":
+            raise ValueError(
+                "maml-spsa-track compares with the previous epoch's signal of the same slot, "
+                "so it needs weights_by 'slot'; use maml-spsa-delta with weights by task"
+            )
+        return value
+
     @property
     def uses_spsa(self) -> bool:
         return self.algorithm != "maml"
+
+    @property
+    def arm(self) -> str:
+        """The algorithm with its non-default weighting options: how reports group runs."""
+        if not self.uses_spsa:
+            return self.algorithm
+        options = [
+            self.weighting if self.weighting != "paper" else "",
+            "by-task" if self.weights_by == "task" else "",
+            self.weight_signal if self.weight_signal != "surrogate" else "",
+            "permuted" if self.weight_permutation else "",
+        ]
+        options = [o for o in options if o]
+        return self.algorithm + (f"[{','.join(options)}]" if options else "")
+
+    def policy_config(self) -> PolicyConfig:
+        return PolicyConfig(
+            hidden_sizes=tuple(self.hidden_sizes),
+            output_tanh=self.output_tanh,
+            log_prob_reduction=self.log_prob_reduction,
+        )
+
+    def weighting_config(self) -> WeightingConfig:
+        return WeightingConfig(
+            kind=self.weighting,
+            by=self.weights_by,
+            signal=self.weight_signal,
+            permute=self.weight_permutation,
+            spsa=SpsaConfig(
+                variant="delta" if self.algorithm == "maml-spsa-delta" else "track",
+                warmup_epochs=self.spsa_warmup_epochs,
+                alpha=self.spsa_alpha,
+                alpha_decay=self.spsa_alpha_decay,
+                beta=self.spsa_beta,
+                beta_decay=self.spsa_beta_decay,
+                schedule=self.spsa_schedule,
+                normalize_every=self.spsa_normalize_every,
+                min_weight=self.spsa_min_weight,
+            ),
+            gain=self.weight_gain,
+            perturbation=self.weight_perturbation,
+            temperature=self.tilt_temperature,
+            tilt_clip=self.tilt_clip,
+            floor=self.uncertainty_floor,
+        )
 
     @property
     def env_steps_per_epoch(self) -> int:

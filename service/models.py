@@ -41,6 +41,10 @@ class UTCDateTime(TypeDecorator[datetime]):
         return None if value is None else value.replace(tzinfo=UTC)
 
 
+# Vectors of a metric row (weights, signals, task indices) as JSON lists; missing as SQL NULL.
+Vector = JSON(none_as_null=True)
+
+
 class Base(DeclarativeBase):
     type_annotation_map: ClassVar = {datetime: UTCDateTime}
 
@@ -114,11 +118,18 @@ class MetricRow(Base):
     mean_kl: Mapped[float] = mapped_column(Float)
     ls_step: Mapped[int] = mapped_column(Integer)
     meta_loss: Mapped[float] = mapped_column(Float)
-    spsa_weights: Mapped[str | None] = mapped_column(Text)
+    spsa_weights: Mapped[list[float] | None] = mapped_column(Vector)
     sample_seconds: Mapped[float] = mapped_column(Float)
     learn_seconds: Mapped[float] = mapped_column(Float)
     test_seconds: Mapped[float] = mapped_column(Float)
     epoch_seconds: Mapped[float] = mapped_column(Float)
+    mean_surrogate: Mapped[float | None] = mapped_column(Float)
+    relative_weights: Mapped[list[float] | None] = mapped_column(Vector)
+    weight_signal: Mapped[list[float] | None] = mapped_column(Vector)
+    weight_signal_corr: Mapped[float | None] = mapped_column(Float)
+    train_tasks: Mapped[list[int] | None] = mapped_column(Vector)
+    final_test_success: Mapped[float | None] = mapped_column(Float)
+    final_test_return: Mapped[float | None] = mapped_column(Float)
     recorded_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 

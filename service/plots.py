@@ -11,6 +11,16 @@ from matplotlib.figure import Figure
 from core.report import PHASES, Run, ema
 
 COLOURS = {"maml": "tab:blue", "maml-spsa-delta": "tab:orange", "maml-spsa-track": "tab:green"}
+OTHER_COLOURS = ("tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+
+
+def colour(arm: str) -> str:
+    """The paper's three arms keep their colours; other arms take one by their name."""
+    if arm in COLOURS:
+        return COLOURS[arm]
+    return OTHER_COLOURS[sum(map(ord, arm)) % len(OTHER_COLOURS)]
+
+
 STYLES = {"train": "-", "test": "--"}
 
 
@@ -29,8 +39,8 @@ def render(runs: list[Run], fmt: str, title: str) -> bytes:
     fig = Figure(figsize=(5 * len(tasks), 3.6))
     axes = fig.subplots(1, len(tasks), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
-        for algorithm in sorted({r.algorithm for r in runs if r.task == task}):
-            group = [r for r in runs if r.task == task and r.algorithm == algorithm]
+        for arm in sorted({r.arm for r in runs if r.task == task}):
+            group = [r for r in runs if r.task == task and r.arm == arm]
             for phase in PHASES:
                 curves = [c for c in (_curve(r, phase) for r in group) if c[0].size]
                 if not curves:
@@ -42,12 +52,12 @@ def render(runs: list[Run], fmt: str, title: str) -> bytes:
                     steps,
                     values.mean(0),
                     STYLES[phase],
-                    color=COLOURS.get(algorithm),
-                    label=f"{algorithm} {phase} (n={len(curves)})",
+                    color=colour(arm),
+                    label=f"{arm} {phase} (n={len(curves)})",
                 )
                 if len(curves) > 1:
                     ax.fill_between(
-                        steps, values.min(0), values.max(0), alpha=0.2, color=COLOURS.get(algorithm)
+                        steps, values.min(0), values.max(0), alpha=0.2, color=colour(arm)
                     )
         ax.set_title(task)
         ax.set_xlabel("env steps")

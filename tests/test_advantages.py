@@ -56,10 +56,18 @@ def test_linear_baseline_recovers_returns_that_are_linear_in_the_features():
 
 def test_normalised_advantages_have_zero_mean_unit_std():
     torch.manual_seed(1)
-    adv = compute_advantages(torch.randn(3, 20, 5), torch.rand(3, 20), 0.99, 1.0, True)
+    adv = compute_advantages(torch.randn(3, 20, 5), torch.rand(3, 20), 0.99, 1.0, "std")
     assert abs(float(adv.mean())) < 1e-5 and abs(float(adv.std()) - 1.0) < 1e-4
-    raw = compute_advantages(torch.randn(3, 20, 5), torch.rand(3, 20), 0.99, 1.0, False)
+    raw = compute_advantages(torch.randn(3, 20, 5), torch.rand(3, 20), 0.99, 1.0, None)
     assert abs(float(raw.std()) - 1.0) > 1e-3
     assert torch.allclose(
         normalize(torch.tensor([1.0, 3.0])), torch.tensor([-0.7071, 0.7071]), atol=1e-4
     )
+
+
+def test_variance_scaling_divides_the_centred_advantages_by_their_variance():
+    # [1, 3, 8]: mean 4, unbiased variance ((-3)^2 + (-1)^2 + 4^2) / 2 = 13.
+    adv = torch.tensor([1.0, 3.0, 8.0], dtype=torch.float64)
+    expected = torch.tensor([-3.0, -1.0, 4.0], dtype=torch.float64) / (13.0 + 1e-8)
+    assert torch.allclose(normalize(adv, "variance"), expected, rtol=1e-12)
+    assert not torch.allclose(normalize(adv, "std"), expected)

@@ -43,19 +43,21 @@ def test_an_episode_succeeds_if_success_is_set_at_any_step():
     assert batch.observations.shape == (3, 10, 39) and batch.rewards.shape == (3, 10)
 
 
-class RecordingSampler(LocalSampler):
-    def __init__(self, *args) -> None:
-        super().__init__(*args)
+class RecordingSampler:
+    """A `Sampler` that remembers which (phase, task) groups it was asked for."""
+
+    def __init__(self, sampler: LocalSampler) -> None:
+        self.sampler = sampler
         self.seen: list[tuple[Phase, TaskRef]] = []
 
     def sample(self, requests):
         self.seen += [(r.seed.phase, r.task) for r in requests]
-        return super().sample(requests)
+        return self.sampler.sample(requests)
 
 
 def run_tiny(spec):
     learner = MetaLearner(spec)
-    sampler = local_sampler(spec, learner, RecordingSampler)
+    sampler = RecordingSampler(local_sampler(spec))
     return list(run_epochs(spec, sampler, learner)), sampler
 
 

@@ -23,3 +23,47 @@ def test_migrations_run_from_empty_to_head_and_match_the_models(tmp_path):
         diff = compare_metadata(MigrationContext.configure(connection), Base.metadata)
     assert diff == []
     upgrade_to_head(url)  # idempotent on an up-to-date database
+
+
+def test_upgrading_a_0001_database_keeps_every_metric_row_and_converts_the_weights(tmp_path):
+    from alembic import command
+    from sqlalchemy import text
+
+    from service.db import alembic_config
+
+    url = f"sqlite:///{tmp_path / 'old.sqlite'}"
+    command.upgrade(alembic_config(url), "0001")
+    engine = make_engine(url)
+    with engine.begin() as connection:
+        connection.execute(
+            text(
+                "INSERT INTO experiments (id, task, algorithm, seed, spec, epochs, status,"
+                " cancel_requested, attempts, created_at) VALUES (1, 'reach-v3',"
+                " 'maml-spsa-delta', 0, '{}', 2, 'succeeded', 0, 1, '2026-12-01 00:00:00')"
+            )
+        )
+        for epoch, weights in ((0, "0.1;0.100012"), (1, None)):
+            connection.execute(
+                text(
+                    "INSERT INTO metrics (experiment_id, epoch, env_steps, train_success_pre,"
+                    " train_success_post, train_return_pre, train_return_post, mean_kl, ls_step,"
+                    " meta_loss, spsa_weights, sample_seconds, learn_seconds, test_seconds,"
+                    " epoch_seconds, recorded_at) VALUES (1, :epoch, 10, 0, 0.5, 1, 2, 0.01, 0,"
+                    " -1, :weights, 1, 1, 0, 2, '2026-12-01 00:00:00')"
+                ),
+                {"epoch": epoch, "weights": weights},
+            )
+    upgrade_to_head(url)
+    from sqlalchemy.orm import Session
+
+    from service.models import MetricRow
+
+    with Session(make_engine(url)) as session:
+        rows = session.query(MetricRow).order_by(MetricRow.epoch).all()
+        assert [r.epoch for r in rows] == [0, 1]
+        assert rows[0].spsa_weights == [0.1, 0.100012] and rows[1].spsa_weights is None
+        assert rows[0].train_success_post == 0.5 and rows[0].final_test_success is None
+    command.downgrade(alembic_config(url), "0001")
+    with make_engine(url).connect() as connection:
+        kept = connection.execute(text("SELECT spsa_weights FROM metrics ORDER BY epoch")).all()
+    assert [k[0] for k in kept] == ["0.1;0.100012", None]

@@ -11,7 +11,7 @@ import httpx
 import pytest
 from PIL import Image
 
-from core.metrics import CSV_COLUMNS
+from core.metrics import CSV_COLUMNS, csv_value
 from core.spec import ALGORITHMS, ML1_TASKS
 from tests.conftest import TINY_FIELDS, Server, metarl, tiny_flags, wait_for
 
@@ -74,8 +74,7 @@ def test_an_experiment_runs_to_success_and_its_csv_equals_its_json(api):
     assert tuple(parsed[0]) == CSV_COLUMNS and len(parsed) == 2
     for from_csv, from_json in zip(parsed, rows, strict=True):
         for key in CSV_COLUMNS:
-            value = from_json[key]
-            assert from_csv[key] == ("" if value is None else str(value)), key
+            assert from_csv[key] == str(csv_value(from_json[key])), key
     newer = api.get(f"/experiments/{body['id']}/metrics", params={"after": 0}).json()
     assert [r["epoch"] for r in newer] == [1]
     assert api.get(f"/experiments/{body['id']}/metrics", params={"after": 1}).json() == []

@@ -4,14 +4,13 @@ import torch
 
 from core.spsa import (
     SpsaConfig,
-    SpsaState,
     perturbation,
     spsa_delta_step,
     spsa_track_step,
-    spsa_update,
     step_sizes,
     weighted_meta_loss,
 )
+from core.weighting import WeightingConfig, WeightState, update
 
 
 def config(variant: str = "delta", **kw) -> SpsaConfig:
@@ -28,6 +27,23 @@ def config(variant: str = "delta", **kw) -> SpsaConfig:
     )
     values.update(kw)
     return SpsaConfig(**values)
+
+
+def spsa_update(state: WeightState, losses, epoch: int, seed: int, config: SpsaConfig):
+    """The paper's rule: weights by slot, fed by the surrogate losses."""
+    paper = WeightingConfig(
+        kind="paper",
+        by="slot",
+        signal="surrogate",
+        permute=False,
+        spsa=config,
+        gain=0.5,
+        perturbation=0.15,
+        temperature=0.25,
+        tilt_clip=4.0,
+        floor=0.01,
+    )
+    return update(paper, state, torch.arange(len(losses)), losses, epoch, seed)
 
 
 def F(w, L):
@@ -81,39 +97,39 @@ def test_perturbation_is_plus_minus_one_and_reproducible():
 
 
 def test_update_waits_for_warmup_and_track_first_only_stores():
-    state = SpsaState.initial(4)
+    state = WeightState(torch.full((4,), 0.25, dtype=torch.float64))
     losses = torch.tensor([0.1, 0.2, 0.3, 0.4])
     for variant in ("delta", "track"):
         same = spsa_update(state, losses, epoch=9, seed=0, config=config(variant, warmup_epochs=10))
         assert same is state
     first = spsa_update(state, losses, epoch=10, seed=0, config=config("track", warmup_epochs=10))
-    assert torch.equal(first.weights, state.weights)
-    assert torch.equal(first.previous_losses, losses.double())
+    assert torch.equal(first.values, state.values)
+    assert torch.equal(first.previous_signal, losses.double())
     second = spsa_update(
         first, losses * 3, 11, 0, config("track", warmup_epochs=10, min_weight=1e-3)
     )
-    assert not torch.equal(second.weights, state.weights)
-    assert torch.equal(second.previous_losses, (losses * 3).double())
+    assert not torch.equal(second.values, state.values)
+    assert torch.equal(second.previous_signal, (losses * 3).double())
 
 
 def test_update_equals_one_delta_step_then_clips():
-    state = SpsaState(torch.tensor([0.5, 0.12, 0.9], dtype=torch.float64))
+    state = WeightState(torch.tensor([0.5, 0.12, 0.9], dtype=torch.float64))
     losses = torch.tensor([0.4, 0.01, 2.0], dtype=torch.float64)
     c = config(min_weight=0.1, alpha=0.05, beta=0.05)
     new = spsa_update(state, losses, epoch=0, seed=7, config=c)
-    raw = spsa_delta_step(state.weights, losses, perturbation(7, 0, 3), 0.05, 0.05)
-    assert torch.allclose(new.weights, raw.clamp(min=0.1))
-    assert float(new.weights.min()) >= 0.1
+    raw = spsa_delta_step(state.values, losses, perturbation(7, 0, 3), 0.05, 0.05)
+    assert torch.allclose(new.values, raw.clamp(min=0.1))
+    assert float(new.values.min()) >= 0.1
 
 
 def test_normalisation_happens_only_when_due():
-    state = SpsaState(torch.tensor([0.5, 0.6, 0.7], dtype=torch.float64))
+    state = WeightState(torch.tensor([0.5, 0.6, 0.7], dtype=torch.float64))
     losses = torch.tensor([0.2, 0.3, 0.4], dtype=torch.float64)
     c = config(normalize_every=5, alpha=0.01, beta=0.01)
     not_due = spsa_update(state, losses, epoch=3, seed=0, config=c)  # n = 4
     due = spsa_update(state, losses, epoch=4, seed=0, config=c)  # n = 5
-    assert abs(float(not_due.weights.norm()) - 1.0) > 0.01
-    assert math.isclose(float(due.weights.norm()), 1.0, rel_tol=1e-12)
+    assert abs(float(not_due.values.norm()) - 1.0) > 0.01
+    assert math.isclose(float(due.values.norm()), 1.0, rel_tol=1e-12)
 
 
 def test_weights_move_towards_the_stationary_point_w2_equals_L():
@@ -121,8 +137,8 @@ def test_weights_move_towards_the_stationary_point_w2_equals_L():
     losses = torch.tensor([0.25, 1.0, 0.49], dtype=torch.float64)
     target = losses.sqrt()
     c = config(alpha=0.02, beta=0.01, schedule="constant", min_weight=0.01)
-    state = SpsaState(torch.tensor([1.5, 0.3, 1.2], dtype=torch.float64))
-    start_error = float((state.weights - target).abs().max())
+    state = WeightState(torch.tensor([1.5, 0.3, 1.2], dtype=torch.float64))
+    start_error = float((state.values - target).abs().max())
     for epoch in range(3000):
         state = spsa_update(state, losses, epoch, seed=0, config=c)
-    assert float((state.weights - target).abs().max()) < 0.05 < start_error
+    assert float((state.values - target).abs().max()) < 0.05 < start_error

@@ -39,9 +39,9 @@ class RemoteLearner:
         return ray.get(self.actor.adapt.remote(batches))
 
     def meta_update(
-        self, pre: list[EpisodeBatch], post: list[EpisodeBatch], epoch: int
+        self, pre: list[EpisodeBatch], post: list[EpisodeBatch], epoch: int, task_indices: list[int]
     ) -> UpdateStats:
-        return ray.get(self.actor.meta_update.remote(pre, post, epoch))
+        return ray.get(self.actor.meta_update.remote(pre, post, epoch, task_indices))
 
     def state_dict(self) -> dict[str, Any]:
         return ray.get(self.actor.state_dict.remote())

@@ -15,7 +15,7 @@ from typing import Any
 from ray.exceptions import RayActorError
 
 from core.experiment import run_epochs
-from core.learner import LEARNER_THREADS, policy_config
+from core.learner import LEARNER_THREADS
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
 from workers.cluster import cluster_cpus
@@ -47,7 +47,7 @@ class ExperimentRunner:
         self.sampler = RaySampler(
             spec.task,
             spec.seed,
-            policy_config(spec),
+            spec.policy_config(),
             spec.episodes_per_task,
             spec.max_episode_steps,
             n_workers,

@@ -7,6 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Header, HTTPException, Path, Query, Response, status
 from sqlalchemy import func, select
 
+from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
 from service import store
 from service.deps import SessionDep, SettingsDep, WriteAccess
@@ -100,10 +101,10 @@ def metric_rows(session: SessionDep, experiment_id: int, after: int | None) -> l
 After = Annotated[int | None, Query(ge=-1, le=10**9, description="only epochs after this one")]
 
 
-@router.get("/{experiment_id}/metrics")
+@router.get("/{experiment_id}/metrics", response_model=list[EpochMetrics])
 def read_metrics(
     experiment_id: ExperimentId, session: SessionDep, after: After = None
-) -> list[dict]:
+) -> list[dict[str, Any]]:
     return metric_dicts(metric_rows(session, experiment_id, after))
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import html
 from dataclasses import asdict
 from typing import Annotated, Literal
 
@@ -10,7 +9,8 @@ from fastapi import APIRouter, Path, Query, Response
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 from sqlalchemy import select
 
-from core.report import PHASES, Report, Run, build_report, report_caption, table_rows, to_markdown
+from core.report import Run, build_report, to_html, to_markdown
+from core.spec import ExperimentSpec
 from service.deps import SessionDep
 from service.models import Experiment, MetricRow
 from service.plots import render
@@ -33,32 +33,16 @@ def load_runs(session: SessionDep, experiments: list[Experiment]) -> list[Run]:
     for row in session.scalars(query):
         rows[row.experiment_id].append(row)
     return [
-        Run(e.id, e.task, e.algorithm, e.seed, e.status == "succeeded", metric_dicts(rows[e.id]))
+        Run(
+            e.id,
+            e.task,
+            ExperimentSpec.model_validate(e.spec).arm,
+            e.seed,
+            e.status == "succeeded",
+            metric_dicts(rows[e.id]),
+        )
         for e in experiments
     ]
-
-
-def report_html(sweep_id: int, report: Report) -> str:
-    parts = [
-        f"<!doctype html><meta charset='utf-8'><title>sweep {sweep_id} report</title>",
-        "<style>body{font:14px system-ui}td,th{padding:3px 8px;text-align:left;"
-        "border-bottom:1px solid #ddd}table{border-collapse:collapse}</style>",
-        f"<h1>sweep {sweep_id}</h1><p>{html.escape(report_caption(report))}</p>",
-    ]
-    for phase in PHASES:
-        header, *rows = table_rows(report, phase)
-        parts.append(
-            f"<h2>{phase}</h2><table><tr>"
-            + "".join(f"<th>{html.escape(h)}</th>" for h in header)
-            + "</tr>"
-        )
-        parts += [
-            "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in rows
-        ]
-        parts.append("</table>")
-    if report.unfinished:
-        parts.append(f"<p>Not finished (left out): experiments {report.unfinished}</p>")
-    return "".join(parts)
 
 
 @router.get(
@@ -95,5 +79,5 @@ def sweep_report(
     if format == "md":
         return PlainTextResponse(to_markdown(report), media_type="text/markdown")
     if format == "html":
-        return HTMLResponse(report_html(sweep.id, report))
+        return HTMLResponse(to_html(report, f"sweep {sweep.id}"))
     return JSONResponse(asdict(report))

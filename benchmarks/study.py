@@ -1,0 +1,284 @@
+"""The weighting study: every arm x seed of a study, run through the service, into results/.
+
+    python benchmarks/study.py                      # the default study, reach-v3-2e6
+    python benchmarks/study.py --url http://host:8000 --seeds 0 1 2 3 4 5 6
+    python benchmarks/study.py --report-only        # rebuild report and curves from results/
+
+Whatever of the study is already in results/<study>/runs/ is skipped, so the study can be
+spread over many sessions: kill it at any time and start it again. Each finished run is
+written there at once (its metrics CSV as the service serves it, and its spec), then the
+study's long CSV, its report (Markdown and HTML) and its curves (SVG) are rebuilt from
+every finished run, and STUDY.md records the command, versions and what is missing.
+Without --url the script starts `metarl serve` on a free port with its data in
+runs/study/<study>/ (an interrupted run resumes from its checkpoint there).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import platform
+import shlex
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from core.metrics import CSV_COLUMNS, parse_csv_row, write_csv  # noqa: E402
+from core.report import Run, build_report, to_html, to_markdown  # noqa: E402
+from core.spec import ExperimentSpec  # noqa: E402
+from service.client import ApiClient, ApiError  # noqa: E402
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    common: dict[str, Any]
+    arms: dict[str, dict[str, Any]]  # arm name -> spec fields; "maml" is the baseline
+    seeds: tuple[int, ...]
+
+
+DIFFICULTY = {"weights_by": "task", "weight_signal": "return-gap"}
+STUDIES = {
+    "reach-v3-2e6": Study(
+        name="reach-v3-2e6",
+        # 20 epochs x 10 tasks x 2 phases x 10 episodes x 500 steps = 2e6 env steps a run;
+        # meta-test every 5 epochs on 10 held-out tasks, then on all 50 after the last epoch.
+        common=dict(
+            task="reach-v3",
+            preset="standard",
+            epochs=20,
+            eval_every=5,
+            spsa_warmup_epochs=5,
+            final_test_tasks=50,
+        ),
+        arms={
+            "maml": {"algorithm": "maml"},
+            "paper-delta": {"algorithm": "maml-spsa-delta"},
+            "paper-track": {"algorithm": "maml-spsa-track"},
+            "uncertainty": {
+                "algorithm": "maml-spsa-delta",
+                "weighting": "uncertainty",
+                **DIFFICULTY,
+            },
+            "tilted": {"algorithm": "maml-spsa-delta", "weighting": "tilted", **DIFFICULTY},
+            "tilted-permuted": {
+                "algorithm": "maml-spsa-delta",
+                "weighting": "tilted",
+                "weight_permutation": True,
+                **DIFFICULTY,
+            },
+        },
+        seeds=(0, 1, 2, 3, 4),
+    ),
+    # Seconds long: checks the script itself (tests/test_study.py).
+    "smoke": Study(
+        name="smoke",
+        common=dict(
+            task="reach-v3",
+            epochs=2,
+            meta_batch_size=2,
+            episodes_per_task=1,
+            max_episode_steps=30,
+            eval_every=1,
+            n_test_tasks=2,
+            final_test_tasks=3,
+            hidden_sizes=[16],
+            spsa_warmup_epochs=1,
+        ),
+        arms={
+            "maml": {"algorithm": "maml"},
+            "tilted": {"algorithm": "maml-spsa-delta", "weighting": "tilted", **DIFFICULTY},
+        },
+        seeds=(0, 1),
+    ),
+}
+
+
+def run_name(arm: str, seed: int) -> str:
+    return f"{arm}-s{seed}"
+
+
+def spec_of(study: Study, arm: str, seed: int) -> ExperimentSpec:
+    return ExperimentSpec(**study.common, **study.arms[arm], seed=seed)
+
+
+def load_runs(study: Study, out: Path) -> list[Run]:
+    """Every finished run of the study found in results/, grouped by arm."""
+    runs = []
+    for seed in study.seeds:
+        for arm in study.arms:
+            path = out / "runs" / f"{run_name(arm, seed)}.csv"
+            if path.exists():
+                rows = [parse_csv_row(r) for r in csv.DictReader(path.open())]
+                spec = spec_of(study, arm, seed)
+                runs.append(Run(len(runs), spec.task, arm, seed, len(rows) == spec.epochs, rows))
+    return runs
+
+
+def write_outputs(study: Study, out: Path, command: str) -> None:
+    from service.plots import render
+
+    runs = load_runs(study, out)
+    long = [{"arm": r.arm, "seed": r.seed, **row} for r in runs for row in r.rows]
+    with (out / "sweep.csv").open("w", newline="") as f:
+        write_csv(long, f, ("arm", "seed", *CSV_COLUMNS))
+    report = build_report(runs, baseline="maml")
+    (out / "report.md").write_text(to_markdown(report) + "\n")
+    (out / "report.html").write_text(to_html(report, f"study {study.name}"))
+    (out / "curves.svg").write_bytes(render(runs, "svg", f"study {study.name}"))
+
+    done = {(r.arm, r.seed) for r in runs if r.finished}
+    missing = [run_name(a, s) for s in study.seeds for a in study.arms if (a, s) not in done]
+    commit = subprocess.run(
+        ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT
+    ).stdout.strip()
+    versions = ", ".join(
+        f"{p} {version(p)}" for p in ("torch", "metaworld", "mujoco", "ray", "numpy")
+    )
+    state = "finished" if not missing else f"UNFINISHED: {len(missing)} runs missing"
+    lines = [
+        f"# Study {study.name} ({state})",
+        "",
+        f"Command: `{command}`",
+        "",
+        f"Code: commit {commit} (runs record theirs in runs/*.json); {versions}; "
+        f"Python {platform.python_version()}",
+        "",
+        f"Common spec fields: `{json.dumps(study.common)}`",
+        "",
+        "| arm | spec fields | seeds finished |",
+        "|---|---|---|",
+    ]
+    for arm, fields in study.arms.items():
+        seeds = [s for s in study.seeds if (arm, s) in done]
+        lines.append(f"| {arm} | `{json.dumps(fields)}` | {seeds} |")
+    lines += ["", f"Missing: {', '.join(missing) or 'none'}", ""]
+    (out / "STUDY.md").write_text("\n".join(lines))
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(data_dir: Path) -> tuple[subprocess.Popen, str]:
+    port = free_port()
+    data_dir.mkdir(parents=True, exist_ok=True)
+    serve = ["serve", "--port", str(port), "--data-dir", str(data_dir)]
+    process = subprocess.Popen(
+        [sys.executable, "-m", "service.cli", *serve],
+        cwd=ROOT,
+        stdout=(data_dir / "server.log").open("a"),
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    url = f"http://127.0.0.1:{port}"
+    for _ in range(600):
+        try:
+            ApiClient(url, timeout=2).experiments(limit=1)
+            return process, url
+        except ApiError:
+            if process.poll() is not None:
+                sys.exit(f"the service did not start; see {data_dir / 'server.log'}")
+            time.sleep(0.5)
+    sys.exit("the service did not answer within 5 minutes")
+
+
+def run_study(study: Study, out: Path, api: ApiClient, command: str, poll: float) -> None:
+    pending: dict[int, tuple[str, int]] = {}
+    for seed in study.seeds:  # seed-major: paired sets complete first
+        for arm in study.arms:
+            if (out / "runs" / f"{run_name(arm, seed)}.csv").exists():
+                continue
+            spec = spec_of(study, arm, seed)
+            key = f"{study.name}/{run_name(arm, seed)}/{hash_spec(spec)}"
+            experiment = api.submit(spec.model_dump(mode="json"), idempotency_key=key)
+            pending[experiment["id"]] = (arm, seed)
+            print(f"queued {run_name(arm, seed)} as experiment {experiment['id']}", flush=True)
+    while pending:
+        for experiment_id, (arm, seed) in list(pending.items()):
+            e = api.experiment(experiment_id)
+            if e["status"] in ("queued", "running"):
+                continue
+            del pending[experiment_id]
+            if e["status"] != "succeeded":
+                print(f"{run_name(arm, seed)}: {e['status']} ({e['error']}); not recorded")
+                continue
+            text = api.csv(f"/experiments/{experiment_id}/metrics.csv")
+            assert len(list(csv.DictReader(io.StringIO(text)))) == e["epochs_total"]
+            (out / "runs").mkdir(parents=True, exist_ok=True)
+            meta = {
+                "experiment": e,
+                "commit": subprocess.run(
+                    ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT
+                ).stdout.strip(),
+            }
+            (out / "runs" / f"{run_name(arm, seed)}.json").write_text(json.dumps(meta, indent=1))
+            (out / "runs" / f"{run_name(arm, seed)}.csv").write_text(text)
+            write_outputs(study, out, command)
+            print(f"recorded {run_name(arm, seed)} (experiment {experiment_id})", flush=True)
+        time.sleep(poll)
+
+
+def hash_spec(spec: ExperimentSpec) -> str:
+    import hashlib
+
+    return hashlib.sha256(spec.model_dump_json().encode()).hexdigest()[:12]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--study", choices=sorted(STUDIES), default="reach-v3-2e6")
+    p.add_argument("--seeds", type=int, nargs="+", help="default: the study's own")
+    p.add_argument("--arms", nargs="+", help="default: every arm of the study")
+    p.add_argument("--url", help="a running service; default: start one here")
+    p.add_argument("--results", type=Path, default=ROOT / "results")
+    p.add_argument("--report-only", action="store_true")
+    p.add_argument("--poll", type=float, default=10.0)
+    args = p.parse_args()
+
+    study = STUDIES[args.study]
+    if args.seeds:
+        study = Study(study.name, study.common, study.arms, tuple(args.seeds))
+    if args.arms:
+        unknown = set(args.arms) - set(study.arms)
+        if unknown:
+            p.error(f"unknown arms {sorted(unknown)}; the study has {sorted(study.arms)}")
+        study = Study(study.name, study.common, {a: study.arms[a] for a in args.arms}, study.seeds)
+    out = args.results / study.name
+    out.mkdir(parents=True, exist_ok=True)
+    command = shlex.join(["python", "benchmarks/study.py", *sys.argv[1:]])
+    if args.report_only:
+        write_outputs(study, out, command)
+        return
+
+    server = None
+    url = args.url
+    if url is None:
+        server, url = start_server(ROOT / "runs" / "study" / study.name)
+        print(f"service at {url} (data in runs/study/{study.name})", flush=True)
+    try:
+        run_study(study, out, ApiClient(url), command, args.poll)
+    finally:
+        if server is not None:
+            server.terminate()  # graceful: the running epoch is checkpointed first
+            server.wait(timeout=600)
+    write_outputs(study, out, command)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    main()

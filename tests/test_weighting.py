@@ -1,0 +1,220 @@
+"""The weightings: their equations, that they learn what they should, and what the paper's do."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from core import weighting
+from core.envs import sample_train_tasks
+from core.experiment import adapt_and_sample, local_sampler, run_epochs, run_in_process
+from core.learner import MetaLearner
+from core.metrics import TIMING_COLUMNS
+from core.policy import flatten
+from core.sampling import EpisodeBatch, Phase
+from core.spec import ExperimentSpec
+from tests.conftest import tiny_spec
+
+ARMS = [
+    dict(algorithm="maml-spsa-delta"),
+    dict(algorithm="maml-spsa-track"),
+    dict(algorithm="maml-spsa-delta", weighting="uncertainty", weights_by="task"),
+    dict(
+        algorithm="maml-spsa-delta",
+        weighting="tilted",
+        weights_by="task",
+        weight_signal="return-gap",
+    ),
+    dict(
+        algorithm="maml-spsa-delta",
+        weighting="tilted",
+        weight_signal="failure-rate",
+        weight_permutation=True,
+    ),
+]
+WEIGHT_COLUMNS = {"spsa_weights", "relative_weights", "weight_signal", "weight_signal_corr"}
+
+
+def config(**fields) -> weighting.WeightingConfig:
+    spec = ExperimentSpec(task="reach-v3", algorithm="maml-spsa-delta", **fields)
+    return spec.weighting_config()
+
+
+def simulate(cfg: weighting.WeightingConfig, difficulty: torch.Tensor, epochs: int):
+    """Weight updates fed by a noisy synthetic difficulty of each of the 50 train tasks."""
+    rng = np.random.default_rng(123)
+    state = weighting.initial_state(cfg, 10, 50)
+    for epoch in range(epochs):
+        tasks = [t.index for t in sample_train_tasks(50, 10, 0, epoch)]
+        noisy = difficulty[tasks] + 0.05 * torch.from_numpy(rng.standard_normal(10))
+        index = weighting.entries(cfg, 10, tasks)
+        state = weighting.update(cfg, state, index, noisy, epoch, 0)
+    return state.values
+
+
+def test_new_weightings_learn_their_optimum_and_the_papers_do_not():
+    difficulty = torch.from_numpy(np.random.default_rng(5).uniform(0.05, 1.0, 50))
+    common = dict(weights_by="task", spsa_warmup_epochs=0)
+    # uncertainty: s* = ln l, so p ~ 1/l (easy tasks up); tilted: eta* = l / tau (hard up).
+    s = simulate(config(weighting="uncertainty", **common), difficulty, 1000)
+    assert weighting.correlation(s, difficulty.log().clamp(math.log(1e-2), 0)) > 0.9
+    eta = simulate(config(weighting="tilted", **common), difficulty, 1000)
+    assert weighting.correlation(eta, (difficulty / 0.25).clamp(-4, 4)) > 0.9
+    # The paper's F has its optimum at w^2 = l too, but from w = 0.1 with beta_n ~ 13 the
+    # weights hardly move and follow the perturbation signs, not the difficulties.
+    w = simulate(config(**common), difficulty, 1000)
+    assert abs(weighting.correlation(w, difficulty.sqrt())) < 0.5
+    p = weighting.relative_weights(config(**common), w)
+    assert float(p.max() - p.min()) < 0.1
+
+
+def test_objectives_measurements_and_relative_weights_by_hand():
+    losses = torch.tensor([0.2, -0.4, 1.0], dtype=torch.float64)
+    x = torch.tensor([-1.0, 0.0, 0.5], dtype=torch.float64)
+    e = torch.exp(torch.tensor([1.0, 0.0, -0.5], dtype=torch.float64))
+    p_unc = e / e.sum()
+    unc = config(weighting="uncertainty")
+    assert torch.isclose(weighting.objective(unc, x, losses), (p_unc * losses).sum())
+    assert torch.allclose(weighting.relative_weights(unc, x), 3 * p_unc)
+    l = torch.tensor([0.3, 0.6, 0.9], dtype=torch.float64)
+    expected = float((l * torch.exp(-x) + x).mean())
+    assert math.isclose(float(weighting.measure(unc, x, l)), expected, rel_tol=1e-12)
+    tilted = config(weighting="tilted", tilt_temperature=0.5)
+    expected = float((0.5 * x**2 / 2 - x * l).mean())
+    assert math.isclose(float(weighting.measure(tilted, x, l)), expected, rel_tol=1e-12)
+    w = torch.tensor([0.5, 1.0, 2.0], dtype=torch.float64)
+    inverse = w**-2
+    assert torch.allclose(weighting.relative_weights(config(), w), inverse / inverse.mean())
+
+
+def test_only_the_sampled_tasks_move_and_clips_hold():
+    cfg = config(weighting="tilted", weights_by="task", spsa_warmup_epochs=0, weight_gain=50.0)
+    state = weighting.initial_state(cfg, 3, 50)
+    index = torch.tensor([4, 17, 30])
+    new = weighting.update(cfg, state, index, torch.tensor([0.9, 0.1, 0.5]), 0, 0)
+    moved = set(torch.nonzero(new.values != state.values).flatten().tolist())
+    assert moved and moved <= {4, 17, 30}
+    assert float(new.values.abs().max()) <= 4.0
+    unc = config(weighting="uncertainty", weights_by="task", spsa_warmup_epochs=0, weight_gain=50.0)
+    new = weighting.update(unc, weighting.initial_state(unc, 3, 50), index, torch.zeros(3), 0, 0)
+    assert float(new.values.min()) >= math.log(1e-2) and float(new.values.max()) <= 0.0
+
+
+def test_the_permutation_control_shuffles_what_is_applied_not_what_is_learned():
+    cfg = config(weighting="tilted", weight_permutation=True)
+    state = weighting.WeightState(torch.arange(10, dtype=torch.float64))
+    index = torch.arange(10)
+    applied = [weighting.applied_values(cfg, state, index, 0, epoch) for epoch in range(5)]
+    assert all(sorted(a.tolist()) == list(range(10)) for a in applied)
+    assert len({tuple(a.tolist()) for a in applied}) == 5
+    plain = config(weighting="tilted")
+    assert torch.equal(weighting.applied_values(plain, state, index, 0, 3), state.values)
+
+
+def test_signals():
+    surrogate = torch.tensor([0.1, -0.2])
+    returns, success = torch.tensor([500.0, 2500.0]), torch.tensor([0.0, 0.8])
+    gap = weighting.task_signal(
+        config(weight_signal="return-gap"), surrogate, returns, success, 500
+    )
+    assert torch.allclose(gap, torch.tensor([0.9, 0.5], dtype=torch.float64))
+    fail = weighting.task_signal(
+        config(weight_signal="failure-rate"), surrogate, returns, success, 500
+    )
+    assert torch.allclose(fail, torch.tensor([1.0, 0.2], dtype=torch.float64))
+    paper = weighting.task_signal(config(), surrogate, returns, success, 500)
+    assert torch.equal(paper, surrogate.double())
+
+
+def without(rows, columns):
+    return [{k: v for k, v in r.to_row().items() if k not in columns} for r in rows]
+
+
+def test_every_arm_is_bit_identical_to_maml_before_its_warmup_ends():
+    fields = dict(epochs=2, spsa_warmup_epochs=2, final_test_tasks=2)
+    maml = without(list(run_in_process(tiny_spec(**fields))), TIMING_COLUMNS | WEIGHT_COLUMNS)
+    for arm in ARMS:
+        rows = list(run_in_process(tiny_spec(**fields, **arm)))
+        assert without(rows, TIMING_COLUMNS | WEIGHT_COLUMNS) == maml, arm
+        assert all(r.relative_weights is not None for r in rows)
+    assert maml[-1]["final_test_success"] is not None and maml[0]["final_test_success"] is None
+
+
+def one_batch(spec: ExperimentSpec) -> tuple[list[EpisodeBatch], list[EpisodeBatch], list[int]]:
+    refs = sample_train_tasks(50, spec.meta_batch_size, spec.seed, 0)
+    phases = (Phase.TRAIN_PRE, Phase.TRAIN_POST)
+    pre, post = adapt_and_sample(spec, local_sampler(spec), MetaLearner(spec), refs, 0, phases)
+    return pre, post, [r.index for r in refs]
+
+
+def update_step(spec: ExperimentSpec, batch, weights: torch.Tensor | None = None) -> torch.Tensor:
+    learner = MetaLearner(spec)
+    if weights is not None:
+        learner.weights = weighting.WeightState(weights)
+    before = flatten(learner.theta)
+    pre, post, tasks = batch
+    learner.meta_update(pre, post, 0, tasks)
+    return flatten(learner.theta) - before
+
+
+@pytest.mark.parametrize("arm", ARMS)
+def test_uniform_weights_make_the_same_meta_update_as_maml(arm):
+    spec = tiny_spec(spsa_warmup_epochs=0, meta_batch_size=3)
+    batch = one_batch(spec)
+    maml = update_step(spec, batch)
+    weighted = update_step(tiny_spec(spsa_warmup_epochs=0, meta_batch_size=3, **arm), batch)
+    gap = float((weighted - maml).norm() / maml.norm())
+    if arm.get("weighting", "paper") == "paper":
+        # J = (1/w^2) mean(L) + const: the step is the same once TRPO normalises it; what is
+        # left is float32 rounding of the 9x larger gradient, amplified by CG on the Fisher.
+        assert gap < 1e-2
+    else:
+        assert gap < 1e-5  # softmax weights sum to 1: J is mean(L) up to rounding
+    # Non-uniform weights do change the step, by far more than that.
+    skewed = torch.tensor([0.1, 0.2, 0.4] if "weighting" not in arm else [-2.0, 0.0, 1.0])
+    if "weights_by" in arm:
+        skewed = torch.zeros(50).index_put_((torch.tensor(batch[2]),), skewed)
+    moved = update_step(
+        tiny_spec(spsa_warmup_epochs=0, meta_batch_size=3, **arm), batch, skewed.double()
+    )
+    assert float((moved - maml).norm() / maml.norm()) > 0.05
+
+
+def test_the_paper_preset_moves_theta_by_a_millionth_of_the_trust_region():
+    def kls(**fields) -> list[float]:
+        rows = run_in_process(tiny_spec(epochs=2, final_test_tasks=0, eval_every=0, **fields))
+        return [r.mean_kl for r in rows if r.ls_step >= 0]
+
+    paper, standard = kls(preset="paper", hidden_sizes=[16]), kls(hidden_sizes=[16])
+    assert paper and standard, "the line search accepted no step"
+    # meta_lr = 1e-3 scales the step d and the KL is quadratic in it: ~1e-6 x max_kl = 1e-8,
+    # which float32 cannot even resolve (it reads 0 or +-1.5e-8); standard moves ~max_kl.
+    assert all(abs(kl) < 1e-7 for kl in paper), paper
+    assert all(kl > 1e-4 for kl in standard), standard
+
+
+@pytest.mark.parametrize("arm", ARMS)
+def test_resuming_from_a_checkpoint_is_bit_exact_for_every_arm(arm):
+    spec = tiny_spec(epochs=4, meta_batch_size=3, spsa_warmup_epochs=1, final_test_tasks=2, **arm)
+    straight = list(run_in_process(spec))
+    learner = MetaLearner(spec)
+    first = list(run_epochs(spec.model_copy(update={"epochs": 2}), local_sampler(spec), learner))
+    resumed = MetaLearner(spec)
+    resumed.load_state_dict(learner.state_dict())
+    rest = list(run_epochs(spec, local_sampler(spec), resumed, start_epoch=2))
+    assert without(straight[:2], TIMING_COLUMNS | {"final_test_success", "final_test_return"}) == (
+        without(first, TIMING_COLUMNS | {"final_test_success", "final_test_return"})
+    )
+    assert without(straight[2:], TIMING_COLUMNS) == without(rest, TIMING_COLUMNS)
+    assert straight[-1].spsa_weights != straight[1].spsa_weights
+
+
+def test_kl_follows_the_log_prob_reduction():
+    from core.policy import PolicyConfig, init_params, kl_divergence
+
+    summed, averaged = PolicyConfig((8,)), PolicyConfig((8,), log_prob_reduction="mean")
+    old, new = init_params(summed, 0), init_params(summed, 1)
+    obs = torch.randn(5, 39)
+    kl_sum = kl_divergence(summed, old, new, obs)
+    assert torch.allclose(kl_divergence(averaged, old, new, obs), kl_sum / 4)
