@@ -245,6 +245,7 @@ def main() -> None:
     p.add_argument("--arms", nargs="+", help="default: every arm of the study")
     p.add_argument("--url", help="a running service; default: start one here")
     p.add_argument("--results", type=Path, default=ROOT / "results")
+    p.add_argument("--data", type=Path, help="the started service's data; default runs/study/NAME")
     p.add_argument("--report-only", action="store_true")
     p.add_argument("--poll", type=float, default=10.0)
     args = p.parse_args()
@@ -267,8 +268,9 @@ def main() -> None:
     server = None
     url = args.url
     if url is None:
-        server, url = start_server(ROOT / "runs" / "study" / study.name)
-        print(f"service at {url} (data in runs/study/{study.name})", flush=True)
+        data = args.data or ROOT / "runs" / "study" / study.name
+        server, url = start_server(data)
+        print(f"service at {url} (data in {data})", flush=True)
     try:
         run_study(study, out, ApiClient(url), command, args.poll)
     finally:

@@ -1,4 +1,4 @@
-"""Returns, the linear feature baseline, GAE and advantage normalisation (ALGORITHM.md).
+"""Returns, the linear feature baseline, GAE and advantage normalisation (docs/ALGORITHM.md).
 
 All functions take [episodes, steps] tensors. Episodes are truncated at the horizon, never
 terminated, and the value after the last step is taken as 0.

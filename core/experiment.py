@@ -1,4 +1,4 @@
-"""One experiment, epoch by epoch (ALGORITHM.md, "One epoch"), as a generator of metrics.
+"""One experiment, epoch by epoch (docs/ALGORITHM.md, "One epoch"), as a generator of metrics.
 
 The loop is written against two small interfaces, a `Sampler` (who runs the episodes) and
 a `Learner` (who holds theta), so the same loop drives the in-process engine and the Ray

@@ -2,7 +2,7 @@
 
 Defaults are the `standard` preset (garage / Meta-World+ MAML-TRPO values). Naming
 `preset: paper` switches every field the user did not set to the values the paper states.
-See ALGORITHM.md, "Presets".
+See docs/ALGORITHM.md, "Presets".
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def canonical_task_name(name: str) -> str:
 
 
 class ExperimentSpec(BaseModel):
-    """One experiment: task, algorithm, seed and every hyper-parameter of ALGORITHM.md."""
+    """One experiment: task, algorithm, seed and every hyper-parameter of docs/ALGORITHM.md."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 

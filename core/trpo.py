@@ -1,5 +1,5 @@
 """TRPO as the meta-optimizer: Hessian-vector products of the KL, conjugate gradient, and a
-backtracking line search (ALGORITHM.md, step 6).
+backtracking line search (docs/ALGORITHM.md, step 6).
 
     s = CG(H, g),  d = s * sqrt(2 max_kl / s^T H s),
     try theta - meta_lr * backtrack^k * d for k = 0..ls_max_steps-1,

@@ -13,6 +13,7 @@ from pydantic import ValidationError
 from core.metrics import CsvWriter, EpochMetrics
 from core.spec import ALGORITHMS, ExperimentSpec, parse_overrides
 from service.client import ApiError
+from service.models import Status
 
 
 def format_validation_error(error: ValidationError) -> str:
@@ -204,8 +205,9 @@ def cmd_status(args: argparse.Namespace) -> int:
     while True:
         experiment = api.experiment(args.id)
         print_experiment(experiment)
-        if not args.watch or experiment["status"] in ("succeeded", "failed", "cancelled"):
-            return 0 if experiment["status"] != "failed" else 1
+        status = Status(experiment["status"])
+        if not args.watch or status.is_final:
+            return 0 if status != Status.FAILED else 1
         time.sleep(args.interval)
 
 

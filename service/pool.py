@@ -16,6 +16,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from core.spec import ExperimentSpec
 from service import store
+from service.models import Status
 from service.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -109,9 +110,12 @@ class WorkerPool:
                 if state is not None:
                     runner.restore(state, next_epoch)
                     log.info("experiment %d resumes at epoch %d", experiment_id, next_epoch)
-                outcome = self._train(experiment_id, spec, runner)
+                status, reason = self._train(experiment_id, spec, runner)
             with self.sessions() as session:
-                store.finish(session, experiment_id, self.worker_id, *outcome)
+                if status is Status.QUEUED:
+                    store.release(session, experiment_id, self.worker_id, reason)
+                else:
+                    store.finish(session, experiment_id, self.worker_id, status, reason)
         except store.LeaseLostError:
             log.warning("experiment %d: lease lost; another pool owns it now", experiment_id)
         except Exception as error:
@@ -122,14 +126,14 @@ class WorkerPool:
                         session,
                         experiment_id,
                         self.worker_id,
-                        "failed",
+                        Status.FAILED,
                         "error during training",
                         f"{type(error).__name__}: {error}",
                     )
             except store.LeaseLostError:
                 pass
 
-    def _train(self, experiment_id: int, spec: ExperimentSpec, runner: Any) -> tuple[str, str]:
+    def _train(self, experiment_id: int, spec: ExperimentSpec, runner: Any) -> tuple[Status, str]:
         """Run epochs until done, cancelled or stopping; returns (status, reason)."""
         s = self.settings
         for metrics in runner.epochs():
@@ -145,7 +149,8 @@ class WorkerPool:
                     runner.state if due else None,
                 )
             if cancel and not last:
-                return "cancelled", f"cancelled after epoch {metrics.epoch}"
+                return Status.CANCELLED, f"cancelled after epoch {metrics.epoch}"
             if self.stopping.is_set() and not last:
-                return "queued", f"worker pool shut down after epoch {metrics.epoch}; will resume"
-        return "succeeded", f"finished {spec.epochs} epochs"
+                reason = f"worker pool shut down after epoch {metrics.epoch}; will resume"
+                return Status.QUEUED, reason
+        return Status.SUCCEEDED, f"finished {spec.epochs} epochs"

@@ -10,7 +10,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from core.metrics import CSV_COLUMNS, write_csv
-from service.models import Experiment, MetricRow
+from service.models import Experiment, MetricRow, Status
 from service.schemas import ExperimentOut, StatusEventOut
 
 SWEEP_CSV_COLUMNS = ("experiment_id", "task", "algorithm", "seed", *CSV_COLUMNS)
@@ -37,7 +37,7 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
         p = progress.get(e.id)
         done = p.done if p else 0
         eta = None
-        if e.status == "running" and p is not None:
+        if e.status == Status.RUNNING and p is not None:
             eta = float(p.seconds) * (e.epochs - done)
         out.append(
             ExperimentOut(

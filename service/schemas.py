@@ -8,20 +8,21 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from core.spec import Algorithm
+from service.models import Status
 
 
 class StatusEventOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
     at: datetime
-    status: str
+    status: Status
     reason: str
     worker_id: str | None
 
 
 class ExperimentOut(BaseModel):
     id: int
-    status: str
+    status: Status
     task: str
     algorithm: str
     seed: int

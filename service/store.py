@@ -19,7 +19,7 @@ from sqlalchemy.orm import Session
 
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
-from service.models import Checkpoint, Experiment, MetricRow, StatusEvent, utcnow
+from service.models import Checkpoint, Experiment, MetricRow, Status, StatusEvent, utcnow
 
 
 class LeaseLostError(Exception):
@@ -52,7 +52,7 @@ def new_experiment(
     )
     session.add(experiment)
     session.flush()
-    add_event(session, experiment.id, "queued", "submitted")
+    add_event(session, experiment.id, Status.QUEUED, "submitted")
     return experiment
 
 
@@ -81,13 +81,13 @@ def submit(
 
 
 def count_queued(session: Session) -> int:
-    return session.scalar(select(func.count()).where(Experiment.status == "queued")) or 0
+    return session.scalar(select(func.count()).where(Experiment.status == Status.QUEUED)) or 0
 
 
 def claim_next(session: Session, worker_id: str, lease_seconds: float) -> Experiment | None:
     oldest = (
         select(Experiment.id)
-        .where(Experiment.status == "queued")
+        .where(Experiment.status == Status.QUEUED)
         .order_by(Experiment.id)
         .limit(1)
         .scalar_subquery()
@@ -95,9 +95,9 @@ def claim_next(session: Session, worker_id: str, lease_seconds: float) -> Experi
     now = utcnow()
     claimed = session.execute(
         update(Experiment)
-        .where(Experiment.id == oldest, Experiment.status == "queued")
+        .where(Experiment.id == oldest, Experiment.status == Status.QUEUED)
         .values(
-            status="running",
+            status=Status.RUNNING,
             worker_id=worker_id,
             attempts=Experiment.attempts + 1,
             lease_expires_at=now + timedelta(seconds=lease_seconds),
@@ -108,7 +108,7 @@ def claim_next(session: Session, worker_id: str, lease_seconds: float) -> Experi
     if claimed is None:
         session.rollback()
         return None
-    add_event(session, claimed, "running", "claimed", worker_id)
+    add_event(session, claimed, Status.RUNNING, "claimed", worker_id)
     session.commit()
     return session.get(Experiment, claimed)
 
@@ -117,7 +117,7 @@ def _owned(experiment_id: int, worker_id: str):
     return (
         Experiment.id == experiment_id,
         Experiment.worker_id == worker_id,
-        Experiment.status == "running",
+        Experiment.status == Status.RUNNING,
     )
 
 
@@ -131,7 +131,7 @@ def heartbeat(
         .where(
             Experiment.id.in_(experiment_ids),
             Experiment.worker_id == worker_id,
-            Experiment.status == "running",
+            Experiment.status == Status.RUNNING,
         )
         .values(lease_expires_at=utcnow() + timedelta(seconds=lease_seconds))
     )
@@ -170,48 +170,59 @@ def record_epoch(
     return bool(cancel)
 
 
-def finish(
-    session: Session,
-    experiment_id: int,
-    worker_id: str,
-    status: str,
-    reason: str,
-    error: str | None = None,
+def _leave_running(
+    session: Session, experiment_id: int, worker_id: str, values: dict[str, Any], reason: str
 ) -> None:
-    """running -> succeeded | failed | cancelled, or back to queued (released)."""
-    values: dict[str, Any] = {"status": status, "lease_expires_at": None}
-    if status == "queued":  # released on shutdown: that claim does not count as an attempt
-        values.update(worker_id=None, attempts=Experiment.attempts - 1)
-    else:
-        values.update(finished_at=utcnow(), error=error)
     done = session.execute(
-        update(Experiment).where(*_owned(experiment_id, worker_id)).values(**values)
+        update(Experiment)
+        .where(*_owned(experiment_id, worker_id))
+        .values(lease_expires_at=None, **values)
     )
     if done.rowcount == 0:
         session.rollback()
         raise LeaseLostError(experiment_id)
-    add_event(session, experiment_id, status, reason, worker_id)
+    add_event(session, experiment_id, values["status"], reason, worker_id)
     session.commit()
+
+
+def finish(
+    session: Session,
+    experiment_id: int,
+    worker_id: str,
+    status: Status,
+    reason: str,
+    error: str | None = None,
+) -> None:
+    """running -> succeeded | failed | cancelled."""
+    assert status.is_final, status
+    values = {"status": status, "finished_at": utcnow(), "error": error}
+    _leave_running(session, experiment_id, worker_id, values, reason)
+
+
+def release(session: Session, experiment_id: int, worker_id: str, reason: str) -> None:
+    """running -> queued on a graceful shutdown: that claim does not count as an attempt."""
+    values = {"status": Status.QUEUED, "worker_id": None, "attempts": Experiment.attempts - 1}
+    _leave_running(session, experiment_id, worker_id, values, reason)
 
 
 def request_cancel(session: Session, experiment: Experiment) -> None:
     """Queued: cancelled at once. Running: flagged; the runner stops after its epoch."""
-    if experiment.status == "queued":
+    if experiment.status == Status.QUEUED:
         done = session.execute(
             update(Experiment)
-            .where(Experiment.id == experiment.id, Experiment.status == "queued")
-            .values(status="cancelled", finished_at=utcnow())
+            .where(Experiment.id == experiment.id, Experiment.status == Status.QUEUED)
+            .values(status=Status.CANCELLED, finished_at=utcnow())
         )
         if done.rowcount:
-            add_event(session, experiment.id, "cancelled", "cancelled before it started")
+            add_event(session, experiment.id, Status.CANCELLED, "cancelled before it started")
             session.commit()
             return
         session.rollback()
         session.refresh(experiment)
-    if experiment.status == "running" and not experiment.cancel_requested:
+    if experiment.status == Status.RUNNING and not experiment.cancel_requested:
         session.execute(
             update(Experiment)
-            .where(Experiment.id == experiment.id, Experiment.status == "running")
+            .where(Experiment.id == experiment.id, Experiment.status == Status.RUNNING)
             .values(cancel_requested=True)
         )
         session.commit()
@@ -221,23 +232,29 @@ def requeue_expired(session: Session, max_attempts: int) -> list[int]:
     """Running experiments whose lease ran out go back to the queue, or fail after max_attempts."""
     now = utcnow()
     expired = session.scalars(
-        select(Experiment).where(Experiment.status == "running", Experiment.lease_expires_at < now)
+        select(Experiment).where(
+            Experiment.status == Status.RUNNING, Experiment.lease_expires_at < now
+        )
     ).all()
     touched = []
     for experiment in expired:
         lost = f"lease of worker {experiment.worker_id} expired"
         if experiment.attempts >= max_attempts:
-            status, reason = "failed", f"{lost}; gave up after {experiment.attempts} attempts"
+            status, reason = Status.FAILED, f"{lost}; gave up after {experiment.attempts} attempts"
             values: dict[str, Any] = {"finished_at": now, "error": reason}
         elif experiment.cancel_requested:
-            status, reason, values = "cancelled", f"{lost} while cancelling", {"finished_at": now}
+            status, reason, values = (
+                Status.CANCELLED,
+                f"{lost} while cancelling",
+                {"finished_at": now},
+            )
         else:
-            status, reason, values = "queued", f"{lost}; will resume from its checkpoint", {}
+            status, reason, values = Status.QUEUED, f"{lost}; will resume from its checkpoint", {}
         done = session.execute(
             update(Experiment)
             .where(
                 Experiment.id == experiment.id,
-                Experiment.status == "running",
+                Experiment.status == Status.RUNNING,
                 Experiment.lease_expires_at < now,
             )
             .values(status=status, worker_id=None, lease_expires_at=None, **values)

@@ -19,6 +19,7 @@ TINY_FIELDS = dict(
     max_episode_steps=30,
     eval_every=1,
     n_test_tasks=2,
+    final_test_tasks=2,
     hidden_sizes=[16],
 )
 

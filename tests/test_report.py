@@ -1,6 +1,16 @@
 import pytest
 
-from core.report import Run, build_report, ema, first_reach, to_markdown
+from core.report import (
+    Run,
+    build_report,
+    ema,
+    final_score,
+    first_reach,
+    last_mean,
+    paired_bootstrap,
+    to_html,
+    to_markdown,
+)
 
 
 def rows(train, test, steps=100, seconds=2.0):
@@ -61,3 +71,50 @@ def test_first_reach_and_ema():
     assert first_reach(run, "train", 0.55) == (200, 4.0)
     assert first_reach(run, "train", 0.95) == (None, None)
     assert ema([1.0, 0.0, 0.0]) == pytest.approx([1.0, 0.8, 0.64])
+
+
+def evaluated(seed, tests, final, arm="maml"):
+    run_rows = rows([0.0] * len(tests), tests)
+    run_rows[-1]["final_test_success"] = final
+    return Run(seed, "reach-v3", arm, seed, True, run_rows)
+
+
+def test_paired_bootstrap_by_hand():
+    # Two seeds: resampled means are d1, (d1+d2)/2, d2 with probabilities 1/4, 1/2, 1/4, so the
+    # 2.5 % and 97.5 % quantiles are d1 and d2.
+    interval = paired_bootstrap([-0.1, 0.3])
+    assert (interval.mean, interval.low, interval.high, interval.n) == pytest.approx(
+        (0.1, -0.1, 0.3, 2)
+    )
+    # [0, 0, 0, 3]: the mean is 3k/4 with k ~ Binomial(4, 1/4) threes drawn. P(k = 0) = 0.32
+    # puts the lower bound at 0; P(k >= 3) = 0.051 > 0.025 > P(k = 4) = 0.004 puts the upper
+    # bound at k = 3, i.e. 2.25.
+    interval = paired_bootstrap([0.0, 0.0, 0.0, 3.0])
+    assert (interval.mean, interval.low, interval.high) == pytest.approx((0.75, 0.0, 2.25))
+    assert paired_bootstrap([]) is None
+
+
+def test_last_mean_final_score_and_the_evaluation_section():
+    runs = [
+        evaluated(0, [0.2, None, 0.4, 0.6, 0.5], 0.45),
+        evaluated(1, [0.1, 0.3, None, 0.2, 0.4], 0.30),
+        evaluated(0, [0.5, 0.9, 0.1, 0.3, 0.2], 0.40, arm="tilted"),
+        evaluated(1, [0.2, 0.2, 0.2, 0.2, 0.2], 0.50, arm="tilted"),
+        evaluated(2, [0.9, 0.9, 0.9, 0.9, 0.9], 0.90, arm="tilted"),  # no maml seed 2: unpaired
+    ]
+    assert last_mean(runs[0]) == pytest.approx((0.4 + 0.6 + 0.5) / 3)
+    assert last_mean(runs[1]) == pytest.approx((0.3 + 0.2 + 0.4) / 3)
+    assert final_score(runs[0]) == 0.45
+    report = build_report(runs)
+    evaluation = report.evaluation["reach-v3"]
+    assert evaluation["last3"]["maml"].mean == pytest.approx((0.5 + 0.3) / 2)
+    assert evaluation["max"]["tilted"].n_seeds == 3
+    # paired over seeds 0 and 1 only: final 0.40-0.45 and 0.50-0.30 -> mean +0.075
+    final = evaluation["final"]["tilted"].versus_baseline
+    assert final.n == 2 and final.mean == pytest.approx(0.075)
+    assert (final.low, final.high) == pytest.approx((-0.05, 0.2))
+    # last3: tilted (0.2, 0.2) against maml (0.5, 0.3): -0.3, -0.1
+    assert evaluation["last3"]["tilted"].versus_baseline.mean == pytest.approx(-0.2)
+    assert evaluation["final"]["maml"].versus_baseline is None
+    markdown, page = to_markdown(report), to_html(report, "study")
+    assert "+0.075 [-0.050, +0.200] (n=2)" in markdown and page.count("<table>") == 3

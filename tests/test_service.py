@@ -120,7 +120,9 @@ def test_a_sweep_creates_every_combination_and_a_long_csv(api):
     assert "| maml-spsa-delta |" in api.get(f"/sweeps/{body['id']}/report?format=md").text
     page = api.get(f"/sweeps/{body['id']}/report?format=html")
     assert page.headers["content-type"].startswith("text/html")
-    assert page.text.count("<table>") == 2 and "<td>maml-spsa-delta</td>" in page.text
+    # Table I (train, test) and one evaluation table per task
+    assert page.text.count("<table>") == 4 and "<td>maml-spsa-delta</td>" in page.text
+    assert set(report["evaluation"]["reach-v3"]["final"]) == {"maml", "maml-spsa-delta"}
 
 
 BAD_BODIES = [
@@ -135,6 +137,16 @@ BAD_BODIES = [
     ({"task": "reach-v3", "warp_drive": True}, "warp_drive", "Extra inputs"),
     ({"algorithm": "maml"}, "task", "Field required"),
     ({"task": "reach-v3", "hidden_sizes": [10**6]}, "hidden_sizes", "less than"),
+    (
+        {"task": "reach-v3", "algorithm": "maml-spsa-track", "weights_by": "task"},
+        "weights_by",
+        "needs weights_by 'slot'",
+    ),
+    ({"task": "reach-v3", "weighting": "softmax"}, "weighting", "Input should be"),
+    ({"task": "reach-v3", "weight_signal": "luck"}, "weight_signal", "Input should be"),
+    ({"task": "reach-v3", "tilt_clip": -1}, "tilt_clip", "greater than"),
+    ({"task": "reach-v3", "final_test_tasks": 51}, "final_test_tasks", "less than"),
+    ({"task": "reach-v3", "advantage_scaling": "mad"}, "advantage_scaling", "Input should be"),
 ]
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import ray
@@ -20,8 +21,11 @@ class LearnerActor(MetaLearner):
 
 
 # num_cpus=0: learning and sampling alternate, so the learner must not hold a core the
-# rollout actors need.
-RemoteLearnerActor = ray.remote(num_cpus=0)(LearnerActor)
+# rollout actors need. Its OpenMP threads sleep at barriers (see core/__init__.py), also on
+# nodes of a joined cluster, whose workers do not inherit this process's environment.
+RemoteLearnerActor = ray.remote(
+    num_cpus=0, runtime_env={"env_vars": {"OMP_WAIT_POLICY": os.environ["OMP_WAIT_POLICY"]}}
+)(LearnerActor)
 
 
 class RemoteLearner:

@@ -11,14 +11,13 @@ from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
 from service import store
 from service.deps import SessionDep, SettingsDep, WriteAccess
-from service.models import FINAL_STATUSES, Experiment, MetricRow
+from service.models import Experiment, MetricRow, Status
 from service.presenters import csv_response, metric_dicts, present_experiments
 from service.schemas import ExperimentOut, ExperimentPage
 
 router = APIRouter(prefix="/experiments", tags=["experiments"])
 
 ExperimentId = Annotated[int, Path(ge=0, le=2**62)]
-Status = Annotated[str | None, Query(pattern="^(queued|running|succeeded|failed|cancelled)$")]
 
 
 def get_experiment(session: SessionDep, experiment_id: int) -> Experiment:
@@ -60,7 +59,7 @@ def submit_experiment(
 @router.get("", response_model=ExperimentPage)
 def list_experiments(
     session: SessionDep,
-    status_: Annotated[Status, Query(alias="status")] = None,
+    status_: Annotated[Status | None, Query(alias="status")] = None,
     task: Annotated[str | None, Query(max_length=64)] = None,
     algorithm: Annotated[str | None, Query(max_length=32)] = None,
     sweep: Annotated[int | None, Query(ge=1, le=2**62)] = None,
@@ -123,7 +122,7 @@ def read_metrics_csv(
 @router.post("/{experiment_id}/cancel", response_model=ExperimentOut, dependencies=[WriteAccess])
 def cancel_experiment(experiment_id: ExperimentId, session: SessionDep) -> ExperimentOut:
     experiment = get_experiment(session, experiment_id)
-    if experiment.status in FINAL_STATUSES:
+    if Status(experiment.status).is_final:
         raise HTTPException(
             status.HTTP_409_CONFLICT, f"experiment {experiment_id} is already {experiment.status}"
         )

@@ -6,7 +6,7 @@ from fastapi import APIRouter, Request
 from sqlalchemy import func, select
 
 from service.deps import SessionDep
-from service.models import Experiment
+from service.models import Experiment, Status
 from service.schemas import Health
 
 router = APIRouter(tags=["health"])
@@ -22,6 +22,6 @@ def health(request: Request, session: SessionDep) -> Health:
         status="ok",
         database="ok",
         worker_pool=None if pool is None else pool.worker_id,
-        queued=counts.get("queued", 0),
-        running=counts.get("running", 0),
+        queued=counts.get(Status.QUEUED, 0),
+        running=counts.get(Status.RUNNING, 0),
     )

@@ -12,7 +12,7 @@ from sqlalchemy import select
 from core.report import Run, build_report, to_html, to_markdown
 from core.spec import ExperimentSpec
 from service.deps import SessionDep
-from service.models import Experiment, MetricRow
+from service.models import Experiment, MetricRow, Status
 from service.plots import render
 from service.presenters import metric_dicts
 from service.routers.experiments import ExperimentId, get_experiment
@@ -38,7 +38,7 @@ def load_runs(session: SessionDep, experiments: list[Experiment]) -> list[Run]:
             e.task,
             ExperimentSpec.model_validate(e.spec).arm,
             e.seed,
-            e.status == "succeeded",
+            e.status == Status.SUCCEEDED,
             metric_dicts(rows[e.id]),
         )
         for e in experiments

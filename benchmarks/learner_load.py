@@ -1,0 +1,95 @@
+"""The meta-update on a busy machine: OpenMP threads that spin at barriers against sleeping ones.
+
+    python benchmarks/learner_load.py --hogs 2 --rounds 3
+
+Starts `--hogs` busy processes (what rollout actors are to the learner), then times one
+meta-update of a fixed synthetic batch in a fresh process with OMP_WAIT_POLICY=ACTIVE and
+=PASSIVE, alternating, and prints the medians, their ratio, and whether the two updates are
+bit-identical (they must be: the policy changes scheduling, not the work split).
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+UPDATE = """
+import hashlib, time
+import numpy as np, torch
+from core.learner import LEARNER_THREADS, MetaLearner
+from core.policy import flatten
+from core.sampling import EpisodeBatch
+from core.spec import ExperimentSpec
+
+torch.set_num_threads(LEARNER_THREADS)
+rng = np.random.default_rng(0)
+T, K, H = {tasks}, {episodes}, {steps}
+def batch():
+    return EpisodeBatch(
+        rng.standard_normal((K, H, 39), dtype=np.float32),
+        rng.standard_normal((K, H, 4), dtype=np.float32),
+        rng.random((K, H), dtype=np.float32),
+        np.zeros(K, bool),
+    )
+pre, post = [batch() for _ in range(T)], [batch() for _ in range(T)]
+learner = MetaLearner(ExperimentSpec(task="reach-v3", meta_batch_size=T))
+started = time.perf_counter()
+learner.meta_update(pre, post, 0, list(range(T)))
+seconds = time.perf_counter() - started
+print(seconds, hashlib.sha256(flatten(learner.theta).numpy().tobytes()).hexdigest())
+"""
+
+
+def hog() -> None:
+    while True:
+        pass
+
+
+def one_update(policy: str, args: argparse.Namespace) -> tuple[float, str]:
+    code = UPDATE.format(tasks=args.tasks, episodes=args.episodes, steps=args.steps)
+    env = {**os.environ, "OMP_WAIT_POLICY": policy, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    seconds, digest = out.stdout.split()
+    return float(seconds), digest
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--hogs", type=int, default=2, help="busy processes beside the learner")
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--tasks", type=int, default=10)
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--steps", type=int, default=500)
+    args = p.parse_args()
+
+    hogs = [mp.Process(target=hog, daemon=True) for _ in range(args.hogs)]
+    for h in hogs:
+        h.start()
+    try:
+        times: dict[str, list[float]] = {"ACTIVE": [], "PASSIVE": []}
+        digests = set()
+        for _ in range(args.rounds):
+            for policy in times:
+                seconds, digest = one_update(policy, args)
+                times[policy].append(seconds)
+                digests.add(digest)
+    finally:
+        for h in hogs:
+            h.terminate()
+    active, passive = (statistics.median(times[k]) for k in ("ACTIVE", "PASSIVE"))
+    print(f"{args.hogs} busy processes; batch {args.tasks} x {args.episodes} x {args.steps}")
+    print(f"OMP_WAIT_POLICY=ACTIVE  median {active:7.2f} s  {times['ACTIVE']}")
+    print(f"OMP_WAIT_POLICY=PASSIVE median {passive:7.2f} s  {times['PASSIVE']}")
+    print(f"ratio ACTIVE/PASSIVE: {active / passive:.1f}; bit-identical: {len(digests) == 1}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,33 @@
+"""benchmarks/study.py through a real service: results written per run, a rerun skips them."""
+
+import csv
+import subprocess
+import sys
+
+from tests.conftest import ROOT
+
+
+def study(tmp_path, *extra: str) -> subprocess.CompletedProcess:
+    command = [sys.executable, "benchmarks/study.py", "--study", "smoke", "--poll", "0.5"]
+    command += ["--results", str(tmp_path / "results"), "--data", str(tmp_path / "data"), *extra]
+    return subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def test_the_study_script_records_each_run_and_resumes_by_skipping_them(tmp_path):
+    first = study(tmp_path, "--seeds", "0")
+    assert first.returncode == 0, first.stderr
+    out = tmp_path / "results" / "smoke"
+    assert sorted(p.name for p in (out / "runs").glob("*.csv")) == ["maml-s0.csv", "tilted-s0.csv"]
+    assert "UNFINISHED" not in (out / "STUDY.md").read_text()
+
+    second = study(tmp_path)  # both seeds: only seed 1 is missing
+    assert second.returncode == 0, second.stderr
+    assert second.stdout.count("queued ") == 2 and "maml-s0" not in second.stdout
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    assert {(r["arm"], r["seed"]) for r in rows} == {
+        (a, s) for a in ("maml", "tilted") for s in ("0", "1")
+    }
+    assert all(r["final_test_success"] for r in rows if r["epoch"] == "1")
+    report = (out / "report.md").read_text()
+    assert "| tilted |" in report and "(n=2)" in report
+    assert (out / "curves.svg").read_text().lstrip().startswith("<?xml")
