@@ -116,9 +116,7 @@ def main() -> None:
     lines = []
     for task in args.tasks:
         spec = ExperimentSpec(task=task)  # standard preset: T=10, K=10, 500 steps
-        sampler = RaySampler(
-            task, spec.seed, spec.policy_config(), spec.episodes_per_task, HORIZON, cpus
-        )
+        sampler = RaySampler(spec, cpus)
         learner = RemoteLearner(spec)
         sampler.node_ids()  # wait until the actors are up
         limits, papers, rays, shares, epochs = [], [], [], [], []

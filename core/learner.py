@@ -163,11 +163,12 @@ class MetaLearner:
         # The paper's signal is measured at the accepted theta: no step, no measurement.
         # A difficulty signal does not depend on the step, so it always counts.
         if config.signal != "surrogate" or result.step >= 0:
-            self.weights = weighting.update(config, state, index, signal, epoch, s.seed)
+            state = weighting.update(config, state, index, signal, epoch, s.seed)
+        self.weights = state
         relative = weighting.relative_weights(config, applied)
         return replace(
             stats,
-            spsa_weights=tuple(self.weights.values.tolist()),
+            spsa_weights=tuple(state.values.tolist()),
             relative_weights=tuple(relative.tolist()),
             weight_signal=tuple(signal.tolist()),
             weight_signal_corr=weighting.correlation(relative, signal),

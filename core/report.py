@@ -186,8 +186,12 @@ def build_report(runs: list[Run], threshold: float = 0.5, baseline: str = "maml"
             for task in tasks:
                 group = [r for r in finished if r.task == task and r.arm == arm]
                 maxima = [m for r in group if (m := max_success(r, phase)) is not None]
-                reached = [first_reach(r, phase, threshold) for r in group]
-                reached = [x for x in reached if x[0] is not None]
+                reached = [
+                    (float(steps), seconds)
+                    for r in group
+                    for steps, seconds in [first_reach(r, phase, threshold)]
+                    if steps is not None and seconds is not None
+                ]
                 cells[task] = Cell(
                     _mean(maxima),
                     _std(maxima),

@@ -14,6 +14,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from service import store
 from service.db import make_engine, make_sessionmaker, upgrade_to_head
 from service.routers import dashboard, experiments, health, results, sweeps
 from service.settings import Settings
@@ -76,6 +77,13 @@ async def validation_error(request: Request, error: RequestValidationError) -> J
     return JSONResponse({"detail": json_safe(jsonable_encoder(error.errors()))}, status_code=422)
 
 
+def refusal(status_code: int):
+    async def handler(request: Request, error: Exception) -> JSONResponse:
+        return JSONResponse({"detail": str(error)}, status_code=status_code)
+
+    return handler
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
 
@@ -109,6 +117,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.add_exception_handler(RequestValidationError, validation_error)
+    app.add_exception_handler(store.QueueFullError, refusal(429))
+    app.add_exception_handler(store.IdempotencyConflictError, refusal(409))
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     for module in (experiments, sweeps, results, health, dashboard):
         app.include_router(module.router)

@@ -6,10 +6,11 @@ import secrets
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request, status
+from fastapi import Depends, HTTPException, Path, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
+from service.models import Experiment, Sweep
 from service.settings import Settings
 
 
@@ -24,6 +25,27 @@ def get_session(request: Request) -> Iterator[Session]:
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 SessionDep = Annotated[Session, Depends(get_session)]
+
+ExperimentId = Annotated[int, Path(ge=0, le=2**62)]
+SweepId = Annotated[int, Path(ge=0, le=2**62)]
+
+
+def get_experiment(session: SessionDep, experiment_id: ExperimentId) -> Experiment:
+    experiment = session.get(Experiment, experiment_id)
+    if experiment is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"experiment {experiment_id} not found")
+    return experiment
+
+
+def get_sweep(session: SessionDep, sweep_id: SweepId) -> Sweep:
+    sweep = session.get(Sweep, sweep_id)
+    if sweep is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"sweep {sweep_id} not found")
+    return sweep
+
+
+ExperimentDep = Annotated[Experiment, Depends(get_experiment)]
+SweepDep = Annotated[Sweep, Depends(get_sweep)]
 
 _bearer = HTTPBearer(auto_error=False)
 

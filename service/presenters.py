@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+from collections import Counter
 from typing import Any
 
 from fastapi import Response
@@ -10,8 +11,8 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from core.metrics import CSV_COLUMNS, write_csv
-from service.models import Experiment, MetricRow, Status
-from service.schemas import ExperimentOut, StatusEventOut
+from service.models import Experiment, MetricRow, Status, Sweep
+from service.schemas import ExperimentOut, StatusEventOut, SweepOut, SweepSummary
 
 SWEEP_CSV_COLUMNS = ("experiment_id", "task", "algorithm", "seed", *CSV_COLUMNS)
 
@@ -59,15 +60,52 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
                 attempts=e.attempts,
                 cancel_requested=e.cancel_requested,
                 history=[StatusEventOut.model_validate(ev) for ev in e.events],
-                links={
-                    "self": f"/experiments/{e.id}",
-                    "metrics": f"/experiments/{e.id}/metrics",
-                    "csv": f"/experiments/{e.id}/metrics.csv",
-                    "cancel": f"/experiments/{e.id}/cancel",
-                },
+                links=experiment_links(e.id),
             )
         )
     return out
+
+
+def experiment_links(experiment_id: int) -> dict[str, str]:
+    base = f"/experiments/{experiment_id}"
+    return {
+        "self": base,
+        "metrics": f"{base}/metrics",
+        "csv": f"{base}/metrics.csv",
+        "plot": f"{base}/plot.svg",
+        "cancel": f"{base}/cancel",
+    }
+
+
+def sweep_links(sweep_id: int) -> dict[str, str]:
+    base = f"/sweeps/{sweep_id}"
+    return {
+        "self": base,
+        "csv": f"{base}/metrics.csv",
+        "plot": f"{base}/plot.svg",
+        "report": f"{base}/report?format=html",
+    }
+
+
+def status_counts(sweep: Sweep) -> dict[str, int]:
+    return dict(Counter(e.status for e in sweep.experiments))
+
+
+def summarise_sweep(sweep: Sweep) -> SweepSummary:
+    return SweepSummary(
+        id=sweep.id,
+        created_at=sweep.created_at,
+        counts=status_counts(sweep),
+        links=sweep_links(sweep.id),
+    )
+
+
+def present_sweep(session: Session, sweep: Sweep) -> SweepOut:
+    return SweepOut(
+        **summarise_sweep(sweep).model_dump(),
+        request=sweep.request,
+        experiments=present_experiments(session, list(sweep.experiments)),
+    )
 
 
 def metric_dict(row: MetricRow) -> dict[str, Any]:

@@ -69,20 +69,16 @@ class SweepIn(BaseModel):
         return values
 
 
-class SweepOut(BaseModel):
-    id: int
-    created_at: datetime
-    request: dict[str, Any]
-    counts: dict[str, int]
-    experiments: list[ExperimentOut]
-    links: dict[str, str]
-
-
 class SweepSummary(BaseModel):
     id: int
     created_at: datetime
     counts: dict[str, int]
     links: dict[str, str]
+
+
+class SweepOut(SweepSummary):
+    request: dict[str, Any]
+    experiments: list[ExperimentOut]
 
 
 class Health(BaseModel):

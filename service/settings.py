@@ -37,6 +37,9 @@ class Settings(BaseSettings):
     )
     heartbeat_seconds: float = Field(10.0, gt=0)
     max_attempts: int = Field(3, ge=1, le=100)
+    idempotency_key_hours: float = Field(
+        24.0, gt=0, description="how long an Idempotency-Key names its experiment"
+    )
     checkpoint_every: int = Field(1, ge=1, le=10_000, description="epochs between checkpoints")
 
     # Limits.

@@ -19,7 +19,24 @@ from sqlalchemy.orm import Session
 
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
-from service.models import Checkpoint, Experiment, MetricRow, Status, StatusEvent, utcnow
+from service.models import (
+    Checkpoint,
+    Experiment,
+    MetricRow,
+    Status,
+    StatusEvent,
+    Sweep,
+    utcnow,
+)
+
+
+class QueueFullError(Exception):
+    """Adding these experiments would take the queue over its limit."""
+
+
+def ensure_queue_room(session: Session, max_queued: int, adding: int) -> None:
+    if count_queued(session) + adding > max_queued:
+        raise QueueFullError(f"the queue is full ({max_queued} queued experiments at most)")
 
 
 class LeaseLostError(Exception):
@@ -56,16 +73,27 @@ def new_experiment(
     return experiment
 
 
+class IdempotencyConflictError(Exception):
+    """An Idempotency-Key that was used for a different experiment spec."""
+
+
 def submit(
-    session: Session, spec: ExperimentSpec, idempotency_key: str | None
+    session: Session, spec: ExperimentSpec, idempotency_key: str | None, key_ttl: timedelta
 ) -> tuple[Experiment, bool]:
-    """Store one experiment; with a key already used, return that experiment instead."""
+    """Store one experiment; a retry with a live key gets the experiment it made.
+
+    A key names one request: reusing it with another spec is refused, and a key older than
+    `key_ttl` is forgotten (the old experiment keeps its data, not the key).
+    """
     if idempotency_key is not None:
         existing = session.scalar(
             select(Experiment).where(Experiment.idempotency_key == idempotency_key)
         )
-        if existing is not None:
-            return existing, False
+        if existing is not None and existing.created_at < utcnow() - key_ttl:
+            existing.idempotency_key = None
+            session.commit()
+        elif existing is not None:
+            return _same_request(existing, spec, idempotency_key), False
     try:
         experiment = new_experiment(session, spec, idempotency_key=idempotency_key)
         session.commit()
@@ -76,8 +104,30 @@ def submit(
         )
         if existing is None:
             raise
-        return existing, False
+        return _same_request(existing, spec, idempotency_key), False
     return experiment, True
+
+
+def _same_request(existing: Experiment, spec: ExperimentSpec, key: str) -> Experiment:
+    # Both resolved by today's spec, so a spec stored before new fields existed still matches.
+    if ExperimentSpec.model_validate(existing.spec) != spec:
+        raise IdempotencyConflictError(
+            f"Idempotency-Key {key!r} was used for a different request (experiment "
+            f"{existing.id}); use a new key for a new experiment"
+        )
+    return existing
+
+
+def new_sweep(session: Session, request: dict[str, Any], specs: list[ExperimentSpec]) -> Sweep:
+    """A sweep and all its queued experiments, in one transaction."""
+    sweep = Sweep(request=request)
+    session.add(sweep)
+    session.flush()
+    for spec in specs:
+        new_experiment(session, spec, sweep_id=sweep.id)
+    session.commit()
+    session.refresh(sweep)
+    return sweep
 
 
 def count_queued(session: Session) -> int:

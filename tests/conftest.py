@@ -45,11 +45,6 @@ def metarl(
     )
 
 
-@pytest.fixture
-def spec_factory():
-    return tiny_spec
-
-
 @pytest.fixture(scope="session")
 def local_ray():
     """One local Ray for the whole session, always shut down."""

@@ -20,6 +20,8 @@ from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.support.ui import Select  # noqa: E402
 
+pytestmark = [pytest.mark.browser, pytest.mark.subprocess, pytest.mark.ray]
+
 ARTIFACTS = ROOT / "artifacts"
 
 

@@ -16,6 +16,8 @@ from core.metrics import TIMING_COLUMNS
 from core.spec import ExperimentSpec
 from tests.conftest import Server, wait_for
 
+pytestmark = [pytest.mark.subprocess, pytest.mark.ray]
+
 FIELDS = dict(
     task="reach-v3",
     algorithm="maml-spsa-track",

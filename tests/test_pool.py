@@ -2,6 +2,7 @@
 
 from concurrent.futures import ThreadPoolExecutor
 
+import pytest
 from sqlalchemy import func, select
 
 from core.spec import ExperimentSpec
@@ -11,6 +12,8 @@ from service.models import Experiment, MetricRow, StatusEvent
 from service.pool import WorkerPool
 from service.settings import Settings
 from tests.conftest import TINY_FIELDS, wait_for
+
+pytestmark = [pytest.mark.ray]
 
 
 def database(tmp_path):

@@ -12,8 +12,9 @@ import pytest
 from PIL import Image
 
 from core.metrics import CSV_COLUMNS, csv_value
-from core.spec import ALGORITHMS, ML1_TASKS
 from tests.conftest import TINY_FIELDS, Server, metarl, tiny_flags, wait_for
+
+pytestmark = [pytest.mark.subprocess, pytest.mark.ray]
 
 TERMINAL = {"succeeded", "failed", "cancelled"}
 
@@ -123,115 +124,6 @@ def test_a_sweep_creates_every_combination_and_a_long_csv(api):
     # Table I (train, test) and one evaluation table per task
     assert page.text.count("<table>") == 4 and "<td>maml-spsa-delta</td>" in page.text
     assert set(report["evaluation"]["reach-v3"]["final"]) == {"maml", "maml-spsa-delta"}
-
-
-BAD_BODIES = [
-    ({"task": "fly-v3"}, "task", "unknown ML1 task"),
-    ({"task": "reach-v3", "algorithm": "ppo"}, "algorithm", "Input should be"),
-    ({"task": "reach-v3", "epochs": "many"}, "epochs", "valid integer"),
-    ({"task": "reach-v3", "epochs": -5}, "epochs", "greater than or equal"),
-    ({"task": "reach-v3", "epochs": 10**12}, "epochs", "less than or equal"),
-    ({"task": "reach-v3", "max_episode_steps": 100000}, "max_episode_steps", "less than"),
-    ({"task": "reach-v3", "meta_batch_size": 0}, "meta_batch_size", "greater than"),
-    ({"task": "reach-v3", "episodes_per_task": 10**6}, "episodes_per_task", "less than"),
-    ({"task": "reach-v3", "warp_drive": True}, "warp_drive", "Extra inputs"),
-    ({"algorithm": "maml"}, "task", "Field required"),
-    ({"task": "reach-v3", "hidden_sizes": [10**6]}, "hidden_sizes", "less than"),
-    (
-        {"task": "reach-v3", "algorithm": "maml-spsa-track", "weights_by": "task"},
-        "weights_by",
-        "needs weights_by 'slot'",
-    ),
-    ({"task": "reach-v3", "weighting": "softmax"}, "weighting", "Input should be"),
-    ({"task": "reach-v3", "weight_signal": "luck"}, "weight_signal", "Input should be"),
-    ({"task": "reach-v3", "tilt_clip": -1}, "tilt_clip", "greater than"),
-    ({"task": "reach-v3", "final_test_tasks": 51}, "final_test_tasks", "less than"),
-    ({"task": "reach-v3", "advantage_scaling": "mad"}, "advantage_scaling", "Input should be"),
-]
-
-
-@pytest.mark.parametrize("body,field,reason", BAD_BODIES)
-def test_bad_specs_get_422_with_field_and_reason_and_store_nothing(
-    api, server, body, field, reason
-):
-    before = count_rows(server, "experiments")
-    response = api.post("/experiments", json=body)
-    assert response.status_code == 422
-    errors = response.json()["detail"]
-    assert any(field in map(str, e["loc"]) and reason in e["msg"] for e in errors), errors
-    assert count_rows(server, "experiments") == before
-
-
-def test_malformed_and_oversized_bodies_are_rejected(api, server):
-    before = count_rows(server, "experiments")
-    malformed = api.post(
-        "/experiments",
-        content=b'{"task": "reach-v3",',
-        headers={"content-type": "application/json"},
-    )
-    assert malformed.status_code == 422 and "JSON" in malformed.text
-    huge = api.post(
-        "/experiments",
-        content=b'{"task": "' + b"x" * 200_000 + b'"}',
-        headers={"content-type": "application/json"},
-    )
-    assert huge.status_code == 413
-
-    def chunks():
-        yield b'{"task": "reach-v3", "pad": "'
-        for _ in range(100):
-            yield b"y" * 1000
-        yield b'"}'
-
-    streamed = api.post(
-        "/experiments", content=chunks(), headers={"content-type": "application/json"}
-    )
-    assert streamed.status_code == 413
-    assert count_rows(server, "experiments") == before
-
-
-def test_bad_sweeps_get_422_and_store_nothing(api, server):
-    before = (count_rows(server, "experiments"), count_rows(server, "sweeps"))
-    cases = [
-        ({"tasks": ["reach-v3", "nope-v3"], "algorithms": ["maml"], "seeds": [0]}, "tasks"),
-        (
-            {
-                "tasks": ["reach-v3"],
-                "algorithms": ["maml"],
-                "seeds": [0],
-                "settings": {"epochs": 0},
-            },
-            "epochs",
-        ),
-        (
-            {"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [0], "settings": {"seed": 3}},
-            "seed",
-        ),
-        (
-            {"tasks": list(ML1_TASKS), "algorithms": list(ALGORITHMS), "seeds": [0, 1, 2, 3]},
-            "tasks",
-        ),  # 600 experiments, over the limit of 500
-        ({"tasks": [], "algorithms": ["maml"], "seeds": [0]}, "tasks"),
-        ({"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [1, 1]}, "seeds"),
-    ]
-    for body, field in cases:
-        response = api.post("/sweeps", json=body)
-        assert response.status_code == 422, (body, response.text)
-        assert any(field in map(str, e["loc"]) for e in response.json()["detail"]), response.text
-    assert (count_rows(server, "experiments"), count_rows(server, "sweeps")) == before
-
-
-def test_unknown_ids_are_404(api):
-    for path in (
-        "/experiments/999999",
-        "/experiments/999999/metrics",
-        "/experiments/999999/metrics.csv",
-        "/sweeps/999999",
-        "/sweeps/999999/metrics.csv",
-    ):
-        assert api.get(path).status_code == 404, path
-    assert api.post("/experiments/999999/cancel").status_code == 404
-    assert api.get("/experiments/abc").status_code == 422
 
 
 def test_concurrent_submissions_are_each_stored_once(api, server):

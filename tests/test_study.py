@@ -4,7 +4,11 @@ import csv
 import subprocess
 import sys
 
+import pytest
+
 from tests.conftest import ROOT
+
+pytestmark = [pytest.mark.subprocess, pytest.mark.ray]
 
 
 def study(tmp_path, *extra: str) -> subprocess.CompletedProcess:

@@ -17,6 +17,8 @@ from core.metrics import TIMING_COLUMNS
 from tests.conftest import ROOT, metarl, tiny_flags, tiny_spec
 from workers.runner import ExperimentRunner
 
+pytestmark = [pytest.mark.ray]
+
 SPEC = tiny_spec(
     algorithm="maml-spsa-delta",
     epochs=3,

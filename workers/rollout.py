@@ -17,21 +17,20 @@ import torch
 from ray.exceptions import RayActorError
 
 from core.envs import ML1Benchmark, TaskRef
-from core.policy import NumpyParams, PolicyConfig
+from core.policy import NumpyParams
 from core.sampling import EpisodeBatch, RolloutRequest, SeedKey, collect_episodes
+from core.spec import ExperimentSpec
 
 log = logging.getLogger(__name__)
 
 
 class RolloutWorker:
-    def __init__(
-        self, task_name: str, seed: int, policy: PolicyConfig, episodes: int, max_steps: int
-    ) -> None:
+    def __init__(self, spec: ExperimentSpec) -> None:
         torch.set_num_threads(1)  # one env loop per core; intra-op threads only contend
-        self.benchmark = ML1Benchmark(task_name, seed)
-        self.policy = policy
-        self.max_steps = max_steps
-        self.envs = [self.benchmark.make_env() for _ in range(episodes)]
+        self.benchmark = ML1Benchmark(spec.task, spec.seed)
+        self.policy = spec.policy_config()
+        self.max_steps = spec.max_episode_steps
+        self.envs = [self.benchmark.make_env() for _ in range(spec.episodes_per_task)]
 
     def sample(self, task: TaskRef, seed: SeedKey, params: NumpyParams) -> EpisodeBatch:
         return collect_episodes(
@@ -48,18 +47,9 @@ RemoteRolloutWorker = ray.remote(num_cpus=1)(RolloutWorker)
 class RaySampler:
     """A pool of rollout actors for one experiment; implements `core.sampling.Sampler`."""
 
-    def __init__(
-        self,
-        task_name: str,
-        seed: int,
-        policy: PolicyConfig,
-        episodes: int,
-        max_steps: int,
-        n_workers: int,
-        max_replacements: int = 5,
-    ) -> None:
-        self._args = (task_name, seed, policy, episodes, max_steps)
-        self.workers = [RemoteRolloutWorker.remote(*self._args) for _ in range(n_workers)]
+    def __init__(self, spec: ExperimentSpec, n_workers: int, max_replacements: int = 5) -> None:
+        self.spec = spec
+        self.workers = [RemoteRolloutWorker.remote(spec) for _ in range(n_workers)]
         self.replacements_left = max_replacements
         self.replacements = 0
 
@@ -69,7 +59,7 @@ class RaySampler:
         self.replacements_left -= 1
         self.replacements += 1
         log.warning("rollout actor %d died (%s); starting a replacement", index, error)
-        self.workers[index] = RemoteRolloutWorker.remote(*self._args)
+        self.workers[index] = RemoteRolloutWorker.remote(self.spec)
 
     def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]:
         # Each distinct parameter set goes to the object store once per phase.

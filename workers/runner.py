@@ -44,14 +44,7 @@ class ExperimentRunner:
                 n_workers,
                 n_workers,
             )
-        self.sampler = RaySampler(
-            spec.task,
-            spec.seed,
-            spec.policy_config(),
-            spec.episodes_per_task,
-            spec.max_episode_steps,
-            n_workers,
-        )
+        self.sampler = RaySampler(spec, n_workers)
         self.learner = RemoteLearner(spec, learner_threads)
         self.max_learner_restarts = max_learner_restarts
         self.learner_restarts = 0

@@ -2,37 +2,21 @@
 
 from __future__ import annotations
 
+from datetime import timedelta
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, HTTPException, Path, Query, Response, status
+from fastapi import APIRouter, Header, HTTPException, Query, Response, status
 from sqlalchemy import func, select
 
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
 from service import store
-from service.deps import SessionDep, SettingsDep, WriteAccess
+from service.deps import ExperimentDep, SessionDep, SettingsDep, WriteAccess
 from service.models import Experiment, MetricRow, Status
 from service.presenters import csv_response, metric_dicts, present_experiments
 from service.schemas import ExperimentOut, ExperimentPage
 
 router = APIRouter(prefix="/experiments", tags=["experiments"])
-
-ExperimentId = Annotated[int, Path(ge=0, le=2**62)]
-
-
-def get_experiment(session: SessionDep, experiment_id: int) -> Experiment:
-    experiment = session.get(Experiment, experiment_id)
-    if experiment is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"experiment {experiment_id} not found")
-    return experiment
-
-
-def ensure_queue_room(session: SessionDep, settings: SettingsDep, adding: int) -> None:
-    if store.count_queued(session) + adding > settings.max_queued:
-        raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS,
-            f"the queue is full ({settings.max_queued} queued experiments at most)",
-        )
 
 
 @router.post(
@@ -40,7 +24,10 @@ def ensure_queue_room(session: SessionDep, settings: SettingsDep, adding: int) -
     status_code=status.HTTP_201_CREATED,
     response_model=ExperimentOut,
     dependencies=[WriteAccess],
-    responses={200: {"description": "an earlier submission with this Idempotency-Key"}},
+    responses={
+        200: {"description": "an earlier submission with this Idempotency-Key"},
+        409: {"description": "the Idempotency-Key was used for a different spec"},
+    },
 )
 def submit_experiment(
     spec: ExperimentSpec,
@@ -49,8 +36,9 @@ def submit_experiment(
     response: Response,
     idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
 ) -> ExperimentOut:
-    ensure_queue_room(session, settings, 1)
-    experiment, created = store.submit(session, spec, idempotency_key)
+    store.ensure_queue_room(session, settings.max_queued, 1)
+    key_ttl = timedelta(hours=settings.idempotency_key_hours)
+    experiment, created = store.submit(session, spec, idempotency_key, key_ttl)
     if not created:
         response.status_code = status.HTTP_200_OK
     return present_experiments(session, [experiment])[0]
@@ -85,13 +73,12 @@ def list_experiments(
 
 
 @router.get("/{experiment_id}", response_model=ExperimentOut)
-def read_experiment(experiment_id: ExperimentId, session: SessionDep) -> ExperimentOut:
-    return present_experiments(session, [get_experiment(session, experiment_id)])[0]
+def read_experiment(experiment: ExperimentDep, session: SessionDep) -> ExperimentOut:
+    return present_experiments(session, [experiment])[0]
 
 
-def metric_rows(session: SessionDep, experiment_id: int, after: int | None) -> list[MetricRow]:
-    get_experiment(session, experiment_id)
-    query = select(MetricRow).where(MetricRow.experiment_id == experiment_id)
+def metric_rows(session: SessionDep, experiment: Experiment, after: int | None) -> list[MetricRow]:
+    query = select(MetricRow).where(MetricRow.experiment_id == experiment.id)
     if after is not None:
         query = query.where(MetricRow.epoch > after)
     return list(session.scalars(query.order_by(MetricRow.epoch)).all())
@@ -102,9 +89,9 @@ After = Annotated[int | None, Query(ge=-1, le=10**9, description="only epochs af
 
 @router.get("/{experiment_id}/metrics", response_model=list[EpochMetrics])
 def read_metrics(
-    experiment_id: ExperimentId, session: SessionDep, after: After = None
+    experiment: ExperimentDep, session: SessionDep, after: After = None
 ) -> list[dict[str, Any]]:
-    return metric_dicts(metric_rows(session, experiment_id, after))
+    return metric_dicts(metric_rows(session, experiment, after))
 
 
 @router.get(
@@ -113,18 +100,17 @@ def read_metrics(
     responses={200: {"content": {"text/csv": {}}}},
 )
 def read_metrics_csv(
-    experiment_id: ExperimentId, session: SessionDep, after: After = None
+    experiment: ExperimentDep, session: SessionDep, after: After = None
 ) -> Response:
-    rows = metric_dicts(metric_rows(session, experiment_id, after))
-    return csv_response(rows, f"experiment-{experiment_id}.csv")
+    rows = metric_dicts(metric_rows(session, experiment, after))
+    return csv_response(rows, f"experiment-{experiment.id}.csv")
 
 
 @router.post("/{experiment_id}/cancel", response_model=ExperimentOut, dependencies=[WriteAccess])
-def cancel_experiment(experiment_id: ExperimentId, session: SessionDep) -> ExperimentOut:
-    experiment = get_experiment(session, experiment_id)
+def cancel_experiment(experiment: ExperimentDep, session: SessionDep) -> ExperimentOut:
     if Status(experiment.status).is_final:
         raise HTTPException(
-            status.HTTP_409_CONFLICT, f"experiment {experiment_id} is already {experiment.status}"
+            status.HTTP_409_CONFLICT, f"experiment {experiment.id} is already {experiment.status}"
         )
     store.request_cancel(session, experiment)
     session.refresh(experiment)

@@ -11,12 +11,10 @@ from sqlalchemy import select
 
 from core.report import Run, build_report, to_html, to_markdown
 from core.spec import ExperimentSpec
-from service.deps import SessionDep
+from service.deps import ExperimentDep, SessionDep, SweepDep
 from service.models import Experiment, MetricRow, Status
 from service.plots import render
 from service.presenters import metric_dicts
-from service.routers.experiments import ExperimentId, get_experiment
-from service.routers.sweeps import SweepId, get_sweep
 
 router = APIRouter(tags=["results"])
 MEDIA = {"svg": "image/svg+xml", "png": "image/png"}
@@ -50,8 +48,7 @@ def load_runs(session: SessionDep, experiments: list[Experiment]) -> list[Run]:
     response_class=Response,
     responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}},
 )
-def experiment_plot(experiment_id: ExperimentId, fmt: Format, session: SessionDep) -> Response:
-    experiment = get_experiment(session, experiment_id)
+def experiment_plot(experiment: ExperimentDep, fmt: Format, session: SessionDep) -> Response:
     title = f"experiment {experiment.id}: {experiment.algorithm} seed {experiment.seed}"
     return Response(render(load_runs(session, [experiment]), fmt, title), media_type=MEDIA[fmt])
 
@@ -61,20 +58,18 @@ def experiment_plot(experiment_id: ExperimentId, fmt: Format, session: SessionDe
     response_class=Response,
     responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}},
 )
-def sweep_plot(sweep_id: SweepId, fmt: Format, session: SessionDep) -> Response:
-    sweep = get_sweep(session, sweep_id)
+def sweep_plot(sweep: SweepDep, fmt: Format, session: SessionDep) -> Response:
     runs = load_runs(session, list(sweep.experiments))
     return Response(render(runs, fmt, f"sweep {sweep.id}"), media_type=MEDIA[fmt])
 
 
 @router.get("/sweeps/{sweep_id}/report")
 def sweep_report(
-    sweep_id: SweepId,
+    sweep: SweepDep,
     session: SessionDep,
     format: Annotated[Literal["json", "md", "html"], Query()] = "json",
     threshold: Annotated[float, Query(ge=0.0, le=1.0)] = 0.5,
 ) -> Response:
-    sweep = get_sweep(session, sweep_id)
     report = build_report(load_runs(session, list(sweep.experiments)), threshold)
     if format == "md":
         return PlainTextResponse(to_markdown(report), media_type="text/markdown")

@@ -1,0 +1,199 @@
+"""The REST API in process (no workers): idempotency, lookups and refusals, on a real SQLite."""
+
+import sqlite3
+import time
+
+import pytest
+from fastapi.testclient import TestClient
+
+from core.spec import ALGORITHMS, ML1_TASKS
+from service.app import create_app
+from service.settings import Settings
+from tests.conftest import TINY_FIELDS
+
+SPEC = {"task": "reach-v3", **TINY_FIELDS}
+
+
+def client_for(tmp_path, **settings) -> TestClient:
+    return TestClient(create_app(Settings(data_dir=tmp_path, run_workers=False, **settings)))
+
+
+@pytest.fixture
+def data_dir(tmp_path):
+    return tmp_path
+
+
+@pytest.fixture
+def api(data_dir):
+    with client_for(data_dir) as client:
+        yield client
+
+
+def count_rows(data_dir, table: str) -> int:
+    with sqlite3.connect(data_dir / "metarl.sqlite") as db:
+        return db.execute(f"SELECT count(*) FROM {table}").fetchone()[0]
+
+
+def test_a_retry_gets_its_experiment_and_a_reused_key_with_another_body_is_refused(api):
+    first = api.post("/experiments", json=SPEC, headers={"Idempotency-Key": "k1"})
+    again = api.post("/experiments", json=SPEC, headers={"Idempotency-Key": "k1"})
+    assert (first.status_code, again.status_code) == (201, 200)
+    assert again.json()["id"] == first.json()["id"]
+    other = api.post(
+        "/experiments", json={**SPEC, "task": "push-v3"}, headers={"Idempotency-Key": "k1"}
+    )
+    assert other.status_code == 409
+    assert "different request" in other.json()["detail"] and "k1" in other.json()["detail"]
+    assert api.get("/experiments").json()["total"] == 1
+    # The same spec spelled differently (a -v2 name, a default written out) is the same request.
+    same = {**SPEC, "task": "reach-v2", "algorithm": "maml"}
+    assert api.post("/experiments", json=same, headers={"Idempotency-Key": "k1"}).status_code == 200
+
+
+def test_an_expired_key_names_a_new_experiment(tmp_path):
+    with client_for(tmp_path, idempotency_key_hours=1e-6) as api:  # 3.6 ms
+        first = api.post("/experiments", json=SPEC, headers={"Idempotency-Key": "old"})
+        time.sleep(0.05)
+        second = api.post(
+            "/experiments", json={**SPEC, "seed": 5}, headers={"Idempotency-Key": "old"}
+        )
+        assert (first.status_code, second.status_code) == (201, 201)
+        assert second.json()["id"] != first.json()["id"]
+        assert api.get("/experiments").json()["total"] == 2
+
+
+def test_lookups_links_and_refusals(api):
+    created = api.post("/experiments", json=SPEC).json()
+    assert created["links"]["plot"] == f"/experiments/{created['id']}/plot.svg"
+    assert api.get("/experiments/12345").status_code == 404
+    assert api.get("/experiments/12345/metrics").status_code == 404
+    assert api.get("/sweeps/77/report").status_code == 404
+    assert api.get("/experiments", params={"status": "sleeping"}).status_code == 422
+    assert api.get("/experiments", params={"status": "queued"}).json()["total"] == 1
+    sweep = api.post(
+        "/sweeps",
+        json={"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [0], "settings": {}},
+    ).json()
+    listed = api.get("/sweeps").json()[0]
+    assert sweep["links"] == listed["links"] and set(sweep["links"]) >= {"plot", "report"}
+    assert api.post(f"/experiments/{created['id']}/cancel").json()["status"] == "cancelled"
+    assert api.post(f"/experiments/{created['id']}/cancel").status_code == 409
+
+
+def test_a_full_queue_is_refused_with_429_and_stores_nothing(tmp_path):
+    with client_for(tmp_path, max_queued=1) as api:
+        assert api.post("/experiments", json=SPEC).status_code == 201
+        refused = api.post("/experiments", json=SPEC)
+        assert refused.status_code == 429 and "queue is full" in refused.json()["detail"]
+        sweep = {"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [0, 1]}
+        assert api.post("/sweeps", json=sweep).status_code == 429
+        assert api.get("/experiments").json()["total"] == 1
+
+
+BAD_BODIES = [
+    ({"task": "fly-v3"}, "task", "unknown ML1 task"),
+    ({"task": "reach-v3", "algorithm": "ppo"}, "algorithm", "Input should be"),
+    ({"task": "reach-v3", "epochs": "many"}, "epochs", "valid integer"),
+    ({"task": "reach-v3", "epochs": -5}, "epochs", "greater than or equal"),
+    ({"task": "reach-v3", "epochs": 10**12}, "epochs", "less than or equal"),
+    ({"task": "reach-v3", "max_episode_steps": 100000}, "max_episode_steps", "less than"),
+    ({"task": "reach-v3", "meta_batch_size": 0}, "meta_batch_size", "greater than"),
+    ({"task": "reach-v3", "episodes_per_task": 10**6}, "episodes_per_task", "less than"),
+    ({"task": "reach-v3", "warp_drive": True}, "warp_drive", "Extra inputs"),
+    ({"algorithm": "maml"}, "task", "Field required"),
+    ({"task": "reach-v3", "hidden_sizes": [10**6]}, "hidden_sizes", "less than"),
+    (
+        {"task": "reach-v3", "algorithm": "maml-spsa-track", "weights_by": "task"},
+        "weights_by",
+        "needs weights_by 'slot'",
+    ),
+    ({"task": "reach-v3", "weighting": "softmax"}, "weighting", "Input should be"),
+    ({"task": "reach-v3", "weight_signal": "luck"}, "weight_signal", "Input should be"),
+    ({"task": "reach-v3", "tilt_clip": -1}, "tilt_clip", "greater than"),
+    ({"task": "reach-v3", "final_test_tasks": 51}, "final_test_tasks", "less than"),
+    ({"task": "reach-v3", "advantage_scaling": "mad"}, "advantage_scaling", "Input should be"),
+]
+
+
+@pytest.mark.parametrize("body,field,reason", BAD_BODIES)
+def test_bad_specs_get_422_with_field_and_reason_and_store_nothing(
+    api, data_dir, body, field, reason
+):
+    before = count_rows(data_dir, "experiments")
+    response = api.post("/experiments", json=body)
+    assert response.status_code == 422
+    errors = response.json()["detail"]
+    assert any(field in map(str, e["loc"]) and reason in e["msg"] for e in errors), errors
+    assert count_rows(data_dir, "experiments") == before
+
+
+def test_malformed_and_oversized_bodies_are_rejected(api, data_dir):
+    before = count_rows(data_dir, "experiments")
+    malformed = api.post(
+        "/experiments",
+        content=b'{"task": "reach-v3",',
+        headers={"content-type": "application/json"},
+    )
+    assert malformed.status_code == 422 and "JSON" in malformed.text
+    huge = api.post(
+        "/experiments",
+        content=b'{"task": "' + b"x" * 200_000 + b'"}',
+        headers={"content-type": "application/json"},
+    )
+    assert huge.status_code == 413
+
+    def chunks():
+        yield b'{"task": "reach-v3", "pad": "'
+        for _ in range(100):
+            yield b"y" * 1000
+        yield b'"}'
+
+    streamed = api.post(
+        "/experiments", content=chunks(), headers={"content-type": "application/json"}
+    )
+    assert streamed.status_code == 413
+    assert count_rows(data_dir, "experiments") == before
+
+
+def test_bad_sweeps_get_422_and_store_nothing(api, data_dir):
+    before = (count_rows(data_dir, "experiments"), count_rows(data_dir, "sweeps"))
+    cases = [
+        ({"tasks": ["reach-v3", "nope-v3"], "algorithms": ["maml"], "seeds": [0]}, "tasks"),
+        (
+            {
+                "tasks": ["reach-v3"],
+                "algorithms": ["maml"],
+                "seeds": [0],
+                "settings": {"epochs": 0},
+            },
+            "epochs",
+        ),
+        (
+            {"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [0], "settings": {"seed": 3}},
+            "seed",
+        ),
+        (
+            {"tasks": list(ML1_TASKS), "algorithms": list(ALGORITHMS), "seeds": [0, 1, 2, 3]},
+            "tasks",
+        ),  # 600 experiments, over the limit of 500
+        ({"tasks": [], "algorithms": ["maml"], "seeds": [0]}, "tasks"),
+        ({"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [1, 1]}, "seeds"),
+    ]
+    for body, field in cases:
+        response = api.post("/sweeps", json=body)
+        assert response.status_code == 422, (body, response.text)
+        assert any(field in map(str, e["loc"]) for e in response.json()["detail"]), response.text
+    assert (count_rows(data_dir, "experiments"), count_rows(data_dir, "sweeps")) == before
+
+
+def test_unknown_ids_are_404(api):
+    for path in (
+        "/experiments/999999",
+        "/experiments/999999/metrics",
+        "/experiments/999999/metrics.csv",
+        "/sweeps/999999",
+        "/sweeps/999999/metrics.csv",
+    ):
+        assert api.get(path).status_code == 404, path
+    assert api.post("/experiments/999999/cancel").status_code == 404
+    assert api.get("/experiments/abc").status_code == 422
