@@ -31,13 +31,12 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from core.metrics import CSV_COLUMNS, parse_csv_row, write_csv
+from core.report import Run, build_report, to_html, to_markdown
+from core.spec import ExperimentSpec
+from service.client import ApiClient, ApiError
 
-from core.metrics import CSV_COLUMNS, parse_csv_row, write_csv  # noqa: E402
-from core.report import Run, build_report, to_html, to_markdown  # noqa: E402
-from core.spec import ExperimentSpec  # noqa: E402
-from service.client import ApiClient, ApiError  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @dataclass(frozen=True)

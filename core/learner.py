@@ -10,7 +10,14 @@ import torch
 
 from core import weighting
 from core.envs import N_ML1_TASKS
-from core.maml import OuterTask, TaskData, adapt, outer_losses_and_kls, task_data
+from core.maml import (
+    OuterTask,
+    TaskData,
+    adapt,
+    gauss_newton_kl_product,
+    outer_losses_and_kls,
+    task_data,
+)
 from core.policy import (
     NumpyParams,
     Params,
@@ -113,7 +120,18 @@ class MetaLearner:
         objective_before = objective(losses)
         grads = torch.autograd.grad(objective_before, params, retain_graph=True)
         gradient = torch.cat([g.reshape(-1) for g in grads])
-        hvp = hessian_vector_product(kls.mean(), params, s.cg_damping)
+        if s.curvature == "gauss-newton":
+            hvp = gauss_newton_kl_product(
+                self.policy,
+                leaves,
+                tasks,
+                s.inner_lr,
+                s.first_order,
+                s.cg_damping,
+                s.curvature_subsample,
+            )
+        else:
+            hvp = hessian_vector_product(kls.mean(), params, s.cg_damping)
         full_step = natural_gradient_step(gradient, hvp, s.max_kl, s.cg_iters)
 
         def evaluate(vector: torch.Tensor) -> tuple[float, float, torch.Tensor]:

@@ -116,6 +116,18 @@ class ExperimentSpec(BaseModel):
     ls_max_steps: int = Field(15, ge=1, le=100)
     cg_iters: int = Field(10, ge=1, le=100)
     cg_damping: float = Field(1e-5, ge=0.0, le=1.0)
+    curvature: Literal["exact", "gauss-newton"] = Field(
+        "exact",
+        description="how CG multiplies by the KL's Hessian: Pearlmutter's trick through the "
+        "adaptation step, or the equal J^T F J form (one inner step only)",
+    )
+    curvature_subsample: int = Field(
+        1,
+        ge=1,
+        le=100,
+        description="gauss-newton only: estimate the curvature on every k-th step (OpenAI "
+        "baselines' TRPO uses 5)",
+    )
 
     # Multi-task weights (SPSA variants only).
     spsa_warmup_epochs: int = Field(50, ge=0, le=100_000)
@@ -176,6 +188,20 @@ class ExperimentSpec(BaseModel):
     @classmethod
     def _known_task(cls, value: str) -> str:
         return canonical_task_name(value)
+
+    @field_validator("curvature")
+    @classmethod
+    def _gauss_newton_needs_one_inner_step(cls, value: str, info: ValidationInfo) -> str:
+        if value == "gauss-newton" and info.data.get("inner_steps", 1) != 1:
+            raise ValueError("the gauss-newton curvature is written for inner_steps = 1")
+        return value
+
+    @field_validator("curvature_subsample")
+    @classmethod
+    def _subsample_needs_gauss_newton(cls, value: int, info: ValidationInfo) -> int:
+        if value > 1 and info.data.get("curvature") != "gauss-newton":
+            raise ValueError("curvature_subsample needs curvature 'gauss-newton'")
+        return value
 
     @field_validator("weights_by")
     @classmethod

@@ -160,3 +160,22 @@ def test_line_search_keeps_theta_when_nothing_fits():
         max_steps=5,
     )
     assert far.step == -1 and torch.equal(far.theta, torch.zeros(2))
+
+
+def test_the_gauss_newton_curvature_equals_pearlmutters_product_and_subsampling_is_close():
+    from core.maml import gauss_newton_kl_product
+
+    theta, tasks = tiny_tasks(n_tasks=3, n_steps=40)
+    for first_order in (False, True):
+        leaves = {k: v.clone().requires_grad_() for k, v in theta.items()}
+        _, kls = outer_losses_and_kls(TINY, leaves, tasks, INNER_LR, 1, first_order)
+        exact = hessian_vector_product(kls.mean(), list(leaves.values()), 1e-5)
+        gn = gauss_newton_kl_product(TINY, leaves, tasks, INNER_LR, first_order, 1e-5)
+        for seed in range(3):
+            v = torch.randn(flatten(theta).numel(), generator=torch.Generator().manual_seed(seed))
+            v = v.double()
+            assert torch.allclose(gn(v), exact(v), rtol=1e-9, atol=1e-12)
+        half = gauss_newton_kl_product(TINY, leaves, tasks, INNER_LR, first_order, 1e-5, 2)
+        v = torch.ones(flatten(theta).numel(), dtype=torch.float64)
+        gap = float((half(v) - exact(v)).norm() / exact(v).norm())
+        assert 0 < gap < 0.5  # an estimate of the same matrix, not the matrix

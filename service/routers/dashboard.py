@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from fastapi import APIRouter
 from fastapi.responses import HTMLResponse
 
 from core.spec import ALGORITHMS, ML1_TASKS
+from service.models import FINAL_STATUSES, Status
 
 router = APIRouter(include_in_schema=False)
 PAGE = (Path(__file__).resolve().parents[1] / "static" / "dashboard.html").read_text()
@@ -19,4 +21,13 @@ def dashboard() -> str:
         f"<option{' selected' if t == 'reach-v3' else ''}>{t}</option>" for t in ML1_TASKS
     )
     algorithms = "".join(f"<option>{a}</option>" for a in ALGORITHMS)
-    return PAGE.replace("{{TASK_OPTIONS}}", tasks).replace("{{ALGORITHM_OPTIONS}}", algorithms)
+    values = {
+        "{{TASK_OPTIONS}}": tasks,
+        "{{ALGORITHM_OPTIONS}}": algorithms,
+        "{{FINAL_STATUSES}}": json.dumps(sorted(FINAL_STATUSES)),
+        "{{RUNNING}}": Status.RUNNING,
+    }
+    page = PAGE
+    for placeholder, value in values.items():
+        page = page.replace(placeholder, value)
+    return page
