@@ -142,6 +142,20 @@ def cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_backup(args: argparse.Namespace) -> int:
+    from service.db import backup_sqlite
+    from service.settings import Settings
+
+    settings = Settings(**({"data_dir": args.data_dir} if args.data_dir else {}))
+    try:
+        backup_sqlite(settings.resolved_database_url, Path(args.file))
+    except (ValueError, FileExistsError, OSError) as error:
+        print(f"backup failed: {error}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.file}")
+    return 0
+
+
 def client(args: argparse.Namespace):
     from service.client import ApiClient
 
@@ -314,6 +328,13 @@ def make_parser() -> argparse.ArgumentParser:
     serve.add_argument("--ray-address", default=None, help="default $RAY_ADDRESS, else local")
     serve.add_argument("--no-workers", action="store_true", help="API only, run nothing")
     serve.set_defaults(func=cmd_serve)
+
+    backup = sub.add_parser(
+        "backup", help="a consistent copy of the live SQLite database (PostgreSQL: pg_dump)"
+    )
+    backup.add_argument("file", help="the copy to write (must not exist)")
+    backup.add_argument("--data-dir", default=None, help="default $METARL_DATA_DIR or ./data")
+    backup.set_defaults(func=cmd_backup)
 
     submit = sub.add_parser("submit", help="queue one experiment")
     add_spec_flags(submit)

@@ -42,3 +42,30 @@ def alembic_config(url: str) -> Config:
 
 def upgrade_to_head(url: str) -> None:
     command.upgrade(alembic_config(url), "head")
+
+
+def backup_sqlite(url: str, target: Path) -> None:
+    """A consistent copy of a live SQLite database, by SQLite's online backup API.
+
+    The copy is taken page by page inside SQLite, so writers may go on meanwhile; it holds
+    a state the database was in at one moment (WAL included). PostgreSQL: use pg_dump.
+    """
+    import sqlite3
+
+    from sqlalchemy.engine import make_url
+
+    parsed = make_url(url)
+    if parsed.get_backend_name() != "sqlite" or not parsed.database:
+        raise ValueError(
+            f"only SQLite files can be backed up here; for {parsed.drivername} use pg_dump"
+        )
+    if target.exists():
+        raise FileExistsError(f"{target} exists; choose a new file")
+    source = sqlite3.connect(f"file:{parsed.database}?mode=ro", uri=True)
+    copy = sqlite3.connect(target)
+    try:
+        with copy:
+            source.backup(copy)
+    finally:
+        copy.close()
+        source.close()

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from core.experiment import run_in_process
 from core.metrics import TIMING_COLUMNS
 from core.spec import ExperimentSpec
-from tests.conftest import Server, wait_for
+from tests.conftest import Server, metarl, wait_for
 
 pytestmark = [pytest.mark.subprocess, pytest.mark.ray]
 
@@ -262,3 +262,34 @@ def test_fuzzed_sweeps_paths_and_queries_never_give_a_server_error(
         httpx.get(f"{url}/experiments", params=query, timeout=30),
     ):
         assert response.status_code < 500, (target, query, response.text)
+
+
+def test_a_backup_taken_mid_training_restores_and_resumes_with_identical_metrics(
+    tmp_path, reference
+):
+    live = Server(tmp_path / "live", FAST_LEASE).start()
+    try:
+        experiment_id = submit(live)
+        wait_epochs(live, experiment_id, 2)
+        copy = tmp_path / "copy.sqlite"
+        taken = metarl("backup", str(copy), "--data-dir", str(tmp_path / "live"))
+        assert taken.returncode == 0, taken.stderr
+        again = metarl("backup", str(copy), "--data-dir", str(tmp_path / "live"))
+        assert (
+            again.returncode == 2 and "exists" in again.stderr and "Traceback" not in again.stderr
+        )
+    finally:
+        live.stop(signal.SIGKILL)
+    restored = tmp_path / "restored"
+    restored.mkdir()
+    copy.rename(restored / "metarl.sqlite")
+    with sqlite3.connect(restored / "metarl.sqlite") as db:
+        assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        assert db.execute("SELECT count(*) FROM metrics").fetchone()[0] >= 2
+    second = Server(restored, FAST_LEASE).start()
+    try:
+        done = wait_finished(second, experiment_id)
+        assert done["status"] == "succeeded", done
+        assert_complete_and_equal(second, experiment_id, reference)
+    finally:
+        second.stop()
