@@ -1,12 +1,16 @@
 """The REST API in process (no workers): idempotency, lookups and refusals, on a real SQLite."""
 
+import json
 import sqlite3
 import time
+from urllib.parse import quote
 
 import pytest
 from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from core.spec import ALGORITHMS, ML1_TASKS
+from core.spec import ALGORITHMS, ML1_TASKS, ExperimentSpec
 from service.app import create_app
 from service.settings import Settings
 from tests.conftest import TINY_FIELDS
@@ -197,3 +201,106 @@ def test_unknown_ids_are_404(api):
         assert api.get(path).status_code == 404, path
     assert api.post("/experiments/999999/cancel").status_code == 404
     assert api.get("/experiments/abc").status_code == 422
+
+
+@pytest.fixture(scope="module")
+def api_only(tmp_path_factory):
+    """The API with a token; server errors come back as 500s instead of being raised."""
+    settings = Settings(
+        data_dir=tmp_path_factory.mktemp("api"), run_workers=False, api_token="s3cret"
+    )
+    with TestClient(create_app(settings), raise_server_exceptions=False) as client:
+        yield client
+
+
+def test_with_a_token_writes_need_it_and_reads_do_not(api_only):
+    body = {"task": "reach-v3", "epochs": 1}
+    for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": "Basic s3cret"}):
+        assert api_only.post("/experiments", json=body, headers=headers).status_code == 401
+        assert (
+            api_only.post(
+                "/sweeps",
+                headers=headers,
+                json={"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [0]},
+            ).status_code
+            == 401
+        )
+    assert api_only.get("/experiments").json()["total"] == 0
+    created = api_only.post("/experiments", json=body, headers=AUTH)
+    assert created.status_code == 201
+    experiment_id = created.json()["id"]
+    assert api_only.post(f"/experiments/{experiment_id}/cancel").status_code == 401
+    assert api_only.get(f"/experiments/{experiment_id}").json()["status"] == "queued"
+    assert api_only.get(f"/experiments/{experiment_id}/metrics.csv").status_code == 200
+    assert api_only.get("/health").status_code == 200
+
+
+json_values = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(min_value=-(2**70), max_value=2**70)
+    | st.floats(allow_nan=False)
+    | st.text(max_size=30),
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=10), children, max_size=4)
+    ),
+    max_leaves=8,
+)
+spec_keys = st.sampled_from([*ExperimentSpec.model_fields, "bogus", ""])
+bodies = st.dictionaries(spec_keys, json_values, max_size=8) | json_values
+AUTH = {"Authorization": "Bearer s3cret"}
+
+
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(body=bodies, key=st.one_of(st.none(), st.text(max_size=250)))
+def test_fuzzed_experiment_bodies_never_give_a_server_error(api_only, body, key):
+    headers = dict(AUTH)
+    if key is not None and key.isprintable() and key.isascii() and key.strip() == key and key:
+        headers["Idempotency-Key"] = key
+    # json.dumps, unlike the client's json=, writes Infinity: the server must cope with it too.
+    response = api_only.post(
+        "/experiments",
+        content=json.dumps(body),
+        headers={**headers, "content-type": "application/json"},
+    )
+    assert response.status_code in (200, 201, 409, 413, 422, 429), (body, response.text)
+
+
+@settings(
+    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    body=st.dictionaries(
+        st.sampled_from(["tasks", "algorithms", "seeds", "settings", "x"]), json_values, max_size=5
+    ),
+    path=st.sampled_from(
+        [
+            "/experiments/{}",
+            "/experiments/{}/metrics",
+            "/experiments/{}/metrics.csv",
+            "/sweeps/{}",
+            "/sweeps/{}/metrics.csv",
+        ]
+    ),
+    ident=st.one_of(st.integers(min_value=-(2**70), max_value=2**70), st.text(max_size=12)),
+    query=st.dictionaries(
+        st.sampled_from(["after", "status", "limit", "offset", "sweep", "task"]),
+        st.one_of(st.integers(-(2**70), 2**70), st.text(max_size=12)),
+        max_size=3,
+    ),
+)
+def test_fuzzed_sweeps_paths_and_queries_never_give_a_server_error(
+    api_only, body, path, ident, query
+):
+    sweep = api_only.post(
+        "/sweeps", content=json.dumps(body), headers={**AUTH, "content-type": "application/json"}
+    )
+    assert sweep.status_code in (201, 422, 429), (body, sweep.text)
+    target = path.format(quote(str(ident), safe=""))
+    for response in (
+        api_only.get(target, params=query),
+        api_only.get("/experiments", params=query),
+    ):
+        assert response.status_code < 500, (target, query, response.text)

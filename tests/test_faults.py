@@ -1,15 +1,11 @@
 """Nothing lost: kill -9, SIGTERM, a frozen worker pool, write protection, fuzzed input."""
 
-import json
 import signal
 import sqlite3
 import time
-from urllib.parse import quote
 
 import httpx
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 from core.experiment import run_in_process
 from core.metrics import TIMING_COLUMNS
@@ -151,117 +147,6 @@ def test_a_frozen_pool_loses_its_experiment_to_another_pool(tmp_path, reference)
         frozen.process.send_signal(signal.SIGCONT)
         frozen.stop()
         other.stop()
-
-
-@pytest.fixture(scope="module")
-def api_only(tmp_path_factory):
-    server = Server(
-        tmp_path_factory.mktemp("api"),
-        {"METARL_RUN_WORKERS": "false", "METARL_API_TOKEN": "s3cret"},
-    ).start()
-    yield server
-    server.stop()
-
-
-def test_with_a_token_writes_need_it_and_reads_do_not(api_only):
-    url = api_only.url
-    body = {"task": "reach-v3", "epochs": 1}
-    for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": "Basic s3cret"}):
-        assert httpx.post(f"{url}/experiments", json=body, headers=headers).status_code == 401
-        assert (
-            httpx.post(
-                f"{url}/sweeps",
-                headers=headers,
-                json={"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [0]},
-            ).status_code
-            == 401
-        )
-    assert httpx.get(f"{url}/experiments").json()["total"] == 0
-    created = httpx.post(
-        f"{url}/experiments", json=body, headers={"Authorization": "Bearer s3cret"}
-    )
-    assert created.status_code == 201
-    experiment_id = created.json()["id"]
-    assert httpx.post(f"{url}/experiments/{experiment_id}/cancel").status_code == 401
-    assert httpx.get(f"{url}/experiments/{experiment_id}").json()["status"] == "queued"
-    assert httpx.get(f"{url}/experiments/{experiment_id}/metrics.csv").status_code == 200
-    assert httpx.get(f"{url}/health").status_code == 200
-
-
-json_values = st.recursive(
-    st.none()
-    | st.booleans()
-    | st.integers(min_value=-(2**70), max_value=2**70)
-    | st.floats(allow_nan=False)
-    | st.text(max_size=30),
-    lambda children: (
-        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=10), children, max_size=4)
-    ),
-    max_leaves=8,
-)
-spec_keys = st.sampled_from([*ExperimentSpec.model_fields, "bogus", ""])
-bodies = st.dictionaries(spec_keys, json_values, max_size=8) | json_values
-AUTH = {"Authorization": "Bearer s3cret"}
-
-
-@settings(
-    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
-)
-@given(body=bodies, key=st.one_of(st.none(), st.text(max_size=250)))
-def test_fuzzed_experiment_bodies_never_give_a_server_error(api_only, body, key):
-    headers = dict(AUTH)
-    if key is not None and key.isprintable() and key.isascii() and key.strip() == key and key:
-        headers["Idempotency-Key"] = key
-    # json.dumps, unlike httpx, writes Infinity: the server must cope with it too.
-    response = httpx.post(
-        f"{api_only.url}/experiments",
-        content=json.dumps(body),
-        headers={**headers, "content-type": "application/json"},
-        timeout=30,
-    )
-    assert response.status_code in (200, 201, 413, 422, 429), (body, response.text)
-
-
-@settings(
-    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
-)
-@given(
-    body=st.dictionaries(
-        st.sampled_from(["tasks", "algorithms", "seeds", "settings", "x"]), json_values, max_size=5
-    ),
-    path=st.sampled_from(
-        [
-            "/experiments/{}",
-            "/experiments/{}/metrics",
-            "/experiments/{}/metrics.csv",
-            "/sweeps/{}",
-            "/sweeps/{}/metrics.csv",
-        ]
-    ),
-    ident=st.one_of(st.integers(min_value=-(2**70), max_value=2**70), st.text(max_size=12)),
-    query=st.dictionaries(
-        st.sampled_from(["after", "status", "limit", "offset", "sweep", "task"]),
-        st.one_of(st.integers(-(2**70), 2**70), st.text(max_size=12)),
-        max_size=3,
-    ),
-)
-def test_fuzzed_sweeps_paths_and_queries_never_give_a_server_error(
-    api_only, body, path, ident, query
-):
-    url = api_only.url
-    sweep = httpx.post(
-        f"{url}/sweeps",
-        content=json.dumps(body),
-        headers={**AUTH, "content-type": "application/json"},
-        timeout=30,
-    )
-    assert sweep.status_code in (201, 422, 429), (body, sweep.text)
-    target = path.format(quote(str(ident), safe=""))
-    for response in (
-        httpx.get(f"{url}{target}", params=query, timeout=30),
-        httpx.get(f"{url}/experiments", params=query, timeout=30),
-    ):
-        assert response.status_code < 500, (target, query, response.text)
 
 
 def test_a_backup_taken_mid_training_restores_and_resumes_with_identical_metrics(
