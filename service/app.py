@@ -96,15 +96,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.sessions = make_sessionmaker(engine)
         app.state.pool = None
         if settings.run_workers and settings.max_running > 0:
-            from service.pool import WorkerPool
+            from service.worker import WorkerSupervisor
 
-            app.state.pool = WorkerPool(settings, app.state.sessions)
+            app.state.pool = WorkerSupervisor(settings, app.state.sessions)
             app.state.pool.start()
         try:
             yield
         finally:
             if app.state.pool is not None:
-                log.info("stopping the worker pool: finishing running epochs")
+                log.info("stopping the worker process: finishing running epochs")
                 app.state.pool.stop()
             engine.dispose()
 

@@ -142,6 +142,28 @@ def cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_worker(args: argparse.Namespace) -> int:
+    import logging
+
+    from service.settings import Settings
+    from service.worker import run_worker
+
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    overrides = {
+        k: v
+        for k, v in {
+            "data_dir": args.data_dir,
+            "max_running": args.max_running,
+            "rollout_workers": args.rollout_workers,
+            "ray_address": args.ray_address,
+        }.items()
+        if v is not None
+    }
+    return run_worker(Settings(**overrides), args.worker_id)
+
+
 def cmd_backup(args: argparse.Namespace) -> int:
     from service.db import backup_sqlite
     from service.settings import Settings
@@ -326,8 +348,20 @@ def make_parser() -> argparse.ArgumentParser:
     serve.add_argument("--max-running", type=int, default=None, help="experiments at once")
     serve.add_argument("--rollout-workers", type=int, default=None)
     serve.add_argument("--ray-address", default=None, help="default $RAY_ADDRESS, else local")
-    serve.add_argument("--no-workers", action="store_true", help="API only, run nothing")
+    serve.add_argument(
+        "--no-workers", action="store_true", help="API only; run `metarl worker` elsewhere"
+    )
     serve.set_defaults(func=cmd_serve)
+
+    worker = sub.add_parser(
+        "worker", help="a worker pool without the API (any number, on any machine)"
+    )
+    worker.add_argument("--data-dir", default=None, help="default $METARL_DATA_DIR or ./data")
+    worker.add_argument("--max-running", type=int, default=None, help="experiments at once")
+    worker.add_argument("--rollout-workers", type=int, default=None)
+    worker.add_argument("--ray-address", default=None, help="default $RAY_ADDRESS, else local")
+    worker.add_argument("--worker-id", default=None, help="default: a new random id")
+    worker.set_defaults(func=cmd_worker)
 
     backup = sub.add_parser(
         "backup", help="a consistent copy of the live SQLite database (PostgreSQL: pg_dump)"

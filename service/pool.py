@@ -12,6 +12,7 @@ import threading
 import uuid
 from typing import Any
 
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.spec import ExperimentSpec
@@ -20,6 +21,9 @@ from service.models import Status
 from service.settings import Settings
 
 log = logging.getLogger(__name__)
+
+RAY_LOST = "the Ray runtime was lost"
+DATABASE_FAILED = "a database write failed"
 
 
 class WorkerPool:
@@ -31,7 +35,9 @@ class WorkerPool:
         self.worker_id = worker_id or f"pool-{uuid.uuid4().hex[:12]}"
         self.stopping = threading.Event()
         self.running: dict[int, int] = {}  # experiment id -> slot
+        self.ray_up = threading.Event()  # cleared while the Ray runtime is being recovered
         self._lock = threading.Lock()
+        self._ray_lock = threading.Lock()
         self._threads: list[threading.Thread] = []
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -40,6 +46,7 @@ class WorkerPool:
         from workers.cluster import connect_ray
 
         connect_ray(self.settings.ray_address, self.settings.ray_num_cpus)
+        self.ray_up.set()
         with self.sessions() as session:
             requeued = store.requeue_expired(session, self.settings.max_attempts)
         if requeued:
@@ -77,6 +84,9 @@ class WorkerPool:
 
     def _slot_loop(self, slot: int) -> None:
         while not self.stopping.is_set():
+            if not self.ray_up.is_set():  # nothing is claimed while Ray is being recovered
+                self.stopping.wait(self.settings.poll_seconds)
+                continue
             try:
                 with self.sessions() as session:
                     experiment = store.claim_next(
@@ -119,19 +129,62 @@ class WorkerPool:
         except store.LeaseLostError:
             log.warning("experiment %d: lease lost; another pool owns it now", experiment_id)
         except Exception as error:
-            log.exception("experiment %d failed", experiment_id)
-            try:
-                with self.sessions() as session:
-                    store.finish(
-                        session,
-                        experiment_id,
-                        self.worker_id,
-                        Status.FAILED,
-                        "error during training",
-                        f"{type(error).__name__}: {error}",
-                    )
-            except store.LeaseLostError:
-                pass
+            fault = self._infrastructure_fault(error)
+            if fault is None:
+                log.exception("experiment %d failed", experiment_id)
+                self._finish_quietly(experiment_id, Status.FAILED, "error during training", error)
+            else:
+                # Not the experiment's fault: back to the queue without spending an attempt.
+                log.warning("experiment %d: %s (%s); releasing it", experiment_id, fault, error)
+                reason = f"{fault} ({type(error).__name__}); will resume from its checkpoint"
+                self._finish_quietly(experiment_id, Status.QUEUED, reason, error)
+                if fault == RAY_LOST:
+                    self._recover_ray()
+
+    def _finish_quietly(
+        self, experiment_id: int, status: Status, reason: str, error: Exception
+    ) -> None:
+        try:
+            with self.sessions() as session:
+                if status is Status.QUEUED:
+                    store.release(session, experiment_id, self.worker_id, reason)
+                else:
+                    detail = f"{type(error).__name__}: {error}"
+                    store.finish(session, experiment_id, self.worker_id, status, reason, detail)
+        except store.LeaseLostError:
+            pass
+        except DBAPIError:  # the database is still failing: the lease runs out instead
+            log.exception("experiment %d: could not record %s", experiment_id, status)
+
+    def _infrastructure_fault(self, error: Exception) -> str | None:
+        from workers.cluster import ray_alive
+
+        if isinstance(error, DBAPIError):
+            return DATABASE_FAILED
+        if not ray_alive():
+            return RAY_LOST
+        return None
+
+    def _recover_ray(self) -> None:
+        """Restart the embedded Ray (or rejoin the cluster), with back-off, until it answers."""
+        from workers.cluster import ray_alive, reconnect_ray
+
+        with self._ray_lock:
+            if ray_alive():
+                return
+            self.ray_up.clear()
+            delay = 1.0
+            while not self.stopping.is_set():
+                try:
+                    reconnect_ray(self.settings.ray_address, self.settings.ray_num_cpus)
+                    if ray_alive():
+                        log.info("the Ray runtime is back")
+                        self.ray_up.set()
+                        return
+                except Exception:
+                    log.exception("reconnecting to Ray failed; next try in %.0f s", delay)
+                self.stopping.wait(delay)
+                delay = min(delay * 2, 60.0)
 
     def _train(self, experiment_id: int, spec: ExperimentSpec, runner: Any) -> tuple[Status, str]:
         """Run epochs until done, cancelled or stopping; returns (status, reason)."""

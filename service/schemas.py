@@ -85,5 +85,8 @@ class Health(BaseModel):
     status: str
     database: str
     worker_pool: str | None
+    ray: str | None = Field(
+        None, description="up, or recovering (the pool restarts or rejoins Ray); null: no pool"
+    )
     queued: int
     running: int

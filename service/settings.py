@@ -22,7 +22,9 @@ class Settings(BaseSettings):
     access_log: bool = Field(False, description="log every request (costs CPU under polling)")
 
     # Worker pool.
-    run_workers: bool = Field(True, description="run experiments in this process")
+    run_workers: bool = Field(
+        True, description="serve: run a worker process beside the API, restarted if it dies"
+    )
     max_running: int = Field(1, ge=0, le=64, description="experiments run at once")
     rollout_workers: int | None = Field(None, ge=1, le=1024, description="default: Ray's CPUs")
     ray_address: str | None = Field(

@@ -8,6 +8,7 @@ lease (it stopped heartbeating and another pool took over) cannot write anything
 
 from __future__ import annotations
 
+import contextlib
 import io
 from datetime import timedelta
 from typing import Any
@@ -250,9 +251,25 @@ def finish(
 
 
 def release(session: Session, experiment_id: int, worker_id: str, reason: str) -> None:
-    """running -> queued on a graceful shutdown: that claim does not count as an attempt."""
+    """running -> queued (a graceful shutdown, or a fault of Ray or the database, not of the
+    experiment): that claim does not count as an attempt."""
     values = {"status": Status.QUEUED, "worker_id": None, "attempts": Experiment.attempts - 1}
     _leave_running(session, experiment_id, worker_id, values, reason)
+
+
+def release_worker(session: Session, worker_id: str, reason: str) -> list[int]:
+    """Every experiment a dead worker process held goes back to the queue, attempt returned."""
+    ids = list(
+        session.scalars(
+            select(Experiment.id).where(
+                Experiment.worker_id == worker_id, Experiment.status == Status.RUNNING
+            )
+        )
+    )
+    for experiment_id in ids:
+        with contextlib.suppress(LeaseLostError):  # another pool took it over meanwhile
+            release(session, experiment_id, worker_id, reason)
+    return ids
 
 
 def request_cancel(session: Session, experiment: Experiment) -> None:

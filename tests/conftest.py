@@ -117,6 +117,13 @@ class Server:
             time.sleep(0.3)
         raise AssertionError(f"server did not start: {self.log.read_text()[-3000:]}")
 
+    def signal_group(self, sig: int) -> None:
+        """The server, its worker process and their local Ray."""
+        import os
+
+        assert self.process is not None
+        os.killpg(self.process.pid, sig)
+
     def stop(self, sig: int = 15, timeout: float = 120) -> int:
         import signal
 

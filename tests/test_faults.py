@@ -1,8 +1,10 @@
 """Nothing lost: kill -9, SIGTERM, a frozen worker pool, write protection, fuzzed input."""
 
+import os
 import signal
 import sqlite3
 import time
+from pathlib import Path
 
 import httpx
 import pytest
@@ -132,19 +134,19 @@ def test_a_frozen_pool_loses_its_experiment_to_another_pool(tmp_path, reference)
     frozen = Server(tmp_path, FAST_LEASE).start()
     experiment_id = submit(frozen)
     wait_epochs(frozen, experiment_id, 1)
-    frozen.process.send_signal(signal.SIGSTOP)  # alive, but no heartbeats and no writes
+    frozen.signal_group(signal.SIGSTOP)  # API, worker and Ray alive, but no heartbeats or writes
     other = Server(tmp_path, FAST_LEASE).start()
     try:
         done = wait_finished(other, experiment_id)
         assert done["status"] == "succeeded"
         owners = [e["worker_id"] for e in done["history"] if e["status"] == "running"]
         assert len(owners) == 2 and owners[0] != owners[1]
-        frozen.process.send_signal(signal.SIGCONT)  # it wakes up and must write nothing more
+        frozen.signal_group(signal.SIGCONT)  # it wakes up and must write nothing more
         time.sleep(5)
         assert_complete_and_equal(other, experiment_id, reference)
         assert get(other, f"/experiments/{experiment_id}")["status"] == "succeeded"
     finally:
-        frozen.process.send_signal(signal.SIGCONT)
+        frozen.signal_group(signal.SIGCONT)
         frozen.stop()
         other.stop()
 
@@ -178,3 +180,42 @@ def test_a_backup_taken_mid_training_restores_and_resumes_with_identical_metrics
         assert_complete_and_equal(second, experiment_id, reference)
     finally:
         second.stop()
+
+
+def ray_processes(leader: int) -> list[int]:
+    """The server's local Ray: its process group but the server and the worker process."""
+    members = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            command = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ")
+        except OSError:
+            continue
+        pid = int(stat.parent.name)
+        if int(fields[2]) == leader and pid != leader and b"service.cli worker" not in command:
+            members.append(pid)
+    return members
+
+
+def test_a_dead_ray_runtime_releases_the_experiment_without_spending_an_attempt(
+    tmp_path, reference
+):
+    # Ray's driver gives its GCS 60 s to come back before it exits; 10 s keeps the test short.
+    env = {**FAST_LEASE, "RAY_gcs_rpc_server_reconnect_timeout_s": "10"}
+    server = Server(tmp_path, env).start()
+    try:
+        experiment_id = submit(server)
+        wait_epochs(server, experiment_id, 2)
+        doomed = ray_processes(server.process.pid)
+        assert len(doomed) >= 3  # gcs, raylet, actors
+        for pid in doomed:
+            os.kill(pid, signal.SIGKILL)
+        done = wait_finished(server, experiment_id)
+        assert done["status"] == "succeeded", done
+        released = [e for e in done["history"] if e["status"] == "queued"][1:]
+        assert released and all("will resume" in e["reason"] for e in released), released
+        assert done["attempts"] == 1  # every lost claim was given back
+        assert get(server, "/health")["ray"] == "up"
+        assert_complete_and_equal(server, experiment_id, reference)
+    finally:
+        server.stop()

@@ -30,5 +30,26 @@ def connect_ray(address: str | None = None, num_cpus: int | None = None) -> None
         signal.signal(signal.SIGTERM, sigterm)
 
 
+@ray.remote(num_cpus=0)
+def _ping() -> bool:
+    return True
+
+
+def ray_alive(timeout: float = 30.0) -> bool:
+    """Can this driver still schedule work? (A task round trip through raylet and worker.)"""
+    if not ray.is_initialized():
+        return False
+    try:
+        return bool(ray.get(_ping.remote(), timeout=timeout))
+    except Exception:  # any failure of the runtime itself means: not usable
+        return False
+
+
+def reconnect_ray(address: str | None = None, num_cpus: int | None = None) -> None:
+    """Drop the broken runtime (or connection) and start (or join) a new one."""
+    ray.shutdown()
+    connect_ray(address, num_cpus)
+
+
 def cluster_cpus() -> int:
     return int(ray.cluster_resources().get("CPU", 1))

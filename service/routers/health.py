@@ -22,6 +22,7 @@ def health(request: Request, session: SessionDep) -> Health:
         status="ok",
         database="ok",
         worker_pool=None if pool is None else pool.worker_id,
+        ray=None if pool is None else ("up" if pool.up else "recovering"),
         queued=counts.get(Status.QUEUED, 0),
         running=counts.get(Status.RUNNING, 0),
     )
