@@ -1,6 +1,7 @@
-# The service on a small Ray cluster: the API + worker pool (the Ray driver), a Ray head and
-# one Ray worker node, all from the same image. `docker compose --profile postgres up`
-# puts the database in PostgreSQL instead of the SQLite file on the data volume.
+# The service on a small Ray cluster, all from the same image: the API (no training), a worker
+# pool (the Ray driver; scale it with --scale worker=N), a Ray head and a Ray worker node.
+# `docker compose --profile postgres up` puts the database in PostgreSQL instead of the SQLite
+# file on the shared data volume (pools on several machines need PostgreSQL).
 x-image: &image
   build: .
   image: metarl:latest
@@ -20,15 +21,23 @@ services:
 
   api:
     <<: *image
-    command: ["metarl", "serve", "--host", "0.0.0.0", "--port", "8000", "--data-dir", "/data"]
+    command: ["metarl", "serve", "--host", "0.0.0.0", "--port", "8000", "--data-dir", "/data", "--no-workers"]
+    environment:
+      DATABASE_URL: "${DATABASE_URL:-}"
+      METARL_API_TOKEN: "${METARL_API_TOKEN:-}"
+    ports: ["8000:8000"]
+    volumes: ["metarl-data:/data"]
+
+  worker:
+    <<: *image
+    command: ["metarl", "worker", "--data-dir", "/data"]
+    restart: unless-stopped  # a worker that lost Ray exits; its experiments resume elsewhere
     environment:
       RAY_ADDRESS: "ray-head:6379"
       DATABASE_URL: "${DATABASE_URL:-}"
-      METARL_API_TOKEN: "${METARL_API_TOKEN:-}"
       METARL_MAX_RUNNING: "1"
-    ports: ["8000:8000"]
     volumes: ["metarl-data:/data"]
-    depends_on: [ray-head, ray-worker]
+    depends_on: [ray-head, ray-worker, api]
 
   postgres:
     profiles: ["postgres"]

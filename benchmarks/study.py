@@ -195,8 +195,11 @@ def start_server(data_dir: Path) -> tuple[subprocess.Popen, str]:
     sys.exit("the service did not answer within 5 minutes")
 
 
-def run_study(study: Study, out: Path, api: ApiClient, command: str, poll: float) -> None:
+def run_study(
+    study: Study, out: Path, api: ApiClient, command: str, poll: float, retries: int
+) -> None:
     pending: dict[int, tuple[str, int]] = {}
+    retried: dict[int, int] = {}
     for seed in study.seeds:  # seed-major: paired sets complete first
         for arm in study.arms:
             if (out / "runs" / f"{run_name(arm, seed)}.csv").exists():
@@ -211,10 +214,16 @@ def run_study(study: Study, out: Path, api: ApiClient, command: str, poll: float
             e = api.experiment(experiment_id)
             if e["status"] in ("queued", "running"):
                 continue
-            del pending[experiment_id]
             if e["status"] != "succeeded":
+                if retried.get(experiment_id, 0) < retries:  # resumes from its checkpoint
+                    retried[experiment_id] = retried.get(experiment_id, 0) + 1
+                    api.retry(experiment_id)
+                    print(f"{run_name(arm, seed)}: {e['status']} ({e['error']}); retried")
+                    continue
+                del pending[experiment_id]
                 print(f"{run_name(arm, seed)}: {e['status']} ({e['error']}); not recorded")
                 continue
+            del pending[experiment_id]
             text = api.csv(f"/experiments/{experiment_id}/metrics.csv")
             assert len(list(csv.DictReader(io.StringIO(text)))) == e["epochs_total"]
             (out / "runs").mkdir(parents=True, exist_ok=True)
@@ -247,6 +256,7 @@ def main() -> None:
     p.add_argument("--data", type=Path, help="the started service's data; default runs/study/NAME")
     p.add_argument("--report-only", action="store_true")
     p.add_argument("--poll", type=float, default=10.0)
+    p.add_argument("--retries", type=int, default=2, help="per failed run, in this invocation")
     args = p.parse_args()
 
     study = STUDIES[args.study]
@@ -271,7 +281,7 @@ def main() -> None:
         server, url = start_server(data)
         print(f"service at {url} (data in {data})", flush=True)
     try:
-        run_study(study, out, ApiClient(url), command, args.poll)
+        run_study(study, out, ApiClient(url), command, args.poll, args.retries)
     finally:
         if server is not None:
             server.terminate()  # graceful: the running epoch is checkpointed first

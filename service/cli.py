@@ -287,6 +287,11 @@ def cmd_cancel(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_retry(args: argparse.Namespace) -> int:
+    print_experiment(client(args).retry(args.id))
+    return 0
+
+
 def add_client_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--url", default=None, help="the service (default $METARL_URL or http://127.0.0.1:8000)"
@@ -412,6 +417,11 @@ def make_parser() -> argparse.ArgumentParser:
     cancel.add_argument("id", type=int)
     add_client_flags(cancel)
     cancel.set_defaults(func=cmd_cancel)
+
+    retry = sub.add_parser("retry", help="queue a failed or cancelled experiment again")
+    retry.add_argument("id", type=int)
+    add_client_flags(retry)
+    retry.set_defaults(func=cmd_retry)
     return parser
 
 

@@ -78,3 +78,6 @@ class ApiClient:
 
     def cancel(self, experiment_id: int) -> dict[str, Any]:
         return self._call("POST", f"/experiments/{experiment_id}/cancel").json()
+
+    def retry(self, experiment_id: int) -> dict[str, Any]:
+        return self._call("POST", f"/experiments/{experiment_id}/retry").json()

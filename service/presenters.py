@@ -74,6 +74,7 @@ def experiment_links(experiment_id: int) -> dict[str, str]:
         "csv": f"{base}/metrics.csv",
         "plot": f"{base}/plot.svg",
         "cancel": f"{base}/cancel",
+        "retry": f"{base}/retry",
     }
 
 

@@ -272,6 +272,33 @@ def release_worker(session: Session, worker_id: str, reason: str) -> list[int]:
     return ids
 
 
+def retry(session: Session, experiment: Experiment) -> bool:
+    """failed | cancelled -> queued, attempts reset: it resumes from its last checkpoint."""
+    done = session.execute(
+        update(Experiment)
+        .where(
+            Experiment.id == experiment.id,
+            Experiment.status.in_([Status.FAILED, Status.CANCELLED]),
+        )
+        .values(
+            status=Status.QUEUED,
+            attempts=0,
+            error=None,
+            finished_at=None,
+            cancel_requested=False,
+            worker_id=None,
+        )
+    )
+    if not done.rowcount:
+        session.rollback()
+        return False
+    add_event(
+        session, experiment.id, Status.QUEUED, "retried on request; resumes from its checkpoint"
+    )
+    session.commit()
+    return True
+
+
 def request_cancel(session: Session, experiment: Experiment) -> None:
     """Queued: cancelled at once. Running: flagged; the runner stops after its epoch."""
     if experiment.status == Status.QUEUED:

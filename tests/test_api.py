@@ -80,8 +80,12 @@ def test_lookups_links_and_refusals(api):
     ).json()
     listed = api.get("/sweeps").json()[0]
     assert sweep["links"] == listed["links"] and set(sweep["links"]) >= {"plot", "report"}
+    assert api.post(f"/experiments/{created['id']}/retry").status_code == 409  # still queued
     assert api.post(f"/experiments/{created['id']}/cancel").json()["status"] == "cancelled"
     assert api.post(f"/experiments/{created['id']}/cancel").status_code == 409
+    retried = api.post(f"/experiments/{created['id']}/retry").json()
+    assert retried["status"] == "queued" and retried["attempts"] == 0
+    assert retried["history"][-1]["reason"].startswith("retried")
 
 
 def test_a_full_queue_is_refused_with_429_and_stores_nothing(tmp_path):

@@ -12,13 +12,15 @@ from tests.conftest import ROOT
 def test_compose_file_parses_and_wires_the_services():
     compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     services = compose["services"]
-    assert {"api", "ray-head", "ray-worker", "postgres"} <= set(services)
+    assert {"api", "worker", "ray-head", "ray-worker", "postgres"} <= set(services)
     assert services["postgres"]["profiles"] == ["postgres"]
-    for name in ("api", "ray-head", "ray-worker"):
+    for name in ("api", "worker", "ray-head", "ray-worker"):
         assert services[name]["shm_size"] and services[name]["image"] == "metarl:latest"
-    assert services["api"]["environment"]["RAY_ADDRESS"] == "ray-head:6379"
-    assert "DATABASE_URL" in services["api"]["environment"]
-    assert "metarl-data:/data" in services["api"]["volumes"]
+    assert services["worker"]["environment"]["RAY_ADDRESS"] == "ray-head:6379"
+    assert "--no-workers" in services["api"]["command"]  # training runs in `worker` only
+    for name in ("api", "worker"):
+        assert "DATABASE_URL" in services[name]["environment"]
+        assert "metarl-data:/data" in services[name]["volumes"]
     assert (ROOT / "Dockerfile").exists()
 
 

@@ -90,3 +90,59 @@ def test_two_worker_pools_on_one_database_never_run_the_same_experiment(local_ra
         assert {w for _, w in claims} == {"pool-a", "pool-b"}
         rows = session.execute(select(MetricRow.experiment_id, MetricRow.epoch)).all()
         assert sorted(rows) == sorted((i, e) for i in ids for e in range(2))
+
+
+def test_a_failing_database_write_reruns_the_epoch_and_loses_nothing(local_ray, tmp_path):
+    """Fault injection: the second epoch's INSERT into metrics fails once (as a full disk)."""
+    from sqlalchemy import event
+    from sqlalchemy.exc import OperationalError
+
+    from core.experiment import run_in_process
+    from core.metrics import TIMING_COLUMNS
+
+    url, _ = database(tmp_path)
+    engine = make_engine(url)
+    inserts, failed = [], []
+
+    @event.listens_for(engine, "before_cursor_execute")
+    def full_disk(conn, cursor, statement, parameters, context, executemany):
+        if statement.startswith("INSERT INTO metrics"):
+            inserts.append(statement)
+            if len(inserts) == 2 and not failed:  # epoch 1's row, once
+                failed.append(statement)
+                raise OperationalError(statement, parameters, Exception("database or disk is full"))
+
+    sessions = make_sessionmaker(engine)
+    fields = {**TINY_FIELDS, "epochs": 3, "eval_every": 0}
+    (experiment_id,) = queue(sessions, 1, **fields)
+    settings = Settings(
+        data_dir=tmp_path, max_running=1, rollout_workers=1, poll_seconds=0.1, heartbeat_seconds=0.5
+    )
+    pool = WorkerPool(settings, sessions, worker_id="pool-f")
+    pool.start()
+    try:
+
+        def done():
+            with sessions() as session:
+                return session.get(Experiment, experiment_id).status == "succeeded"
+
+        wait_for(done, timeout=600, interval=0.5, what="the experiment to finish")
+    finally:
+        pool.stop()
+    assert failed, "the fault was never injected"
+    with sessions() as session:
+        experiment = session.get(Experiment, experiment_id)
+        reasons = [(e.status, e.reason) for e in experiment.events]
+        assert ("queued", next(r for s, r in reasons if "database write failed" in r)) in reasons
+        assert experiment.attempts == 1  # the fault did not spend an attempt
+        rows = session.scalars(
+            select(MetricRow)
+            .where(MetricRow.experiment_id == experiment_id)
+            .order_by(MetricRow.epoch)
+        ).all()
+    reference = list(run_in_process(ExperimentSpec(task="reach-v3", seed=0, **fields)))
+    assert [r.epoch for r in rows] == [0, 1, 2]
+    for row, expected in zip(rows, reference, strict=True):
+        for name, value in expected.to_row().items():
+            if name not in TIMING_COLUMNS:
+                assert getattr(row, name) == value, name

@@ -115,3 +115,21 @@ def cancel_experiment(experiment: ExperimentDep, session: SessionDep) -> Experim
     store.request_cancel(session, experiment)
     session.refresh(experiment)
     return present_experiments(session, [experiment])[0]
+
+
+@router.post(
+    "/{experiment_id}/retry",
+    response_model=ExperimentOut,
+    dependencies=[WriteAccess],
+    responses={409: {"description": "the experiment is not failed or cancelled"}},
+)
+def retry_experiment(experiment: ExperimentDep, session: SessionDep) -> ExperimentOut:
+    """Queue a failed or cancelled experiment again; it resumes from its last checkpoint."""
+    if not store.retry(session, experiment):
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            f"experiment {experiment.id} is {experiment.status}; only failed or cancelled "
+            "experiments can be retried",
+        )
+    session.refresh(experiment)
+    return present_experiments(session, [experiment])[0]
