@@ -205,7 +205,9 @@ def run_study(
             if (out / "runs" / f"{run_name(arm, seed)}.csv").exists():
                 continue
             spec = spec_of(study, arm, seed)
-            key = f"{study.name}/{run_name(arm, seed)}/{hash_spec(spec)}"
+            # One key per run: the service compares the resolved specs, so a default added by
+            # a later release is the same request, and a changed study gets a 409.
+            key = f"{study.name}/{run_name(arm, seed)}"
             experiment = api.submit(spec.model_dump(mode="json"), idempotency_key=key)
             pending[experiment["id"]] = (arm, seed)
             print(f"queued {run_name(arm, seed)} as experiment {experiment['id']}", flush=True)
@@ -238,12 +240,6 @@ def run_study(
             write_outputs(study, out, command)
             print(f"recorded {run_name(arm, seed)} (experiment {experiment_id})", flush=True)
         time.sleep(poll)
-
-
-def hash_spec(spec: ExperimentSpec) -> str:
-    import hashlib
-
-    return hashlib.sha256(spec.model_dump_json().encode()).hexdigest()[:12]
 
 
 def main() -> None:
