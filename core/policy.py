@@ -101,3 +101,30 @@ def unflatten(vector: torch.Tensor, like: Params) -> Params:
         out[name] = vector[offset : offset + p.numel()].view_as(p)
         offset += p.numel()
     return out
+
+
+def policy_file(config: PolicyConfig, params: NumpyParams, metadata: dict) -> bytes:
+    """theta as a torch file that loads without this project (`torch.load(weights_only=True)`).
+
+    {"state_dict": {name: tensor}, "policy": the architecture (hidden sizes, output tanh,
+    log-prob reduction, obs/action dims, tanh hidden units, state-independent log std),
+    **metadata}. The README shows a ten-line loader.
+    """
+    import io
+
+    blob = {
+        "state_dict": {name: torch.from_numpy(np.array(p)) for name, p in params.items()},
+        "policy": {
+            "hidden_sizes": list(config.hidden_sizes),
+            "output_tanh": config.output_tanh,
+            "log_prob_reduction": config.log_prob_reduction,
+            "obs_dim": config.obs_dim,
+            "action_dim": config.action_dim,
+            "activation": "tanh",
+            "min_log_std": MIN_LOG_STD,
+        },
+        **metadata,
+    }
+    buffer = io.BytesIO()
+    torch.save(blob, buffer)
+    return buffer.getvalue()

@@ -282,6 +282,12 @@ def cmd_results(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_policy(args: argparse.Namespace) -> int:
+    Path(args.out).write_bytes(client(args).policy(args.id))
+    print(f"wrote {args.out} (load it with torch.load(path, weights_only=True))")
+    return 0
+
+
 def cmd_cancel(args: argparse.Namespace) -> int:
     print_experiment(client(args).cancel(args.id))
     return 0
@@ -412,6 +418,12 @@ def make_parser() -> argparse.ArgumentParser:
     results.add_argument("--out", default=None, help="write to this file")
     add_client_flags(results)
     results.set_defaults(func=cmd_results)
+
+    policy = sub.add_parser("policy", help="download an experiment's trained policy (.pt)")
+    policy.add_argument("id", type=int)
+    policy.add_argument("--out", required=True)
+    add_client_flags(policy)
+    policy.set_defaults(func=cmd_policy)
 
     cancel = sub.add_parser("cancel", help="cancel a queued or running experiment")
     cancel.add_argument("id", type=int)

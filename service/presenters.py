@@ -73,6 +73,7 @@ def experiment_links(experiment_id: int) -> dict[str, str]:
         "metrics": f"{base}/metrics",
         "csv": f"{base}/metrics.csv",
         "plot": f"{base}/plot.svg",
+        "policy": f"{base}/policy",
         "cancel": f"{base}/cancel",
         "retry": f"{base}/retry",
     }

@@ -308,3 +308,54 @@ def test_fuzzed_sweeps_paths_and_queries_never_give_a_server_error(
         api_only.get("/experiments", params=query),
     ):
         assert response.status_code < 500, (target, query, response.text)
+
+
+def load_policy(path):
+    """The README's loader, verbatim: plain torch, nothing of this project."""
+    import torch
+
+    blob = torch.load(path, weights_only=True)
+    weights, arch = blob["state_dict"], blob["policy"]
+
+    def act(obs: torch.Tensor) -> torch.Tensor:  # [N, 39] -> the mean action [N, 4]
+        x, layers = obs, len(arch["hidden_sizes"]) + 1
+        for i in range(layers):
+            x = x @ weights[f"w{i}"].T + weights[f"b{i}"]
+            x = torch.tanh(x) if i < layers - 1 or arch["output_tanh"] else x
+        return x  # actions ~ N(act(obs), exp(weights["log_std"])^2), clipped to [-1, 1]
+
+    return act, blob
+
+
+def test_the_trained_policy_downloads_and_acts_like_the_services(api, data_dir, tmp_path):
+    import torch
+
+    from core.learner import MetaLearner
+    from core.metrics import EpochMetrics
+    from core.policy import action_mean
+    from service import store
+    from service.db import make_engine, make_sessionmaker
+
+    created = api.post("/experiments", json={**SPEC, "hidden_sizes": [8, 8]}).json()
+    assert api.get(created["links"]["policy"]).status_code == 404  # no checkpoint yet
+    spec = ExperimentSpec(**{**SPEC, "hidden_sizes": [8, 8]})
+    learner = MetaLearner(spec)
+    learner.theta = {k: v + 0.1 * torch.randn_like(v) for k, v in learner.theta.items()}
+    sessions = make_sessionmaker(make_engine(f"sqlite:///{data_dir / 'metarl.sqlite'}"))
+    with sessions() as session:
+        assert store.claim_next(session, "w", 60).id == created["id"]
+        row = {name: 0.0 for name in EpochMetrics.__dataclass_fields__}
+        row.update(epoch=0, env_steps=1, ls_step=0, spsa_weights=None, relative_weights=None)
+        row.update(weight_signal=None, train_tasks=None, test_success=None, test_return=None)
+        metrics = EpochMetrics(**row)
+        store.record_epoch(session, created["id"], "w", metrics, 60, learner.state_dict())
+
+    response = api.get(created["links"]["policy"])
+    assert response.status_code == 200
+    path = tmp_path / "policy.pt"
+    path.write_bytes(response.content)
+    act, blob = load_policy(path)
+    assert blob["epoch"] == 0 and blob["spec"]["hidden_sizes"] == [8, 8]
+    obs = torch.randn(5, 39)
+    assert torch.equal(act(obs), action_mean(spec.policy_config(), learner.theta, obs))
+    assert api.get(created["links"]["policy"], params={"epoch": 3}).status_code == 404

@@ -5,16 +5,18 @@ from __future__ import annotations
 from dataclasses import asdict
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Path, Query, Response
+from fastapi import APIRouter, HTTPException, Path, Query, Response
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 from sqlalchemy import select
 
+from core.policy import policy_file
 from core.report import Run, build_report, to_html, to_markdown
 from core.spec import ExperimentSpec
 from service.deps import ExperimentDep, SessionDep, SweepDep
-from service.models import Experiment, MetricRow, Status
+from service.models import Checkpoint, Experiment, MetricRow, Status
 from service.plots import render
 from service.presenters import metric_dicts
+from service.store import decode_state
 
 router = APIRouter(tags=["results"])
 MEDIA = {"svg": "image/svg+xml", "png": "image/png"}
@@ -61,6 +63,42 @@ def experiment_plot(experiment: ExperimentDep, fmt: Format, session: SessionDep)
 def sweep_plot(sweep: SweepDep, fmt: Format, session: SessionDep) -> Response:
     runs = load_runs(session, list(sweep.experiments))
     return Response(render(runs, fmt, f"sweep {sweep.id}"), media_type=MEDIA[fmt])
+
+
+@router.get(
+    "/experiments/{experiment_id}/policy",
+    response_class=Response,
+    responses={
+        200: {"content": {"application/octet-stream": {}}},
+        404: {"description": "no checkpoint yet, or not of that epoch"},
+    },
+)
+def experiment_policy(
+    experiment: ExperimentDep,
+    session: SessionDep,
+    epoch: Annotated[int | None, Query(ge=0, le=10**9, description="default: latest")] = None,
+) -> Response:
+    """The trained policy of the latest checkpoint, as a torch file (see the README's loader)."""
+    checkpoint = session.get(Checkpoint, experiment.id)
+    if checkpoint is None:
+        raise HTTPException(404, f"experiment {experiment.id} has no checkpoint yet")
+    if epoch is not None and epoch != checkpoint.epoch:
+        raise HTTPException(
+            404, f"only the latest checkpoint is kept (after epoch {checkpoint.epoch})"
+        )
+    spec = ExperimentSpec.model_validate(experiment.spec)
+    metadata = {
+        "experiment_id": experiment.id,
+        "epoch": checkpoint.epoch,
+        "spec": spec.model_dump(mode="json"),
+    }
+    theta = decode_state(checkpoint.state)["theta"]
+    name = f"experiment-{experiment.id}-epoch-{checkpoint.epoch}.pt"
+    return Response(
+        policy_file(spec.policy_config(), theta, metadata),
+        media_type="application/octet-stream",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
 
 
 @router.get("/sweeps/{sweep_id}/report")
