@@ -121,57 +121,41 @@ def iterate_run(spec: ExperimentSpec, args: argparse.Namespace) -> Iterator[Epoc
 # -- the service ---------------------------------------------------------------------------
 
 
-def cmd_serve(args: argparse.Namespace) -> int:
-    from service.server import serve
+def settings_from(args: argparse.Namespace, **extra: Any):
+    """Settings from the environment, overridden by the flags the user gave."""
     from service.settings import Settings
 
-    overrides = {
-        k: v
-        for k, v in {
-            "host": args.host,
-            "port": args.port,
-            "data_dir": args.data_dir,
-            "max_running": args.max_running,
-            "rollout_workers": args.rollout_workers,
-            "ray_address": args.ray_address,
-            "run_workers": False if args.no_workers else None,
-        }.items()
-        if v is not None
-    }
-    serve(Settings(**overrides))
+    flags = ("host", "port", "data_dir", "max_running", "rollout_workers", "ray_address")
+    given = {k: getattr(args, k) for k in flags if getattr(args, k, None) is not None}
+    return Settings(**given, **{k: v for k, v in extra.items() if v is not None})
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from service.server import serve
+
+    serve(settings_from(args, run_workers=False if args.no_workers else None))
     return 0
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
     import logging
 
-    from service.settings import Settings
     from service.worker import run_worker
 
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
-    overrides = {
-        k: v
-        for k, v in {
-            "data_dir": args.data_dir,
-            "max_running": args.max_running,
-            "rollout_workers": args.rollout_workers,
-            "ray_address": args.ray_address,
-        }.items()
-        if v is not None
-    }
-    return run_worker(Settings(**overrides), args.worker_id)
+    return run_worker(settings_from(args), args.worker_id)
 
 
 def cmd_backup(args: argparse.Namespace) -> int:
-    from service.db import backup_sqlite
-    from service.settings import Settings
+    import sqlite3
 
-    settings = Settings(**({"data_dir": args.data_dir} if args.data_dir else {}))
+    from service.db import backup_sqlite
+
     try:
-        backup_sqlite(settings.resolved_database_url, Path(args.file))
-    except (ValueError, FileExistsError, OSError) as error:
+        backup_sqlite(settings_from(args).resolved_database_url, Path(args.file))
+    except (ValueError, OSError, sqlite3.Error) as error:
         print(f"backup failed: {error}", file=sys.stderr)
         return 2
     print(f"wrote {args.file}")

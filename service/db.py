@@ -61,6 +61,8 @@ def backup_sqlite(url: str, target: Path) -> None:
         )
     if target.exists():
         raise FileExistsError(f"{target} exists; choose a new file")
+    if not Path(parsed.database).exists():
+        raise FileNotFoundError(f"no database at {parsed.database}")
     source = sqlite3.connect(f"file:{parsed.database}?mode=ro", uri=True)
     copy = sqlite3.connect(target)
     try:

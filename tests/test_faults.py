@@ -12,23 +12,22 @@ import pytest
 from core.experiment import run_in_process
 from core.metrics import TIMING_COLUMNS
 from core.spec import ExperimentSpec
-from tests.conftest import Server, metarl, wait_for
+from tests.conftest import TINY_FIELDS, Server, metarl, wait_for
 
 pytestmark = [pytest.mark.subprocess, pytest.mark.ray]
 
-FIELDS = dict(
-    task="reach-v3",
-    algorithm="maml-spsa-track",
-    seed=7,
-    epochs=8,
-    meta_batch_size=2,
-    episodes_per_task=2,
-    max_episode_steps=150,
-    eval_every=3,
-    n_test_tasks=2,
-    hidden_sizes=[16],
-    spsa_warmup_epochs=1,
-)
+FIELDS = {
+    **TINY_FIELDS,
+    # longer than the tiny spec, so that faults land in the middle of a run
+    "task": "reach-v3",
+    "algorithm": "maml-spsa-track",
+    "seed": 7,
+    "epochs": 8,
+    "episodes_per_task": 2,
+    "max_episode_steps": 150,
+    "eval_every": 3,
+    "spsa_warmup_epochs": 1,
+}
 FAST_LEASE = {"METARL_LEASE_SECONDS": "6", "METARL_HEARTBEAT_SECONDS": "1"}
 
 
