@@ -310,6 +310,15 @@ def test_fuzzed_sweeps_paths_and_queries_never_give_a_server_error(
         assert response.status_code < 500, (target, query, response.text)
 
 
+def epoch_zero():
+    """A metric row for epoch 0 (its values do not matter here)."""
+    from core.metrics import VECTOR_COLUMNS, EpochMetrics
+
+    row = {name: 0.0 for name in EpochMetrics.__dataclass_fields__}
+    row.update(epoch=0, env_steps=1, ls_step=0, **dict.fromkeys(VECTOR_COLUMNS))
+    return EpochMetrics(**row)
+
+
 def load_policy(path):
     """The README's loader, verbatim: plain torch, nothing of this project."""
     import torch
@@ -331,7 +340,6 @@ def test_the_trained_policy_downloads_and_acts_like_the_services(api, data_dir, 
     import torch
 
     from core.learner import MetaLearner
-    from core.metrics import EpochMetrics
     from core.policy import action_mean
     from service import store
     from service.db import make_engine, make_sessionmaker
@@ -344,11 +352,7 @@ def test_the_trained_policy_downloads_and_acts_like_the_services(api, data_dir, 
     sessions = make_sessionmaker(make_engine(f"sqlite:///{data_dir / 'metarl.sqlite'}"))
     with sessions() as session:
         assert store.claim_next(session, "w", 60).id == created["id"]
-        row = {name: 0.0 for name in EpochMetrics.__dataclass_fields__}
-        row.update(epoch=0, env_steps=1, ls_step=0, spsa_weights=None, relative_weights=None)
-        row.update(weight_signal=None, train_tasks=None, test_success=None, test_return=None)
-        metrics = EpochMetrics(**row)
-        store.record_epoch(session, created["id"], "w", metrics, 60, learner.state_dict())
+        store.record_epoch(session, created["id"], "w", epoch_zero(), 60, learner.state_dict())
 
     response = api.get(created["links"]["policy"])
     assert response.status_code == 200
@@ -359,3 +363,26 @@ def test_the_trained_policy_downloads_and_acts_like_the_services(api, data_dir, 
     obs = torch.randn(5, 39)
     assert torch.equal(act(obs), action_mean(spec.policy_config(), learner.theta, obs))
     assert api.get(created["links"]["policy"], params={"epoch": 3}).status_code == 404
+
+
+def test_unchanged_resources_answer_304_to_their_etag(api, data_dir):
+    from service import store
+    from service.db import make_engine, make_sessionmaker
+
+    created = api.post("/experiments", json=SPEC).json()
+    paths = [created["links"]["self"], created["links"]["metrics"], created["links"]["csv"]]
+    tags = {}
+    for path in paths:
+        first = api.get(path)
+        tags[path] = first.headers["etag"]
+        again = api.get(path, headers={"If-None-Match": tags[path]})
+        assert again.status_code == 304 and again.content == b""
+    assert len(set(tags.values())) == 3  # each resource has its own tag
+    sessions = make_sessionmaker(make_engine(f"sqlite:///{data_dir / 'metarl.sqlite'}"))
+    with sessions() as session:  # a new epoch arrives: every tag changes
+        store.claim_next(session, "w", 60)
+        store.record_epoch(session, created["id"], "w", epoch_zero(), 60, None)
+    for path in paths:
+        fresh = api.get(path, headers={"If-None-Match": tags[path]})
+        assert fresh.status_code == 200 and fresh.headers["etag"] != tags[path]
+    assert len(api.get(created["links"]["metrics"]).json()) == 1

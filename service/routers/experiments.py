@@ -5,14 +5,14 @@ from __future__ import annotations
 from datetime import timedelta
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, HTTPException, Query, Response, status
+from fastapi import APIRouter, Header, HTTPException, Query, Request, Response, status
 from sqlalchemy import func, select
 
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
 from service import store
 from service.deps import ExperimentDep, SessionDep, SettingsDep, WriteAccess
-from service.models import Experiment, MetricRow, Status
+from service.models import Experiment, MetricRow, Status, StatusEvent
 from service.presenters import csv_response, metric_dicts, present_experiments
 from service.schemas import ExperimentOut, ExperimentPage
 
@@ -72,8 +72,34 @@ def list_experiments(
     )
 
 
-@router.get("/{experiment_id}", response_model=ExperimentOut)
-def read_experiment(experiment: ExperimentDep, session: SessionDep) -> ExperimentOut:
+def version_tag(session: SessionDep, experiment: Experiment, what: str) -> str:
+    """A weak ETag that changes whenever the resource can: status, rows, events, cancel flag."""
+    rows, last_row = session.execute(
+        select(func.count(), func.max(MetricRow.id)).where(MetricRow.experiment_id == experiment.id)
+    ).one()
+    events = session.scalar(select(func.count()).where(StatusEvent.experiment_id == experiment.id))
+    flags = f"{experiment.status}-{int(experiment.cancel_requested)}-{experiment.attempts}"
+    return f'W/"{what}-{experiment.id}-{flags}-{rows}-{last_row}-{events}"'
+
+
+def unchanged(request: Request, tag: str) -> Response | None:
+    """304 when the client already holds this version (If-None-Match)."""
+    if request.headers.get("if-none-match") == tag:
+        return Response(status_code=status.HTTP_304_NOT_MODIFIED, headers={"ETag": tag})
+    return None
+
+
+NOT_MODIFIED = {304: {"description": "If-None-Match holds the current ETag"}}
+
+
+@router.get("/{experiment_id}", response_model=ExperimentOut, responses=NOT_MODIFIED)
+def read_experiment(
+    experiment: ExperimentDep, session: SessionDep, request: Request, response: Response
+) -> Any:
+    tag = version_tag(session, experiment, "experiment")
+    if (cached := unchanged(request, tag)) is not None:
+        return cached
+    response.headers["ETag"] = tag
     return present_experiments(session, [experiment])[0]
 
 
@@ -87,23 +113,36 @@ def metric_rows(session: SessionDep, experiment: Experiment, after: int | None) 
 After = Annotated[int | None, Query(ge=-1, le=10**9, description="only epochs after this one")]
 
 
-@router.get("/{experiment_id}/metrics", response_model=list[EpochMetrics])
+@router.get("/{experiment_id}/metrics", response_model=list[EpochMetrics], responses=NOT_MODIFIED)
 def read_metrics(
-    experiment: ExperimentDep, session: SessionDep, after: After = None
-) -> list[dict[str, Any]]:
+    experiment: ExperimentDep,
+    session: SessionDep,
+    request: Request,
+    response: Response,
+    after: After = None,
+) -> Any:
+    tag = version_tag(session, experiment, f"metrics-after{after}")
+    if (cached := unchanged(request, tag)) is not None:
+        return cached
+    response.headers["ETag"] = tag
     return metric_dicts(metric_rows(session, experiment, after))
 
 
 @router.get(
     "/{experiment_id}/metrics.csv",
     response_class=Response,
-    responses={200: {"content": {"text/csv": {}}}},
+    responses={200: {"content": {"text/csv": {}}}, **NOT_MODIFIED},
 )
 def read_metrics_csv(
-    experiment: ExperimentDep, session: SessionDep, after: After = None
+    experiment: ExperimentDep, session: SessionDep, request: Request, after: After = None
 ) -> Response:
+    tag = version_tag(session, experiment, f"csv-after{after}")
+    if (cached := unchanged(request, tag)) is not None:
+        return cached
     rows = metric_dicts(metric_rows(session, experiment, after))
-    return csv_response(rows, f"experiment-{experiment.id}.csv")
+    response = csv_response(rows, f"experiment-{experiment.id}.csv")
+    response.headers["ETag"] = tag
+    return response
 
 
 @router.post("/{experiment_id}/cancel", response_model=ExperimentOut, dependencies=[WriteAccess])
