@@ -12,9 +12,12 @@ from typing import Annotated, Any, Literal
 from metaworld.env_dict import ALL_V3_ENVIRONMENTS
 from pydantic import (
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
+    Strict,
     ValidationInfo,
+    WithJsonSchema,
     field_validator,
     model_validator,
 )
@@ -32,7 +35,21 @@ Weighting = Literal["paper", "uncertainty", "tilted"]
 WeightsBy = Literal["slot", "task"]
 WeightSignal = Literal["surrogate", "return-gap", "failure-rate"]
 AdvantageScaling = Literal["std", "variance"]
-HiddenSize = Annotated[int, Field(ge=1, le=1024)]
+
+
+def _json_number(value: Any) -> Any:
+    """Numbers as JSON Schema reads them: 5.0 is an integer, "5" and true are not numbers."""
+    if isinstance(value, str | bool):
+        raise ValueError("Input should be a number, not a string or a boolean")
+    return value
+
+
+# What the OpenAPI schema promises is what is accepted: no strings for numbers, only
+# true/false for booleans.
+Int = Annotated[int, BeforeValidator(_json_number)]
+Float = Annotated[float, BeforeValidator(_json_number)]
+Bool = Annotated[bool, Strict()]
+HiddenSize = Annotated[int, Field(ge=1, le=1024), BeforeValidator(_json_number)]
 
 # Values that differ between the presets; everything else is shared.
 PRESETS: dict[str, dict[str, Any]] = {
@@ -55,6 +72,11 @@ PAPER_EPOCHS = {"push-v3": 1200}  # the paper trains push twice as long; all els
 DEFAULT_EPOCHS = 600
 
 
+# The task names the API accepts, published as an enum (the validator maps -v2 onto -v3).
+TASK_NAMES: tuple[str, ...] = ML1_TASKS + tuple(t[: -len("-v3")] + "-v2" for t in ML1_TASKS)
+TaskName = Annotated[str, WithJsonSchema({"type": "string", "enum": list(TASK_NAMES)})]
+
+
 def canonical_task_name(name: str) -> str:
     """Map the paper's `-v2` names onto metaworld 3's `-v3` tasks; reject unknown names."""
     if name.endswith("-v2"):
@@ -69,19 +91,19 @@ class ExperimentSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    task: str = Field(description="ML1 task name, e.g. reach-v3 (the paper's -v2 names work)")
+    task: TaskName = Field(description="ML1 task name, e.g. reach-v3 (the paper's -v2 names work)")
     algorithm: Algorithm = "maml"
-    seed: int = Field(0, ge=0, le=2**31 - 1)
+    seed: Int = Field(0, ge=0, le=2**31 - 1)
     preset: PresetName = "standard"
 
     # Experiment size.
-    epochs: int = Field(DEFAULT_EPOCHS, ge=1, le=100_000)
-    meta_batch_size: int = Field(10, ge=1, le=50, description="tasks per epoch (T)")
-    episodes_per_task: int = Field(10, ge=1, le=100, description="episodes per task (K)")
-    max_episode_steps: int = Field(500, ge=1, le=500)
-    eval_every: int = Field(10, ge=0, le=100_000, description="meta-test period; 0 = never")
-    n_test_tasks: int = Field(10, ge=1, le=50, description="held-out tasks of each meta-test")
-    final_test_tasks: int = Field(
+    epochs: Int = Field(DEFAULT_EPOCHS, ge=1, le=100_000)
+    meta_batch_size: Int = Field(10, ge=1, le=50, description="tasks per epoch (T)")
+    episodes_per_task: Int = Field(10, ge=1, le=100, description="episodes per task (K)")
+    max_episode_steps: Int = Field(500, ge=1, le=500)
+    eval_every: Int = Field(10, ge=0, le=100_000, description="meta-test period; 0 = never")
+    n_test_tasks: Int = Field(10, ge=1, le=50, description="held-out tasks of each meta-test")
+    final_test_tasks: Int = Field(
         50,
         ge=0,
         le=50,
@@ -91,13 +113,13 @@ class ExperimentSpec(BaseModel):
 
     # Policy.
     hidden_sizes: tuple[HiddenSize, ...] = Field((128, 128), min_length=1, max_length=4)
-    output_tanh: bool = False
+    output_tanh: Bool = False
     log_prob_reduction: Literal["sum", "mean"] = "sum"
 
     # Advantages.
-    discount: float = Field(0.99, gt=0.0, le=1.0)
-    gae_lambda: float = Field(1.0, ge=0.0, le=1.0)
-    normalize_advantages: bool = True
+    discount: Float = Field(0.99, gt=0.0, le=1.0)
+    gae_lambda: Float = Field(1.0, ge=0.0, le=1.0)
+    normalize_advantages: Bool = True
     advantage_scaling: AdvantageScaling = Field(
         "std",
         description="how normalised advantages are scaled after centring: divided by their "
@@ -105,39 +127,39 @@ class ExperimentSpec(BaseModel):
     )
 
     # Inner (adaptation) step.
-    inner_lr: float = Field(0.1, gt=0.0, le=10.0)
-    inner_steps: int = Field(1, ge=1, le=5)
-    first_order: bool = False
+    inner_lr: Float = Field(0.1, gt=0.0, le=10.0)
+    inner_steps: Int = Field(1, ge=1, le=5)
+    first_order: Bool = False
 
     # TRPO meta-optimizer.
-    meta_lr: float = Field(1.0, gt=0.0, le=10.0)
-    max_kl: float = Field(0.01, gt=0.0, le=1.0)
-    backtrack_ratio: float = Field(0.8, gt=0.0, lt=1.0)
-    ls_max_steps: int = Field(15, ge=1, le=100)
-    cg_iters: int = Field(10, ge=1, le=100)
-    cg_damping: float = Field(1e-5, ge=0.0, le=1.0)
+    meta_lr: Float = Field(1.0, gt=0.0, le=10.0)
+    max_kl: Float = Field(0.01, gt=0.0, le=1.0)
+    backtrack_ratio: Float = Field(0.8, gt=0.0, lt=1.0)
+    ls_max_steps: Int = Field(15, ge=1, le=100)
+    cg_iters: Int = Field(10, ge=1, le=100)
+    cg_damping: Float = Field(1e-5, ge=0.0, le=1.0)
     curvature: Literal["exact", "gauss-newton"] = Field(
         "exact",
         description="how CG multiplies by the KL's Hessian: Pearlmutter's trick through the "
         "adaptation step, or the equal J^T F J form (one inner step only)",
     )
-    curvature_subsample: int = Field(
+    curvature_subsample: Int = Field(
         1,
         ge=1,
         le=100,
-        description="gauss-newton only: estimate the curvature on every k-th step (OpenAI "
-        "baselines' TRPO uses 5)",
+        description="estimate the curvature on every k-th step (OpenAI baselines' TRPO uses "
+        "5); gauss-newton only, the exact product ignores it",
     )
 
     # Multi-task weights (SPSA variants only).
-    spsa_warmup_epochs: int = Field(50, ge=0, le=100_000)
-    spsa_alpha: float = Field(0.25, gt=0.0, le=100.0)
-    spsa_alpha_decay: float = Field(1 / 6, ge=0.0, le=2.0)
-    spsa_beta: float = Field(15.0, gt=0.0, le=100.0)
-    spsa_beta_decay: float = Field(1 / 24, ge=0.0, le=2.0)
+    spsa_warmup_epochs: Int = Field(50, ge=0, le=100_000)
+    spsa_alpha: Float = Field(0.25, gt=0.0, le=100.0)
+    spsa_alpha_decay: Float = Field(1 / 6, ge=0.0, le=2.0)
+    spsa_beta: Float = Field(15.0, gt=0.0, le=100.0)
+    spsa_beta_decay: Float = Field(1 / 24, ge=0.0, le=2.0)
     spsa_schedule: Literal["decaying", "constant"] = "decaying"
-    spsa_normalize_every: int = Field(100, ge=0, le=100_000, description="0 = never")
-    spsa_min_weight: float = Field(0.1, gt=0.0, le=10.0)
+    spsa_normalize_every: Int = Field(100, ge=0, le=100_000, description="0 = never")
+    spsa_min_weight: Float = Field(0.1, gt=0.0, le=10.0)
 
     # Which weighting the SPSA algorithms tune (ignored by maml); see core/weighting.py.
     weighting: Weighting = Field(
@@ -153,16 +175,16 @@ class ExperimentSpec(BaseModel):
         description="what feeds the weight update: the per-task surrogate loss (the paper), "
         "the post-adaptation return gap 1 - R'/R_max, or the failure rate",
     )
-    weight_permutation: bool = Field(
+    weight_permutation: Bool = Field(
         False, description="control: apply a random permutation of the weights each epoch"
     )
-    weight_gain: float = Field(0.5, gt=0.0, le=100.0, description="SPSA gain a (new weightings)")
-    weight_perturbation: float = Field(
+    weight_gain: Float = Field(0.5, gt=0.0, le=100.0, description="SPSA gain a (new weightings)")
+    weight_perturbation: Float = Field(
         0.15, gt=0.0, le=10.0, description="SPSA perturbation c (new weightings)"
     )
-    tilt_temperature: float = Field(0.25, gt=0.0, le=100.0, description="tau of the tilted weights")
-    tilt_clip: float = Field(4.0, gt=0.0, le=100.0, description="|eta| bound of the tilted weights")
-    uncertainty_floor: float = Field(
+    tilt_temperature: Float = Field(0.25, gt=0.0, le=100.0, description="tau of the tilted weights")
+    tilt_clip: Float = Field(4.0, gt=0.0, le=100.0, description="|eta| bound of the tilted weights")
+    uncertainty_floor: Float = Field(
         1e-2, gt=0.0, lt=1.0, description="w^2 floor of the uncertainty weights (s >= ln floor)"
     )
 
@@ -194,13 +216,6 @@ class ExperimentSpec(BaseModel):
     def _gauss_newton_needs_one_inner_step(cls, value: str, info: ValidationInfo) -> str:
         if value == "gauss-newton" and info.data.get("inner_steps", 1) != 1:
             raise ValueError("the gauss-newton curvature is written for inner_steps = 1")
-        return value
-
-    @field_validator("curvature_subsample")
-    @classmethod
-    def _subsample_needs_gauss_newton(cls, value: int, info: ValidationInfo) -> int:
-        if value > 1 and info.data.get("curvature") != "gauss-newton":
-            raise ValueError("curvature_subsample needs curvature 'gauss-newton'")
         return value
 
     @field_validator("weights_by")

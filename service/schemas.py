@@ -7,7 +7,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from core.spec import Algorithm
+from core.spec import Algorithm, Int, TaskName
 from service.models import Status
 
 
@@ -49,14 +49,17 @@ class ExperimentPage(BaseModel):
     offset: int
 
 
+DISTINCT: dict[str, Any] = {"uniqueItems": True}
+
+
 class SweepIn(BaseModel):
     """tasks x algorithms x seeds, each with the same shared spec settings."""
 
     model_config = ConfigDict(extra="forbid")
 
-    tasks: list[str] = Field(min_length=1, max_length=50)
-    algorithms: list[Algorithm] = Field(min_length=1, max_length=3)
-    seeds: list[int] = Field(min_length=1, max_length=100)
+    tasks: list[TaskName] = Field(min_length=1, max_length=50, json_schema_extra=DISTINCT)
+    algorithms: list[Algorithm] = Field(min_length=1, max_length=3, json_schema_extra=DISTINCT)
+    seeds: list[Int] = Field(min_length=1, max_length=100, json_schema_extra=DISTINCT)
     settings: dict[str, Any] = Field(
         default_factory=dict, description="any spec field but task, algorithm and seed"
     )
@@ -90,3 +93,18 @@ class Health(BaseModel):
     )
     queued: int
     running: int
+
+
+ERRORS = {
+    400: "the body could not be parsed",
+    401: "a valid bearer token is required (the service has METARL_API_TOKEN set)",
+    404: "no such experiment or sweep",
+    409: "the request conflicts with the resource's state or an Idempotency-Key",
+    413: "the body is over METARL_MAX_BODY_BYTES",
+    429: "the queue is full (METARL_MAX_QUEUED)",
+}
+
+
+def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """The refusals an operation can answer with, for the OpenAPI document."""
+    return {code: {"description": ERRORS[code]} for code in codes}

@@ -101,7 +101,9 @@ def test_a_full_queue_is_refused_with_429_and_stores_nothing(tmp_path):
 BAD_BODIES = [
     ({"task": "fly-v3"}, "task", "unknown ML1 task"),
     ({"task": "reach-v3", "algorithm": "ppo"}, "algorithm", "Input should be"),
-    ({"task": "reach-v3", "epochs": "many"}, "epochs", "valid integer"),
+    ({"task": "reach-v3", "epochs": "many"}, "epochs", "should be a number"),
+    ({"task": "reach-v3", "epochs": 2.5}, "epochs", "valid integer"),
+    ({"task": "reach-v3", "first_order": "true"}, "first_order", "valid boolean"),
     ({"task": "reach-v3", "epochs": -5}, "epochs", "greater than or equal"),
     ({"task": "reach-v3", "epochs": 10**12}, "epochs", "less than or equal"),
     ({"task": "reach-v3", "max_episode_steps": 100000}, "max_episode_steps", "less than"),

@@ -14,9 +14,13 @@ from service import store
 from service.deps import ExperimentDep, SessionDep, SettingsDep, WriteAccess
 from service.models import Experiment, MetricRow, Status, StatusEvent
 from service.presenters import csv_response, metric_dicts, present_experiments
-from service.schemas import ExperimentOut, ExperimentPage
+from service.schemas import ExperimentOut, ExperimentPage, error_responses
 
-router = APIRouter(prefix="/experiments", tags=["experiments"])
+router = APIRouter(
+    prefix="/experiments",
+    tags=["experiments"],
+    responses=error_responses(400, 401, 404, 409, 413, 429),
+)
 
 
 @router.post(

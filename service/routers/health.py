@@ -7,9 +7,9 @@ from sqlalchemy import func, select
 
 from service.deps import SessionDep
 from service.models import Experiment, Status
-from service.schemas import Health
+from service.schemas import Health, error_responses
 
-router = APIRouter(tags=["health"])
+router = APIRouter(tags=["health"], responses=error_responses(400, 413))
 
 
 @router.get("/health", response_model=Health)

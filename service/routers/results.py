@@ -16,9 +16,10 @@ from service.deps import ExperimentDep, SessionDep, SweepDep
 from service.models import Checkpoint, Experiment, MetricRow, Status
 from service.plots import render
 from service.presenters import metric_dicts
+from service.schemas import error_responses
 from service.store import decode_state
 
-router = APIRouter(tags=["results"])
+router = APIRouter(tags=["results"], responses=error_responses(400, 404, 413))
 MEDIA = {"svg": "image/svg+xml", "png": "image/png"}
 Format = Annotated[str, Path(pattern="^(svg|png)$")]
 
@@ -101,7 +102,11 @@ def experiment_policy(
     )
 
 
-@router.get("/sweeps/{sweep_id}/report")
+@router.get(
+    "/sweeps/{sweep_id}/report",
+    response_class=Response,
+    responses={200: {"content": {"application/json": {}, "text/markdown": {}, "text/html": {}}}},
+)
 def sweep_report(
     sweep: SweepDep,
     session: SessionDep,

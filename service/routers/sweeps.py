@@ -21,9 +21,11 @@ from service.presenters import (
     present_sweep,
     summarise_sweep,
 )
-from service.schemas import SweepIn, SweepOut, SweepSummary
+from service.schemas import SweepIn, SweepOut, SweepSummary, error_responses
 
-router = APIRouter(prefix="/sweeps", tags=["sweeps"])
+router = APIRouter(
+    prefix="/sweeps", tags=["sweeps"], responses=error_responses(400, 401, 404, 413, 429)
+)
 
 PER_RUN_FIELDS = ("task", "algorithm", "seed")
 

@@ -1,0 +1,35 @@
+"""The API keeps its OpenAPI contract: Schemathesis against a live server finds no failure.
+
+Every declared operation gets 60 generated examples (examples, coverage and fuzzing phases,
+fixed seed), checked for server errors, undeclared status codes and content types,
+schema-valid requests that are refused and schema-violating ones that are accepted. The
+stateful phase is off: it chains operations through links that this API does not declare.
+"""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import Server
+
+pytestmark = [pytest.mark.subprocess]
+
+
+def test_schemathesis_finds_no_contract_failure(tmp_path):
+    program = shutil.which("schemathesis") or str(Path(sys.executable).parent / "schemathesis")
+    options = ["--max-examples", "60", "--workers", "2", "--seed", "0"]
+    options += ["--phases", "examples,coverage,fuzzing"]
+    server = Server(tmp_path, {"METARL_RUN_WORKERS": "false"}).start()
+    try:
+        result = subprocess.run(
+            [program, "run", f"{server.url}/openapi.json", *options],
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
+    finally:
+        server.stop()
+    assert result.returncode == 0, result.stdout[-6000:]
