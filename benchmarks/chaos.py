@@ -83,23 +83,34 @@ class Service:
         raise RuntimeError("the service did not start")
 
     def group(self) -> list[tuple[int, str]]:
-        """(pid, command line) of every process of the service's group but the API."""
+        """(pid, command line) of every descendant of the API process (Ray's workers leave its
+        process group, so the tree is followed by parent ids)."""
         assert self.process is not None
-        members = []
+        children: dict[int, list[int]] = {}
+        commands: dict[int, str] = {}
         for stat in Path("/proc").glob("[0-9]*/stat"):
             try:
-                pgrp = int(stat.read_text().rsplit(")", 1)[1].split()[2])
+                ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
                 command = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode()
             except (OSError, ValueError):
                 continue
             pid = int(stat.parent.name)
-            if pgrp == self.process.pid and pid != self.process.pid:
-                members.append((pid, command))
+            children.setdefault(ppid, []).append(pid)
+            commands[pid] = command
+        members, todo = [], list(children.get(self.process.pid, []))
+        while todo:
+            pid = todo.pop()
+            members.append((pid, commands.get(pid, "")))
+            todo += children.get(pid, [])
         return members
 
     def kill_all(self) -> None:
         assert self.process is not None
+        everything = [pid for pid, _ in self.group()]
         os.killpg(self.process.pid, signal.SIGKILL)
+        for pid in everything:  # Ray's workers, outside the group
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
         self.process.wait()
 
     def stop(self) -> None:
@@ -130,7 +141,7 @@ def inject(kind: str, service: Service) -> bool:
     targets = {
         "actor": [pid for pid, cmd in members if cmd.startswith("ray::RolloutWorker")],
         "learner": [pid for pid, cmd in members if cmd.startswith("ray::LearnerActor")],
-        "ray": [pid for pid, cmd in members if "service.cli worker" not in cmd],
+        "ray": [pid for pid, cmd in members if "service.cli worker" not in cmd and "ray" in cmd],
     }.get(kind, [])
     if not targets:
         return False
