@@ -265,7 +265,8 @@ def main() -> None:
         study = Study(study.name, study.common, {a: study.arms[a] for a in args.arms}, study.seeds)
     out = args.results / study.name
     out.mkdir(parents=True, exist_ok=True)
-    command = shlex.join(["python", "benchmarks/study.py", *sys.argv[1:]])
+    # The command that runs (or resumes) this study, whatever this invocation was.
+    command = shlex.join(["python", "benchmarks/study.py", "--study", study.name])
     if args.report_only:
         write_outputs(study, out, command)
         return

@@ -249,6 +249,8 @@ def table_rows(report: Report, phase: str) -> list[list[str]]:
 def _interval(interval: Interval | None) -> str:
     if interval is None:
         return "-"
+    if interval.n < 2:  # one pair: a difference, not an interval
+        return f"{interval.mean:+.3f} (n=1, no interval)"
     return f"{interval.mean:+.3f} [{interval.low:+.3f}, {interval.high:+.3f}] (n={interval.n})"
 
 
