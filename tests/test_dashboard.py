@@ -2,6 +2,7 @@
 
 import os
 import shutil
+import time
 from pathlib import Path
 
 import httpx
@@ -123,3 +124,42 @@ def test_dashboard_lists_progress_validates_submits_and_cancels(server, browser)
         what="the cancel button to work",
     )
     assert (ARTIFACTS / "dashboard.png").stat().st_size > 10_000
+
+
+def test_newest_experiments_come_first_and_older_ones_page_in_with_filters(server, browser):
+    api = httpx.Client(base_url=server.url, timeout=30)
+    sweep = api.post(
+        "/sweeps",
+        json={
+            "tasks": ["push-v3", "pick-place-v3", "window-open-v3"],
+            "algorithms": ["maml"],
+            "seeds": list(range(77)),  # 231 experiments
+            "settings": {**TINY_FIELDS, "epochs": 1},
+        },
+    ).json()
+    ids = sorted(e["id"] for e in sweep["experiments"])
+    browser.get(server.url + "/")
+
+    def shown(experiment_id: int) -> bool:
+        return browser.execute_script(
+            "return !!document.querySelector(arguments[0])", f'tr[data-id="{experiment_id}"]'
+        )
+
+    def info() -> str:
+        return browser.execute_script("return document.getElementById('page-info').textContent")
+
+    wait_for(lambda: shown(ids[-1]), timeout=60, what="the newest experiment on the first page")
+    assert not shown(ids[0]) and "newest first" in info()
+    for _ in range(10):  # 50 a page: the oldest of the sweep is a few pages down
+        if shown(ids[0]):
+            break
+        browser.execute_script("document.getElementById('older').click()")
+        time.sleep(1.0)  # the next page is fetched and rendered
+    assert shown(ids[0]), info()
+    browser.execute_script(
+        "const s = document.querySelector('#filters [name=sweep]'); s.value = arguments[0];"
+        "s.dispatchEvent(new Event('change'));",
+        str(sweep["id"]),
+    )
+    wait_for(lambda: info().endswith("of 231, newest first"), timeout=20, what="the sweep filter")
+    wait_for(lambda: shown(ids[-1]), timeout=20, what="the sweep's newest first")

@@ -24,6 +24,8 @@ def dashboard() -> str:
     values = {
         "{{TASK_OPTIONS}}": tasks,
         "{{ALGORITHM_OPTIONS}}": algorithms,
+        "{{STATUS_OPTIONS}}": "".join(f"<option>{s.value}</option>" for s in Status),
+        "{{TASK_FILTER_OPTIONS}}": "".join(f"<option>{t}</option>" for t in ML1_TASKS),
         "{{FINAL_STATUSES}}": json.dumps(sorted(FINAL_STATUSES)),
         "{{RUNNING}}": Status.RUNNING,
     }

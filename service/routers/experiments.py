@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import timedelta
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, HTTPException, Query, Request, Response, status
 from sqlalchemy import func, select
@@ -57,6 +57,9 @@ def list_experiments(
     sweep: Annotated[int | None, Query(ge=1, le=2**62)] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=2**62)] = 0,
+    order: Annotated[
+        Literal["asc", "desc"], Query(description="by id; desc: newest first")
+    ] = "asc",
 ) -> ExperimentPage:
     conditions: list[Any] = []
     if status_ is not None:
@@ -69,7 +72,11 @@ def list_experiments(
         conditions.append(Experiment.sweep_id == sweep)
     total = session.scalar(select(func.count()).select_from(Experiment).where(*conditions)) or 0
     page = session.scalars(
-        select(Experiment).where(*conditions).order_by(Experiment.id).limit(limit).offset(offset)
+        select(Experiment)
+        .where(*conditions)
+        .order_by(Experiment.id.desc() if order == "desc" else Experiment.id)
+        .limit(limit)
+        .offset(offset)
     ).all()
     return ExperimentPage(
         items=present_experiments(session, list(page)), total=total, limit=limit, offset=offset
