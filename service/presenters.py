@@ -8,7 +8,7 @@ from typing import Any
 
 from fastapi import Response
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, selectinload
 
 from core.metrics import CSV_COLUMNS, write_csv
 from service.models import Experiment, MetricRow, Status, Sweep
@@ -89,24 +89,37 @@ def sweep_links(sweep_id: int) -> dict[str, str]:
     }
 
 
-def status_counts(sweep: Sweep) -> dict[str, int]:
-    return dict(Counter(e.status for e in sweep.experiments))
-
-
-def summarise_sweep(sweep: Sweep) -> SweepSummary:
-    return SweepSummary(
-        id=sweep.id,
-        created_at=sweep.created_at,
-        counts=status_counts(sweep),
-        links=sweep_links(sweep.id),
-    )
+def summarise_sweeps(session: Session, sweeps: list[Sweep]) -> list[SweepSummary]:
+    """Sweeps with their status counts, in one GROUP BY (no query per sweep)."""
+    counts: dict[int, dict[str, int]] = {s.id: {} for s in sweeps}
+    for sweep_id, status, n in session.execute(
+        select(Experiment.sweep_id, Experiment.status, func.count())
+        .where(Experiment.sweep_id.in_(list(counts)))
+        .group_by(Experiment.sweep_id, Experiment.status)
+    ):
+        counts[sweep_id][status] = n
+    return [
+        SweepSummary(id=s.id, created_at=s.created_at, counts=counts[s.id], links=sweep_links(s.id))
+        for s in sweeps
+    ]
 
 
 def present_sweep(session: Session, sweep: Sweep) -> SweepOut:
+    experiments = list(
+        session.scalars(
+            select(Experiment)
+            .where(Experiment.sweep_id == sweep.id)
+            .options(selectinload(Experiment.events))
+            .order_by(Experiment.id)
+        )
+    )
     return SweepOut(
-        **summarise_sweep(sweep).model_dump(),
+        id=sweep.id,
+        created_at=sweep.created_at,
+        counts=dict(Counter(e.status for e in experiments)),
+        links=sweep_links(sweep.id),
         request=sweep.request,
-        experiments=present_experiments(session, list(sweep.experiments)),
+        experiments=present_experiments(session, experiments),
     )
 
 

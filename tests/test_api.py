@@ -388,3 +388,25 @@ def test_unchanged_resources_answer_304_to_their_etag(api, data_dir):
         fresh = api.get(path, headers={"If-None-Match": tags[path]})
         assert fresh.status_code == 200 and fresh.headers["etag"] != tags[path]
     assert len(api.get(created["links"]["metrics"]).json()) == 1
+
+
+def test_list_endpoints_make_the_same_number_of_queries_for_5_or_40_rows(tmp_path):
+    from sqlalchemy import event
+
+    def queries(n: int) -> dict[str, int]:
+        app = create_app(Settings(data_dir=tmp_path / str(n), run_workers=False))
+        with TestClient(app) as client:
+            body = {"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": list(range(n))}
+            assert client.post("/sweeps", json=body).status_code == 201
+            seen: list[str] = []
+            event.listen(
+                app.state.sessions.kw["bind"], "before_cursor_execute", lambda *a: seen.append(a[2])
+            )
+            counts = {}
+            for path in ("/experiments?limit=100", "/sweeps", "/sweeps/1"):
+                seen.clear()
+                assert client.get(path).status_code == 200
+                counts[path] = len(seen)
+        return counts
+
+    assert queries(5) == queries(40)

@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, HTTPException, Query, Request, Response, status
 from sqlalchemy import func, select
+from sqlalchemy.orm import selectinload
 
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
@@ -74,6 +75,7 @@ def list_experiments(
     page = session.scalars(
         select(Experiment)
         .where(*conditions)
+        .options(selectinload(Experiment.events))  # history without a query per row
         .order_by(Experiment.id.desc() if order == "desc" else Experiment.id)
         .limit(limit)
         .offset(offset)

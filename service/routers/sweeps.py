@@ -19,7 +19,7 @@ from service.presenters import (
     csv_response,
     metric_dict,
     present_sweep,
-    summarise_sweep,
+    summarise_sweeps,
 )
 from service.schemas import SweepIn, SweepOut, SweepSummary, error_responses
 
@@ -93,7 +93,7 @@ def list_sweeps(
     offset: Annotated[int, Query(ge=0, le=2**62)] = 0,
 ) -> list[SweepSummary]:
     sweeps = session.scalars(select(Sweep).order_by(Sweep.id.desc()).limit(limit).offset(offset))
-    return [summarise_sweep(sweep) for sweep in sweeps]
+    return summarise_sweeps(session, list(sweeps))
 
 
 @router.get("/{sweep_id}", response_model=SweepOut)
