@@ -92,15 +92,33 @@ class ExperimentSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     task: TaskName = Field(description="ML1 task name, e.g. reach-v3 (the paper's -v2 names work)")
-    algorithm: Algorithm = "maml"
-    seed: Int = Field(0, ge=0, le=2**31 - 1)
-    preset: PresetName = "standard"
+    algorithm: Algorithm = Field(
+        "maml",
+        description="maml, or the paper's maml-spsa-delta / -track (a weighted multi-task loss)",
+    )
+    seed: Int = Field(
+        0,
+        ge=0,
+        le=2**31 - 1,
+        description="the seed of the initial policy, goals, task draws and noise",
+    )
+    preset: PresetName = Field(
+        "standard",
+        description="fills every field you do not set: standard (garage / Meta-World+) or paper",
+    )
 
     # Experiment size.
-    epochs: Int = Field(DEFAULT_EPOCHS, ge=1, le=100_000)
+    epochs: Int = Field(
+        DEFAULT_EPOCHS,
+        ge=1,
+        le=100_000,
+        description="meta-iterations (default 600, push 1200 with the paper preset)",
+    )
     meta_batch_size: Int = Field(10, ge=1, le=50, description="tasks per epoch (T)")
     episodes_per_task: Int = Field(10, ge=1, le=100, description="episodes per task (K)")
-    max_episode_steps: Int = Field(500, ge=1, le=500)
+    max_episode_steps: Int = Field(
+        500, ge=1, le=500, description="steps of an episode (Meta-World's horizon is 500)"
+    )
     eval_every: Int = Field(10, ge=0, le=100_000, description="meta-test period; 0 = never")
     n_test_tasks: Int = Field(10, ge=1, le=50, description="held-out tasks of each meta-test")
     final_test_tasks: Int = Field(
@@ -112,14 +130,26 @@ class ExperimentSpec(BaseModel):
     )
 
     # Policy.
-    hidden_sizes: tuple[HiddenSize, ...] = Field((128, 128), min_length=1, max_length=4)
-    output_tanh: Bool = False
-    log_prob_reduction: Literal["sum", "mean"] = "sum"
+    hidden_sizes: tuple[HiddenSize, ...] = Field(
+        (128, 128),
+        min_length=1,
+        max_length=4,
+        description="hidden layer widths of the Gaussian MLP policy",
+    )
+    output_tanh: Bool = Field(False, description="a tanh on the action means (the authors' code)")
+    log_prob_reduction: Literal["sum", "mean"] = Field(
+        "sum",
+        description="log-density over action dims: sum (exact) or mean (authors' code)",
+    )
 
     # Advantages.
-    discount: Float = Field(0.99, gt=0.0, le=1.0)
-    gae_lambda: Float = Field(1.0, ge=0.0, le=1.0)
-    normalize_advantages: Bool = True
+    discount: Float = Field(0.99, gt=0.0, le=1.0, description="gamma of the returns and GAE")
+    gae_lambda: Float = Field(
+        1.0, ge=0.0, le=1.0, description="lambda of GAE (1: Monte Carlo returns minus the baseline)"
+    )
+    normalize_advantages: Bool = Field(
+        True, description="centre and scale the advantages per task batch"
+    )
     advantage_scaling: AdvantageScaling = Field(
         "std",
         description="how normalised advantages are scaled after centring: divided by their "
@@ -127,17 +157,33 @@ class ExperimentSpec(BaseModel):
     )
 
     # Inner (adaptation) step.
-    inner_lr: Float = Field(0.1, gt=0.0, le=10.0)
-    inner_steps: Int = Field(1, ge=1, le=5)
-    first_order: Bool = False
+    inner_lr: Float = Field(
+        0.1,
+        gt=0.0,
+        le=10.0,
+        description="step size of the adaptation step theta' = theta - inner_lr * grad",
+    )
+    inner_steps: Int = Field(1, ge=1, le=5, description="adaptation steps")
+    first_order: Bool = Field(
+        False, description="first-order MAML: no gradient through the adaptation step"
+    )
 
     # TRPO meta-optimizer.
-    meta_lr: Float = Field(1.0, gt=0.0, le=10.0)
-    max_kl: Float = Field(0.01, gt=0.0, le=1.0)
-    backtrack_ratio: Float = Field(0.8, gt=0.0, lt=1.0)
-    ls_max_steps: Int = Field(15, ge=1, le=100)
-    cg_iters: Int = Field(10, ge=1, le=100)
-    cg_damping: Float = Field(1e-5, ge=0.0, le=1.0)
+    meta_lr: Float = Field(
+        1.0,
+        gt=0.0,
+        le=10.0,
+        description="scales every TRPO step (the paper's 1e-3 leaves the policy almost unchanged)",
+    )
+    max_kl: Float = Field(
+        0.01, gt=0.0, le=1.0, description="trust region: mean KL allowed per meta-update"
+    )
+    backtrack_ratio: Float = Field(0.8, gt=0.0, lt=1.0, description="line-search shrink factor")
+    ls_max_steps: Int = Field(15, ge=1, le=100, description="line-search tries")
+    cg_iters: Int = Field(10, ge=1, le=100, description="conjugate-gradient iterations")
+    cg_damping: Float = Field(
+        1e-5, ge=0.0, le=1.0, description="damping added to the KL's Hessian in CG"
+    )
     curvature: Literal["exact", "gauss-newton"] = Field(
         "exact",
         description="how CG multiplies by the KL's Hessian: Pearlmutter's trick through the "
@@ -152,14 +198,37 @@ class ExperimentSpec(BaseModel):
     )
 
     # Multi-task weights (SPSA variants only).
-    spsa_warmup_epochs: Int = Field(50, ge=0, le=100_000)
-    spsa_alpha: Float = Field(0.25, gt=0.0, le=100.0)
-    spsa_alpha_decay: Float = Field(1 / 6, ge=0.0, le=2.0)
-    spsa_beta: Float = Field(15.0, gt=0.0, le=100.0)
-    spsa_beta_decay: Float = Field(1 / 24, ge=0.0, le=2.0)
-    spsa_schedule: Literal["decaying", "constant"] = "decaying"
+    spsa_warmup_epochs: Int = Field(
+        50,
+        ge=0,
+        le=100_000,
+        description="epochs of plain MAML before the weights act (the paper: 50)",
+    )
+    spsa_alpha: Float = Field(
+        0.25,
+        gt=0.0,
+        le=100.0,
+        description="paper weights: SPSA gain alpha of alpha_n = alpha / n^alpha_decay",
+    )
+    spsa_alpha_decay: Float = Field(
+        1 / 6, ge=0.0, le=2.0, description="paper weights: decay exponent of alpha_n"
+    )
+    spsa_beta: Float = Field(
+        15.0,
+        gt=0.0,
+        le=100.0,
+        description="paper weights: perturbation beta of beta_n = beta / n^beta_decay",
+    )
+    spsa_beta_decay: Float = Field(
+        1 / 24, ge=0.0, le=2.0, description="paper weights: decay exponent of beta_n"
+    )
+    spsa_schedule: Literal["decaying", "constant"] = Field(
+        "decaying", description="paper weights: decaying or constant alpha_n, beta_n"
+    )
     spsa_normalize_every: Int = Field(100, ge=0, le=100_000, description="0 = never")
-    spsa_min_weight: Float = Field(0.1, gt=0.0, le=10.0)
+    spsa_min_weight: Float = Field(
+        0.1, gt=0.0, le=10.0, description="paper weights: w is clipped below at this value"
+    )
 
     # Which weighting the SPSA algorithms tune (ignored by maml); see core/weighting.py.
     weighting: Weighting = Field(

@@ -307,8 +307,19 @@ def add_spec_flags(p: argparse.ArgumentParser, per_run: bool = True) -> None:
         "--set",
         action="append",
         metavar="KEY=VALUE",
-        help="any other spec field, e.g. --set inner_lr=0.05 (repeatable)",
+        help="any other spec field, e.g. --set inner_lr=0.05 (repeatable); the fields below",
     )
+    p.epilog = spec_field_help()
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+
+
+def spec_field_help() -> str:
+    """Every spec field with its default and description, for --help."""
+    lines = ["spec fields (--set KEY=VALUE; defaults of the standard preset):"]
+    for name, field in ExperimentSpec.model_fields.items():
+        default = "required" if field.is_required() else f"default {field.default!r}"
+        lines.append(f"  {name} ({default}): {field.description}")
+    return "\n".join(lines)
 
 
 def make_parser() -> argparse.ArgumentParser:

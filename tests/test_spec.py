@@ -61,3 +61,14 @@ def test_parse_overrides_reads_json_values():
     }
     with pytest.raises(ValueError):
         parse_overrides(["no_equals_sign"])
+
+
+def test_every_spec_field_is_described_in_the_schema_and_in_run_help():
+    from service.cli import make_parser
+
+    help_text = make_parser()._subparsers._group_actions[0].choices["run"].format_help()
+    for name, field in ExperimentSpec.model_fields.items():
+        assert field.description, name
+        assert f"  {name} (" in help_text, name
+    schema = ExperimentSpec.model_json_schema()["properties"]
+    assert all(schema[name].get("description") for name in ExperimentSpec.model_fields)
