@@ -21,6 +21,7 @@ from core.maml import (
 from core.policy import (
     NumpyParams,
     Params,
+    flat,
     flatten,
     from_numpy,
     init_params,
@@ -119,7 +120,7 @@ class MetaLearner:
         )
         objective_before = objective(losses)
         grads = torch.autograd.grad(objective_before, params, retain_graph=True)
-        gradient = torch.cat([g.reshape(-1) for g in grads])
+        gradient = flat(grads)
         if s.curvature == "gauss-newton":
             hvp = gauss_newton_kl_product(
                 self.policy,

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import torch
 
 from core.advantages import Scaling, compute_advantages
-from core.policy import Params, PolicyConfig, kl_divergence, log_prob
+from core.policy import Params, PolicyConfig, flat, kl_divergence, log_prob
 from core.sampling import EpisodeBatch
 
 
@@ -118,10 +118,6 @@ def every(data: TaskData, k: int) -> TaskData:
     return TaskData(data.observations[::k], data.actions[::k], data.advantages[::k])
 
 
-def _flat(tensors: tuple[torch.Tensor, ...] | list[torch.Tensor]) -> torch.Tensor:
-    return torch.cat([t.reshape(-1) for t in tensors])
-
-
 def gauss_newton_kl_product(
     policy: PolicyConfig,
     theta: Params,
@@ -147,28 +143,27 @@ def gauss_newton_kl_product(
     Hessians are estimated on every k-th step of D_i and D'_i (the curvature only shapes the
     step; the line search still checks the KL on every step).
     """
-    names = list(theta)
-    leaves = [theta[n] for n in names]
+    leaves = list(theta.values())
     inner_grads, kl_grads, kl_leaves = [], [], []
     for task in tasks:
         if not first_order:
             inner = inner_loss(policy, theta, every(task.pre, subsample))
-            inner_grads.append(_flat(torch.autograd.grad(inner, leaves, create_graph=True)))
+            inner_grads.append(flat(torch.autograd.grad(inner, leaves, create_graph=True)))
         adapted = {n: p.detach().requires_grad_() for n, p in task.old_params.items()}
         kl = mean_kl(policy, task.old_params, adapted, every(task.post, subsample))
         kl_leaves.append(list(adapted.values()))
-        kl_grads.append(_flat(torch.autograd.grad(kl, kl_leaves[-1], create_graph=True)))
+        kl_grads.append(flat(torch.autograd.grad(kl, kl_leaves[-1], create_graph=True)))
 
     def inner_hvp(grad: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """J u = u - inner_lr * Hess L_in u (J is symmetric, so also J^T u)."""
         hu = torch.autograd.grad(grad @ u, leaves, retain_graph=True)
-        return u - inner_lr * _flat(hu).detach()
+        return u - inner_lr * flat(hu).detach()
 
     def product(v: torch.Tensor) -> torch.Tensor:
         total = torch.zeros_like(v)
         for i in range(len(tasks)):
             jv = v if first_order else inner_hvp(inner_grads[i], v)
-            fjv = _flat(torch.autograd.grad(kl_grads[i] @ jv, kl_leaves[i], retain_graph=True))
+            fjv = flat(torch.autograd.grad(kl_grads[i] @ jv, kl_leaves[i], retain_graph=True))
             total += fjv.detach() if first_order else inner_hvp(inner_grads[i], fjv.detach())
         return total / len(tasks) + damping * v
 

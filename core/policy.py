@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -23,11 +24,14 @@ ACTION_DIM = 4
 MIN_LOG_STD = math.log(1e-6)
 
 
+Reduction = Literal["sum", "mean"]  # over action dimensions; "mean": the authors' code
+
+
 @dataclass(frozen=True)
 class PolicyConfig:
     hidden_sizes: tuple[int, ...]
     output_tanh: bool = False
-    log_prob_reduction: Literal["sum", "mean"] = "sum"  # over action dims; "mean": authors' code
+    log_prob_reduction: Reduction = "sum"
     obs_dim: int = OBS_DIM
     action_dim: int = ACTION_DIM
 
@@ -60,6 +64,11 @@ def log_std(params: Params) -> torch.Tensor:
     return params["log_std"].clamp(min=MIN_LOG_STD)
 
 
+def reduce_action_dims(config: PolicyConfig, per_dim: torch.Tensor) -> torch.Tensor:
+    """Sum (the exact density and KL) or mean (the authors' scale) over action dimensions."""
+    return per_dim.sum(-1) if config.log_prob_reduction == "sum" else per_dim.mean(-1)
+
+
 def log_prob(
     config: PolicyConfig, params: Params, obs: torch.Tensor, actions: torch.Tensor
 ) -> torch.Tensor:
@@ -67,7 +76,7 @@ def log_prob(
     mean = action_mean(config, params, obs)
     ls = log_std(params)
     per_dim = -0.5 * ((actions - mean) / ls.exp()) ** 2 - ls - 0.5 * math.log(2 * math.pi)
-    return per_dim.sum(-1) if config.log_prob_reduction == "sum" else per_dim.mean(-1)
+    return reduce_action_dims(config, per_dim)
 
 
 def kl_divergence(
@@ -79,7 +88,7 @@ def kl_divergence(
     ls_old, ls_new = log_std(old), log_std(new)
     var_old, var_new = (2 * ls_old).exp(), (2 * ls_new).exp()
     per_dim = ls_new - ls_old + (var_old + (mean_old - mean_new) ** 2) / (2 * var_new) - 0.5
-    return per_dim.sum(-1) if config.log_prob_reduction == "sum" else per_dim.mean(-1)
+    return reduce_action_dims(config, per_dim)
 
 
 def to_numpy(params: Params) -> NumpyParams:
@@ -90,8 +99,13 @@ def from_numpy(params: NumpyParams) -> Params:
     return {name: torch.from_numpy(np.asarray(p)) for name, p in params.items()}
 
 
+def flat(tensors: Iterable[torch.Tensor]) -> torch.Tensor:
+    """Tensors (parameters, their gradients) as one vector, in order."""
+    return torch.cat([t.reshape(-1) for t in tensors])
+
+
 def flatten(params: Params) -> torch.Tensor:
-    return torch.cat([p.reshape(-1) for p in params.values()])
+    return flat(params.values())
 
 
 def unflatten(vector: torch.Tensor, like: Params) -> Params:

@@ -22,19 +22,16 @@ from pydantic import (
     model_validator,
 )
 
-from core.policy import PolicyConfig
-from core.spsa import SpsaConfig
-from core.weighting import WeightingConfig
+from core.advantages import Scaling
+from core.policy import PolicyConfig, Reduction
+from core.spsa import Schedule, SpsaConfig
+from core.weighting import Kind, Signal, WeightingConfig, WeightsBy
 
 ML1_TASKS: tuple[str, ...] = tuple(sorted(ALL_V3_ENVIRONMENTS))
 ALGORITHMS: tuple[str, ...] = ("maml", "maml-spsa-delta", "maml-spsa-track")
 
 Algorithm = Literal["maml", "maml-spsa-delta", "maml-spsa-track"]
 PresetName = Literal["paper", "standard"]
-Weighting = Literal["paper", "uncertainty", "tilted"]
-WeightsBy = Literal["slot", "task"]
-WeightSignal = Literal["surrogate", "return-gap", "failure-rate"]
-AdvantageScaling = Literal["std", "variance"]
 
 
 def _json_number(value: Any) -> Any:
@@ -137,7 +134,7 @@ class ExperimentSpec(BaseModel):
         description="hidden layer widths of the Gaussian MLP policy",
     )
     output_tanh: Bool = Field(False, description="a tanh on the action means (the authors' code)")
-    log_prob_reduction: Literal["sum", "mean"] = Field(
+    log_prob_reduction: Reduction = Field(
         "sum",
         description="log-density over action dims: sum (exact) or mean (authors' code)",
     )
@@ -150,7 +147,7 @@ class ExperimentSpec(BaseModel):
     normalize_advantages: Bool = Field(
         True, description="centre and scale the advantages per task batch"
     )
-    advantage_scaling: AdvantageScaling = Field(
+    advantage_scaling: Scaling = Field(
         "std",
         description="how normalised advantages are scaled after centring: divided by their "
         "std, or by their variance (garage's and Meta-World+'s MAML-TRPO)",
@@ -222,7 +219,7 @@ class ExperimentSpec(BaseModel):
     spsa_beta_decay: Float = Field(
         1 / 24, ge=0.0, le=2.0, description="paper weights: decay exponent of beta_n"
     )
-    spsa_schedule: Literal["decaying", "constant"] = Field(
+    spsa_schedule: Schedule = Field(
         "decaying", description="paper weights: decaying or constant alpha_n, beta_n"
     )
     spsa_normalize_every: Int = Field(100, ge=0, le=100_000, description="0 = never")
@@ -231,7 +228,7 @@ class ExperimentSpec(BaseModel):
     )
 
     # Which weighting the SPSA algorithms tune (ignored by maml); see core/weighting.py.
-    weighting: Weighting = Field(
+    weighting: Kind = Field(
         "paper",
         description="paper: w of F(w; L); uncertainty: softmax(-ln w^2), easy tasks up; "
         "tilted: softmax(eta), hard tasks up",
@@ -239,7 +236,7 @@ class ExperimentSpec(BaseModel):
     weights_by: WeightsBy = Field(
         "slot", description="one weight per meta-batch slot (the paper) or per ML1 train task"
     )
-    weight_signal: WeightSignal = Field(
+    weight_signal: Signal = Field(
         "surrogate",
         description="what feeds the weight update: the per-task surrogate loss (the paper), "
         "the post-adaptation return gap 1 - R'/R_max, or the failure rate",

@@ -30,15 +30,19 @@ def weighted_meta_loss(weights: torch.Tensor, losses: torch.Tensor) -> torch.Ten
     return (losses / w2 + torch.log(w2)).mean()
 
 
+Variant = Literal["delta", "track"]
+Schedule = Literal["decaying", "constant"]
+
+
 @dataclass(frozen=True)
 class SpsaConfig:
-    variant: Literal["delta", "track"]
+    variant: Variant
     warmup_epochs: int
     alpha: float
     alpha_decay: float
     beta: float
     beta_decay: float
-    schedule: Literal["decaying", "constant"]
+    schedule: Schedule
     normalize_every: int
     min_weight: float
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import torch
 
+from core.policy import flat
+
 Vector = torch.Tensor
 
 
@@ -21,11 +23,11 @@ def hessian_vector_product(
 ) -> Callable[[Vector], Vector]:
     """v -> (H + damping I) v, H the Hessian of `kl` w.r.t. `params` (Pearlmutter's trick)."""
     grads = torch.autograd.grad(kl, params, create_graph=True)
-    flat_grad = torch.cat([g.reshape(-1) for g in grads])
+    flat_grad = flat(grads)
 
     def product(v: Vector) -> Vector:
         hv = torch.autograd.grad(flat_grad @ v, params, retain_graph=True)
-        return torch.cat([h.reshape(-1) for h in hv]).detach() + damping * v
+        return flat(hv).detach() + damping * v
 
     return product
 

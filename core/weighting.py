@@ -40,11 +40,16 @@ from core.spsa import SpsaConfig, perturbation, spsa_step, step_sizes, weighted_
 MAX_STEP_REWARD = 10.0  # Meta-World's rewards lie in [0, 10] per step
 
 
+Kind = Literal["paper", "uncertainty", "tilted"]
+WeightsBy = Literal["slot", "task"]
+Signal = Literal["surrogate", "return-gap", "failure-rate"]
+
+
 @dataclass(frozen=True)
 class WeightingConfig:
-    kind: Literal["paper", "uncertainty", "tilted"]
-    by: Literal["slot", "task"]
-    signal: Literal["surrogate", "return-gap", "failure-rate"]
+    kind: Kind
+    by: WeightsBy
+    signal: Signal
     permute: bool
     spsa: SpsaConfig  # Delta or Track, warm-up, and the paper's schedule, clip and norm
     gain: float  # a, uncertainty and tilted
