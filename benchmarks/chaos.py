@@ -19,7 +19,6 @@ import contextlib
 import os
 import random
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -33,122 +32,55 @@ import httpx
 from core.experiment import run_in_process
 from core.metrics import CSV_COLUMNS, TIMING_COLUMNS
 from core.spec import ExperimentSpec
+from service.local import LocalService
 
-ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("actor", "learner", "worker", "ray", "service", "freeze")
 LEASE = 6.0
 
 
-class Service:
-    """`metarl serve` in its own process group, restartable on the same data directory."""
-
-    def __init__(self, data_dir: Path) -> None:
-        self.data_dir = data_dir
-        self.process: subprocess.Popen | None = None
-        self.url = ""
-
-    def start(self) -> None:
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        env = {
-            **os.environ,
-            "METARL_LEASE_SECONDS": str(LEASE),
-            "METARL_HEARTBEAT_SECONDS": "1",
-            "METARL_POLL_SECONDS": "0.2",
-            # A killed service costs its claims an attempt; the sweep must outlive many.
-            "METARL_MAX_ATTEMPTS": "50",
-            "METARL_RAY_NUM_CPUS": "2",
-            "RAY_gcs_rpc_server_reconnect_timeout_s": "10",
-        }
-        env.pop("RAY_ADDRESS", None)
-        log = (self.data_dir / "service.log").open("a")
-        serve = ["serve", "--port", str(port), "--data-dir", str(self.data_dir)]
-        self.process = subprocess.Popen(
-            [sys.executable, "-m", "service.cli", *serve],
-            cwd=ROOT,
-            env=env,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        self.url = f"http://127.0.0.1:{port}"
-        deadline = time.time() + 180
-        while time.time() < deadline:
-            try:
-                if httpx.get(f"{self.url}/health", timeout=2).status_code == 200:
-                    return
-            except httpx.TransportError:
-                time.sleep(0.3)
-        raise RuntimeError("the service did not start")
-
-    def group(self) -> list[tuple[int, str]]:
-        """(pid, command line) of every descendant of the API process (Ray's workers leave its
-        process group, so the tree is followed by parent ids)."""
-        assert self.process is not None
-        children: dict[int, list[int]] = {}
-        commands: dict[int, str] = {}
-        for stat in Path("/proc").glob("[0-9]*/stat"):
-            try:
-                ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
-                command = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except (OSError, ValueError):
-                continue
-            pid = int(stat.parent.name)
-            children.setdefault(ppid, []).append(pid)
-            commands[pid] = command
-        members, todo = [], list(children.get(self.process.pid, []))
-        while todo:
-            pid = todo.pop()
-            members.append((pid, commands.get(pid, "")))
-            todo += children.get(pid, [])
-        return members
-
-    def kill_all(self) -> None:
-        assert self.process is not None
-        everything = [pid for pid, _ in self.group()]
-        os.killpg(self.process.pid, signal.SIGKILL)
-        for pid in everything:  # Ray's workers, outside the group
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
-        self.process.wait()
-
-    def stop(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(120)
-            except subprocess.TimeoutExpired:
-                self.kill_all()
+# Fast leases and heartbeats; a killed service costs its claims an attempt, and the sweep
+# must outlive many; Ray's driver gives up on a lost GCS after 10 s instead of 60.
+CHAOS_ENV = {
+    "METARL_LEASE_SECONDS": str(LEASE),
+    "METARL_HEARTBEAT_SECONDS": "1",
+    "METARL_POLL_SECONDS": "0.2",
+    "METARL_MAX_ATTEMPTS": "50",
+    "METARL_RAY_NUM_CPUS": "2",
+    "RAY_gcs_rpc_server_reconnect_timeout_s": "10",
+}
 
 
-def inject(kind: str, service: Service) -> bool:
-    """One fault; False if its target was not there (e.g. no actor between experiments)."""
-    members = service.group()
-    worker = [pid for pid, cmd in members if "service.cli worker" in cmd]
+def start_service(data_dir: Path) -> LocalService:
+    return LocalService(data_dir, CHAOS_ENV).start()
+
+
+def inject(kind: str, service: LocalService) -> tuple[bool, LocalService]:
+    """One fault, and the service from then on (a new one after `service`). False if its
+    target was not there (e.g. no actor between experiments)."""
+    worker = service.worker_processes()
     if kind == "service":
         service.kill_all()
-        service.start()
-        return True
+        return True, start_service(service.data_dir)
     if kind == "worker" and worker:
         os.kill(worker[0], signal.SIGKILL)
-        return True
+        return True, service
     if kind == "freeze" and worker:
         os.kill(worker[0], signal.SIGSTOP)
         time.sleep(LEASE + 2)  # past its lease: its writes must be refused or still owned
         os.kill(worker[0], signal.SIGCONT)
-        return True
+        return True, service
+    commands = service.descendants()
     targets = {
-        "actor": [pid for pid, cmd in members if cmd.startswith("ray::RolloutWorker")],
-        "learner": [pid for pid, cmd in members if cmd.startswith("ray::LearnerActor")],
-        "ray": [pid for pid, cmd in members if "service.cli worker" not in cmd and "ray" in cmd],
+        "actor": [pid for pid, cmd in commands if cmd.startswith("ray::RolloutWorker")],
+        "learner": [pid for pid, cmd in commands if cmd.startswith("ray::LearnerActor")],
+        "ray": service.ray_processes(),
     }.get(kind, [])
     if not targets:
-        return False
+        return False, service
     for pid in targets if kind == "ray" else targets[:1]:
         with contextlib.suppress(ProcessLookupError):  # it may have died with the others
             os.kill(pid, signal.SIGKILL)
-    return True
+    return True, service
 
 
 def main() -> int:
@@ -182,8 +114,7 @@ def main() -> int:
     ]
     rng = random.Random(args.seed)
     data_dir = Path(tempfile.mkdtemp(prefix="chaos-"))
-    service = Service(data_dir)
-    service.start()
+    service = start_service(data_dir)
     started = time.time()
     ids = [
         httpx.post(f"{service.url}/experiments", json=s.model_dump(mode="json"), timeout=30).json()[
@@ -213,13 +144,15 @@ def main() -> int:
             if sum(injected.values()) < args.faults and running and rows > rows_at_last_fault:
                 time.sleep(rng.uniform(*args.every))
                 kind = rng.choice(KINDS)
-                (injected if inject(kind, service) else missed)[kind] += 1
+                hit, service = inject(kind, service)
+                (injected if hit else missed)[kind] += 1
                 rows_at_last_fault = progress()[2]
             else:
                 time.sleep(0.5)
         wall = time.time() - started
     finally:
-        service.stop()
+        with contextlib.suppress(subprocess.TimeoutExpired):  # stop() killed what was left
+            service.stop()
 
     with sqlite3.connect(data_dir / "metarl.sqlite") as db:
         statuses = dict(db.execute("SELECT id, status FROM experiments"))

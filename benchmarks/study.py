@@ -22,7 +22,6 @@ import json
 import os
 import platform
 import shlex
-import socket
 import subprocess
 import sys
 import time
@@ -34,7 +33,8 @@ from typing import Any
 from core.metrics import CSV_COLUMNS, parse_csv_row, write_csv
 from core.report import Run, build_report, to_html, to_markdown
 from core.spec import ExperimentSpec
-from service.client import ApiClient, ApiError
+from service.client import ApiClient
+from service.local import LocalService
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -125,6 +125,12 @@ def load_runs(study: Study, out: Path) -> list[Run]:
     return runs
 
 
+def git_commit() -> str:
+    return subprocess.run(
+        ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT
+    ).stdout.strip()
+
+
 def write_outputs(study: Study, out: Path, command: str) -> None:
     from service.plots import render
 
@@ -139,9 +145,7 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
 
     done = {(r.arm, r.seed) for r in runs if r.finished}
     missing = [run_name(a, s) for s in study.seeds for a in study.arms if (a, s) not in done]
-    commit = subprocess.run(
-        ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT
-    ).stdout.strip()
+    commit = git_commit()
     versions = ", ".join(
         f"{p} {version(p)}" for p in ("torch", "metaworld", "mujoco", "ray", "numpy")
     )
@@ -164,35 +168,6 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
         lines.append(f"| {arm} | `{json.dumps(fields)}` | {seeds} |")
     lines += ["", f"Missing: {', '.join(missing) or 'none'}", ""]
     (out / "STUDY.md").write_text("\n".join(lines))
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start_server(data_dir: Path) -> tuple[subprocess.Popen, str]:
-    port = free_port()
-    data_dir.mkdir(parents=True, exist_ok=True)
-    serve = ["serve", "--port", str(port), "--data-dir", str(data_dir)]
-    process = subprocess.Popen(
-        [sys.executable, "-m", "service.cli", *serve],
-        cwd=ROOT,
-        stdout=(data_dir / "server.log").open("a"),
-        stderr=subprocess.STDOUT,
-        start_new_session=True,
-    )
-    url = f"http://127.0.0.1:{port}"
-    for _ in range(600):
-        try:
-            ApiClient(url, timeout=2).experiments(limit=1)
-            return process, url
-        except ApiError:
-            if process.poll() is not None:
-                sys.exit(f"the service did not start; see {data_dir / 'server.log'}")
-            time.sleep(0.5)
-    sys.exit("the service did not answer within 5 minutes")
 
 
 def run_study(
@@ -231,9 +206,7 @@ def run_study(
             (out / "runs").mkdir(parents=True, exist_ok=True)
             meta = {
                 "experiment": e,
-                "commit": subprocess.run(
-                    ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT
-                ).stdout.strip(),
+                "commit": git_commit(),
             }
             (out / "runs" / f"{run_name(arm, seed)}.json").write_text(json.dumps(meta, indent=1))
             (out / "runs" / f"{run_name(arm, seed)}.csv").write_text(text)
@@ -275,14 +248,17 @@ def main() -> None:
     url = args.url
     if url is None:
         data = args.data or ROOT / "runs" / "study" / study.name
-        server, url = start_server(data)
+        try:
+            server = LocalService(data, own_ray=False).start(timeout=300)
+        except RuntimeError as error:
+            sys.exit(str(error))
+        url = server.url
         print(f"service at {url} (data in {data})", flush=True)
     try:
         run_study(study, out, ApiClient(url), command, args.poll, args.retries)
     finally:
         if server is not None:
-            server.terminate()  # graceful: the running epoch is checkpointed first
-            server.wait(timeout=600)
+            server.stop(timeout=600)  # graceful: the running epoch is checkpointed first
     write_outputs(study, out, command)
     print(f"wrote {out}")
 

@@ -121,11 +121,7 @@ class WorkerPool:
                     runner.restore(state, next_epoch)
                     log.info("experiment %d resumes at epoch %d", experiment_id, next_epoch)
                 status, reason = self._train(experiment_id, spec, runner)
-            with self.sessions() as session:
-                if status is Status.QUEUED:
-                    store.release(session, experiment_id, self.worker_id, reason)
-                else:
-                    store.finish(session, experiment_id, self.worker_id, status, reason)
+            self._leave(experiment_id, status, reason)
         except store.LeaseLostError:
             log.warning("experiment %d: lease lost; another pool owns it now", experiment_id)
         except Exception as error:
@@ -141,16 +137,22 @@ class WorkerPool:
                 if fault == RAY_LOST:
                     self._recover_ray()
 
+    def _leave(
+        self, experiment_id: int, status: Status, reason: str, error: Exception | None = None
+    ) -> None:
+        """Back to the queue (released: the attempt is returned) or to a final status."""
+        with self.sessions() as session:
+            if status is Status.QUEUED:
+                store.release(session, experiment_id, self.worker_id, reason)
+            else:
+                detail = None if error is None else f"{type(error).__name__}: {error}"
+                store.finish(session, experiment_id, self.worker_id, status, reason, detail)
+
     def _finish_quietly(
         self, experiment_id: int, status: Status, reason: str, error: Exception
     ) -> None:
         try:
-            with self.sessions() as session:
-                if status is Status.QUEUED:
-                    store.release(session, experiment_id, self.worker_id, reason)
-                else:
-                    detail = f"{type(error).__name__}: {error}"
-                    store.finish(session, experiment_id, self.worker_id, status, reason, detail)
+            self._leave(experiment_id, status, reason, error)
         except store.LeaseLostError:
             pass
         except DBAPIError:  # the database is still failing: the lease runs out instead

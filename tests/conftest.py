@@ -1,4 +1,3 @@
-import contextlib
 import os
 import subprocess
 import sys
@@ -7,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from core.spec import ExperimentSpec
+from service.local import LocalService
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,86 +57,21 @@ def local_ray():
     ray.shutdown()
 
 
-def free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    """`metarl serve` as a real process on a loopback port, with its own data directory."""
+class Server(LocalService):
+    """`metarl serve` as a real process on a loopback port, with its own data directory,
+    polling and heartbeating fast, on a 2-CPU local Ray."""
 
     def __init__(self, data_dir: Path, env: dict | None = None, port: int | None = None) -> None:
-        self.data_dir = data_dir
-        self.port = port or free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.env = {
-            **os.environ,
+        fast = {
             "METARL_RAY_NUM_CPUS": "2",
             "METARL_POLL_SECONDS": "0.2",
             "METARL_HEARTBEAT_SECONDS": "1",
-            **(env or {}),
         }
-        self.env.pop("RAY_ADDRESS", None)
-        self.process: subprocess.Popen | None = None
-        self.log = data_dir / f"server-{self.port}.log"
+        super().__init__(data_dir, {**fast, **(env or {})}, port)
 
     def start(self, timeout: float = 120) -> "Server":
-        import httpx
-
-        self.data_dir.mkdir(parents=True, exist_ok=True)
-        self.process = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "service.cli",
-                "serve",
-                "--port",
-                str(self.port),
-                "--data-dir",
-                str(self.data_dir),
-            ],
-            cwd=ROOT,
-            env=self.env,
-            stdout=self.log.open("a"),
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        import time
-
-        deadline = time.time() + timeout
-        while time.time() < deadline:
-            assert self.process.poll() is None, self.log.read_text()[-3000:]
-            try:
-                if httpx.get(f"{self.url}/health", timeout=2).status_code == 200:
-                    return self
-            except httpx.TransportError:
-                pass
-            time.sleep(0.3)
-        raise AssertionError(f"server did not start: {self.log.read_text()[-3000:]}")
-
-    def signal_group(self, sig: int) -> None:
-        """The server, its worker process and their local Ray."""
-        import os
-
-        assert self.process is not None
-        os.killpg(self.process.pid, sig)
-
-    def stop(self, sig: int = 15, timeout: float = 120) -> int:
-        import signal
-
-        assert self.process is not None
-        if self.process.poll() is None:
-            self.process.send_signal(sig)
-        try:
-            return self.process.wait(timeout)
-        finally:
-            if sig == signal.SIGKILL or self.process.returncode is None:
-                # SIGKILL leaves the local Ray processes of the server behind: end them too.
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(self.process.pid, signal.SIGKILL)
+        super().start(timeout)
+        return self
 
 
 def wait_for(predicate, timeout: float = 300, interval: float = 0.3, what: str = "condition"):

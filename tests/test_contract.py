@@ -29,6 +29,7 @@ def test_schemathesis_finds_no_contract_failure(tmp_path):
             capture_output=True,
             text=True,
             timeout=900,
+            cwd=tmp_path,  # its example cache (.schemathesis/) stays out of the repository
         )
     finally:
         server.stop()

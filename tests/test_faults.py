@@ -4,7 +4,6 @@ import os
 import signal
 import sqlite3
 import time
-from pathlib import Path
 
 import httpx
 import pytest
@@ -72,7 +71,8 @@ def wait_finished(server: Server, experiment_id: int, timeout: float = 300) -> d
 def assert_complete_and_equal(server: Server, experiment_id: int, reference) -> None:
     rows = get(server, f"/experiments/{experiment_id}/metrics")
     assert [r["epoch"] for r in rows] == list(range(FIELDS["epochs"]))  # each epoch once
-    assert [without_timings(r) for r in rows] == reference
+    # On a mismatch, the service's log says what happened in between (releases, resumes).
+    assert [without_timings(r) for r in rows] == reference, server.log.read_text()[-6000:]
     with sqlite3.connect(server.data_dir / "metarl.sqlite") as db:
         assert (
             db.execute(
@@ -181,21 +181,6 @@ def test_a_backup_taken_mid_training_restores_and_resumes_with_identical_metrics
         second.stop()
 
 
-def ray_processes(leader: int) -> list[int]:
-    """The server's local Ray: its process group but the server and the worker process."""
-    members = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-            command = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ")
-        except OSError:
-            continue
-        pid = int(stat.parent.name)
-        if int(fields[2]) == leader and pid != leader and b"service.cli worker" not in command:
-            members.append(pid)
-    return members
-
-
 def test_a_dead_ray_runtime_releases_the_experiment_without_spending_an_attempt(
     tmp_path, reference
 ):
@@ -205,7 +190,7 @@ def test_a_dead_ray_runtime_releases_the_experiment_without_spending_an_attempt(
     try:
         experiment_id = submit(server)
         wait_epochs(server, experiment_id, 2)
-        doomed = ray_processes(server.process.pid)
+        doomed = server.ray_processes()
         assert len(doomed) >= 3  # gcs, raylet, actors
         for pid in doomed:
             os.kill(pid, signal.SIGKILL)

@@ -3,7 +3,6 @@
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -14,6 +13,7 @@ import ray
 
 from core.experiment import run_in_process
 from core.metrics import TIMING_COLUMNS
+from service.local import free_port
 from tests.conftest import ROOT, metarl, tiny_flags, tiny_spec
 from workers.runner import ExperimentRunner
 
@@ -80,12 +80,6 @@ def test_a_killed_learner_is_rebuilt_from_the_last_epoch(local_ray, in_process_r
         killer.join()
         assert runner.learner_restarts == 1
         assert values(rows) == in_process_reference
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def ray_node(*args: str) -> subprocess.Popen:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 import json
+from collections.abc import Iterable
 from pathlib import Path
 
 from fastapi import APIRouter
@@ -15,21 +17,27 @@ router = APIRouter(include_in_schema=False)
 PAGE = (Path(__file__).resolve().parents[1] / "static" / "dashboard.html").read_text()
 
 
-@router.get("/", response_class=HTMLResponse)
-def dashboard() -> str:
-    tasks = "".join(
-        f"<option{' selected' if t == 'reach-v3' else ''}>{t}</option>" for t in ML1_TASKS
-    )
-    algorithms = "".join(f"<option>{a}</option>" for a in ALGORITHMS)
+def options(values: Iterable[str], selected: str | None = None) -> str:
+    return "".join(f"<option{' selected' if v == selected else ''}>{v}</option>" for v in values)
+
+
+@functools.cache
+def page() -> str:
+    """The page with the service's closed sets filled in; the same for every request."""
     values = {
-        "{{TASK_OPTIONS}}": tasks,
-        "{{ALGORITHM_OPTIONS}}": algorithms,
-        "{{STATUS_OPTIONS}}": "".join(f"<option>{s.value}</option>" for s in Status),
-        "{{TASK_FILTER_OPTIONS}}": "".join(f"<option>{t}</option>" for t in ML1_TASKS),
+        "{{TASK_OPTIONS}}": options(ML1_TASKS, selected="reach-v3"),
+        "{{ALGORITHM_OPTIONS}}": options(ALGORITHMS),
+        "{{STATUS_OPTIONS}}": options([s.value for s in Status]),
+        "{{TASK_FILTER_OPTIONS}}": options(ML1_TASKS),
         "{{FINAL_STATUSES}}": json.dumps(sorted(FINAL_STATUSES)),
         "{{RUNNING}}": Status.RUNNING,
     }
-    page = PAGE
+    text = PAGE
     for placeholder, value in values.items():
-        page = page.replace(placeholder, value)
-    return page
+        text = text.replace(placeholder, value)
+    return text
+
+
+@router.get("/", response_class=HTMLResponse)
+def dashboard() -> str:
+    return page()
