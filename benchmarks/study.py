@@ -22,6 +22,7 @@ import json
 import os
 import platform
 import shlex
+import signal
 import subprocess
 import sys
 import time
@@ -170,6 +171,29 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
     (out / "STUDY.md").write_text("\n".join(lines))
 
 
+# The run most worth continuing: done, then under way, then one to retry from its checkpoint.
+ADOPTION_ORDER = ("succeeded", "running", "queued", "failed")
+
+
+def adopt(api: ApiClient, spec: ExperimentSpec) -> dict[str, Any] | None:
+    """An experiment of the service with exactly this resolved spec, not cancelled.
+
+    Idempotency keys expire (a day by default) and a study spans sessions, so the study
+    looks for its runs by what they are before it submits anything.
+    """
+    wanted = spec.model_dump(mode="json")
+    found: list[dict[str, Any]] = []
+    offset = 0
+    while True:
+        page = api.experiments(task=spec.task, algorithm=spec.algorithm, limit=500, offset=offset)
+        found += [e for e in page["items"] if e["spec"] == wanted and e["status"] in ADOPTION_ORDER]
+        offset += len(page["items"])
+        if not page["items"] or offset >= page["total"]:
+            break
+    found.sort(key=lambda e: (ADOPTION_ORDER.index(e["status"]), e["id"]))
+    return found[0] if found else None
+
+
 def run_study(
     study: Study, out: Path, api: ApiClient, command: str, poll: float, retries: int
 ) -> None:
@@ -180,12 +204,17 @@ def run_study(
             if (out / "runs" / f"{run_name(arm, seed)}.csv").exists():
                 continue
             spec = spec_of(study, arm, seed)
-            # One key per run: the service compares the resolved specs, so a default added by
-            # a later release is the same request, and a changed study gets a 409.
-            key = f"{study.name}/{run_name(arm, seed)}"
-            experiment = api.submit(spec.model_dump(mode="json"), idempotency_key=key)
+            experiment = adopt(api, spec)
+            if experiment is None:
+                # One key per run: the service compares the resolved specs, so a default added
+                # by a later release is the same request, and a changed study gets a 409.
+                key = f"{study.name}/{run_name(arm, seed)}"
+                experiment = api.submit(spec.model_dump(mode="json"), idempotency_key=key)
             pending[experiment["id"]] = (arm, seed)
-            print(f"queued {run_name(arm, seed)} as experiment {experiment['id']}", flush=True)
+            print(
+                f"{run_name(arm, seed)}: experiment {experiment['id']} ({experiment['status']})",
+                flush=True,
+            )
     while pending:
         for experiment_id, (arm, seed) in list(pending.items()):
             e = api.experiment(experiment_id)
@@ -263,6 +292,11 @@ def main() -> None:
     print(f"wrote {out}")
 
 
+def stop_on_sigterm(signum: int, frame: object) -> None:
+    sys.exit(128 + signum)  # unwinds through main's finally: the service stops gracefully
+
+
 if __name__ == "__main__":
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    signal.signal(signal.SIGTERM, stop_on_sigterm)
     main()

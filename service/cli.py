@@ -14,6 +14,7 @@ from core.metrics import CsvWriter, EpochMetrics
 from core.spec import ALGORITHMS, ExperimentSpec, parse_overrides
 from service.client import ApiError
 from service.models import Status
+from service.schemas import PRIORITY_HELP
 
 
 def format_validation_error(error: ValidationError) -> str:
@@ -170,9 +171,10 @@ def client(args: argparse.Namespace):
 
 def print_experiment(e: dict[str, Any]) -> None:
     eta = "" if e.get("eta_seconds") is None else f"  ETA {e['eta_seconds'] / 60:.1f} min"
+    priority = f"  priority {e['priority']}" if e.get("priority") else ""
     print(
         f"experiment {e['id']}: {e['status']}  {e['task']} {e['algorithm']} seed {e['seed']}  "
-        f"epoch {e['epochs_done']}/{e['epochs_total']}  steps {e['env_steps']:.2e}{eta}"
+        f"epoch {e['epochs_done']}/{e['epochs_total']}  steps {e['env_steps']:.2e}{eta}{priority}"
     )
     if e.get("error"):
         print(f"  error: {e['error']}")
@@ -198,8 +200,13 @@ def spec_fields(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def cmd_submit(args: argparse.Namespace) -> int:
-    experiment = client(args).submit(spec_fields(args), args.idempotency_key)
+    experiment = client(args).submit(spec_fields(args), args.idempotency_key, args.priority)
     print_experiment(experiment)
+    return 0
+
+
+def cmd_priority(args: argparse.Namespace) -> int:
+    print_experiment(client(args).set_priority(args.id, args.priority))
     return 0
 
 
@@ -209,6 +216,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         "algorithms": args.algorithms,
         "seeds": args.seeds,
         "settings": spec_fields(args),
+        "priority": args.priority,
     }
     sweep = client(args).sweep(body)
     print(
@@ -379,6 +387,7 @@ def make_parser() -> argparse.ArgumentParser:
     submit = sub.add_parser("submit", help="queue one experiment")
     add_spec_flags(submit)
     submit.add_argument("--idempotency-key", default=None)
+    submit.add_argument("--priority", type=int, default=0, help=PRIORITY_HELP)
     add_client_flags(submit)
     submit.set_defaults(func=cmd_submit)
 
@@ -387,6 +396,7 @@ def make_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--algorithms", nargs="+", required=True, choices=ALGORITHMS)
     sweep.add_argument("--seeds", nargs="+", type=int, required=True)
     add_spec_flags(sweep, per_run=False)
+    sweep.add_argument("--priority", type=int, default=0, help=f"of each run: {PRIORITY_HELP}")
     add_client_flags(sweep)
     sweep.set_defaults(func=cmd_sweep)
 
@@ -424,6 +434,12 @@ def make_parser() -> argparse.ArgumentParser:
     cancel.add_argument("id", type=int)
     add_client_flags(cancel)
     cancel.set_defaults(func=cmd_cancel)
+
+    priority = sub.add_parser("priority", help="move an experiment in the queue")
+    priority.add_argument("id", type=int)
+    priority.add_argument("priority", type=int, help=PRIORITY_HELP)
+    add_client_flags(priority)
+    priority.set_defaults(func=cmd_priority)
 
     retry = sub.add_parser("retry", help="queue a failed or cancelled experiment again")
     retry.add_argument("id", type=int)

@@ -52,9 +52,16 @@ class ApiClient:
             raise ApiError(response.status_code, detail)
         return response
 
-    def submit(self, spec: dict[str, Any], idempotency_key: str | None = None) -> dict[str, Any]:
+    def submit(
+        self, spec: dict[str, Any], idempotency_key: str | None = None, priority: int = 0
+    ) -> dict[str, Any]:
         headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}
-        return self._call("POST", "/experiments", json=spec, headers=headers).json()
+        params = {"priority": priority} if priority else {}
+        return self._call("POST", "/experiments", json=spec, headers=headers, params=params).json()
+
+    def set_priority(self, experiment_id: int, priority: int) -> dict[str, Any]:
+        body = {"priority": priority}
+        return self._call("PATCH", f"/experiments/{experiment_id}", json=body).json()
 
     def sweep(self, body: dict[str, Any]) -> dict[str, Any]:
         return self._call("POST", "/sweeps", json=body).json()

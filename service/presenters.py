@@ -57,6 +57,7 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
                 finished_at=e.finished_at,
                 eta_seconds=eta,
                 error=e.error,
+                priority=e.priority,
                 attempts=e.attempts,
                 cancel_requested=e.cancel_requested,
                 history=[StatusEventOut.model_validate(ev) for ev in e.events],

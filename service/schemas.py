@@ -36,6 +36,7 @@ class ExperimentOut(BaseModel):
     finished_at: datetime | None
     eta_seconds: float | None
     error: str | None
+    priority: int
     attempts: int
     cancel_requested: bool
     history: list[StatusEventOut]
@@ -52,6 +53,18 @@ class ExperimentPage(BaseModel):
 DISTINCT: dict[str, Any] = {"uniqueItems": True}
 
 
+PRIORITY_RANGE = (-1000, 1000)
+PRIORITY_HELP = "the queue runs higher first, equal ones in submission order"
+
+
+class ExperimentPatch(BaseModel):
+    """The fields of an experiment that may change after it is submitted."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    priority: Int = Field(ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=PRIORITY_HELP)
+
+
 class SweepIn(BaseModel):
     """tasks x algorithms x seeds, each with the same shared spec settings."""
 
@@ -62,6 +75,9 @@ class SweepIn(BaseModel):
     seeds: list[Int] = Field(min_length=1, max_length=100, json_schema_extra=DISTINCT)
     settings: dict[str, Any] = Field(
         default_factory=dict, description="any spec field but task, algorithm and seed"
+    )
+    priority: Int = Field(
+        0, ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=f"of each run: {PRIORITY_HELP}"
     )
 
     @field_validator("tasks", "algorithms", "seeds")

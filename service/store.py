@@ -57,9 +57,11 @@ def new_experiment(
     spec: ExperimentSpec,
     sweep_id: int | None = None,
     idempotency_key: str | None = None,
+    priority: int = 0,
 ) -> Experiment:
     """Add a queued experiment (flushed, not committed)."""
     experiment = Experiment(
+        priority=priority,
         task=spec.task,
         algorithm=spec.algorithm,
         seed=spec.seed,
@@ -79,7 +81,11 @@ class IdempotencyConflictError(Exception):
 
 
 def submit(
-    session: Session, spec: ExperimentSpec, idempotency_key: str | None, key_ttl: timedelta
+    session: Session,
+    spec: ExperimentSpec,
+    idempotency_key: str | None,
+    key_ttl: timedelta,
+    priority: int = 0,
 ) -> tuple[Experiment, bool]:
     """Store one experiment; a retry with a live key gets the experiment it made.
 
@@ -96,7 +102,9 @@ def submit(
         elif existing is not None:
             return _same_request(existing, spec, idempotency_key), False
     try:
-        experiment = new_experiment(session, spec, idempotency_key=idempotency_key)
+        experiment = new_experiment(
+            session, spec, idempotency_key=idempotency_key, priority=priority
+        )
         session.commit()
     except IntegrityError:  # a concurrent request with the same key won the race
         session.rollback()
@@ -119,13 +127,15 @@ def _same_request(existing: Experiment, spec: ExperimentSpec, key: str) -> Exper
     return existing
 
 
-def new_sweep(session: Session, request: dict[str, Any], specs: list[ExperimentSpec]) -> Sweep:
+def new_sweep(
+    session: Session, request: dict[str, Any], specs: list[ExperimentSpec], priority: int = 0
+) -> Sweep:
     """A sweep and all its queued experiments, in one transaction."""
     sweep = Sweep(request=request)
     session.add(sweep)
     session.flush()
     for spec in specs:
-        new_experiment(session, spec, sweep_id=sweep.id)
+        new_experiment(session, spec, sweep_id=sweep.id, priority=priority)
     session.commit()
     session.refresh(sweep)
     return sweep
@@ -136,17 +146,17 @@ def count_queued(session: Session) -> int:
 
 
 def claim_next(session: Session, worker_id: str, lease_seconds: float) -> Experiment | None:
-    oldest = (
+    first = (
         select(Experiment.id)
         .where(Experiment.status == Status.QUEUED)
-        .order_by(Experiment.id)
+        .order_by(Experiment.priority.desc(), Experiment.id)
         .limit(1)
         .scalar_subquery()
     )
     now = utcnow()
     claimed = session.execute(
         update(Experiment)
-        .where(Experiment.id == oldest, Experiment.status == Status.QUEUED)
+        .where(Experiment.id == first, Experiment.status == Status.QUEUED)
         .values(
             status=Status.RUNNING,
             worker_id=worker_id,
@@ -270,6 +280,14 @@ def release_worker(session: Session, worker_id: str, reason: str) -> list[int]:
         with contextlib.suppress(LeaseLostError):  # another pool took it over meanwhile
             release(session, experiment_id, worker_id, reason)
     return ids
+
+
+def set_priority(session: Session, experiment: Experiment, priority: int) -> None:
+    """Takes effect at the next claim; a running experiment keeps running."""
+    if experiment.priority != priority:
+        experiment.priority = priority
+        add_event(session, experiment.id, experiment.status, f"priority set to {priority}")
+    session.commit()
 
 
 def retry(session: Session, experiment: Experiment) -> bool:

@@ -410,3 +410,38 @@ def test_list_endpoints_make_the_same_number_of_queries_for_5_or_40_rows(tmp_pat
         return counts
 
     assert queries(5) == queries(40)
+
+
+def claim_order(data_dir) -> list[int]:
+    """What a worker pool would run, in order: the real claim, until the queue is empty."""
+    from service import store
+    from service.db import make_engine, make_sessionmaker
+
+    sessions = make_sessionmaker(make_engine(f"sqlite:///{data_dir / 'metarl.sqlite'}"))
+    order = []
+    with sessions() as session:
+        while (claimed := store.claim_next(session, "test-worker", 60)) is not None:
+            order.append(claimed.id)
+    return order
+
+
+def test_the_queue_runs_higher_priority_first_then_in_submission_order(api, data_dir):
+    ids = [api.post("/experiments", json={**SPEC, "seed": s}).json()["id"] for s in range(3)]
+    urgent = api.post("/experiments", json={**SPEC, "seed": 3}, params={"priority": 5}).json()
+    assert urgent["priority"] == 5
+    sweep = api.post(
+        "/sweeps",
+        json={"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [4], "priority": -1},
+    ).json()
+    (late,) = (e["id"] for e in sweep["experiments"])
+    moved = api.patch(f"/experiments/{ids[2]}", json={"priority": 5})
+    assert moved.status_code == 200 and moved.json()["priority"] == 5
+    assert "priority set to 5" in moved.json()["history"][-1]["reason"]
+
+    for bad in ({"priority": "high"}, {"priority": 1.5}, {"priority": 10**6}, {"status": "x"}, {}):
+        refused = api.patch(f"/experiments/{ids[0]}", json=bad)
+        assert refused.status_code == 422, bad
+    assert api.post("/experiments", json=SPEC, params={"priority": 1001}).status_code == 422
+    assert api.patch("/experiments/999", json={"priority": 1}).status_code == 404
+
+    assert claim_order(data_dir) == [ids[2], urgent["id"], ids[0], ids[1], late]

@@ -26,7 +26,7 @@ def test_the_study_script_records_each_run_and_resumes_by_skipping_them(tmp_path
 
     second = study(tmp_path)  # both seeds: only seed 1 is missing
     assert second.returncode == 0, second.stderr
-    assert second.stdout.count("queued ") == 2 and "maml-s0" not in second.stdout
+    assert second.stdout.count("(queued)") == 2 and "maml-s0" not in second.stdout
     rows = list(csv.DictReader((out / "sweep.csv").open()))
     assert {(r["arm"], r["seed"]) for r in rows} == {
         (a, s) for a in ("maml", "tilted") for s in ("0", "1")
@@ -35,3 +35,11 @@ def test_the_study_script_records_each_run_and_resumes_by_skipping_them(tmp_path
     report = (out / "report.md").read_text()
     assert "| tilted |" in report and "(n=2)" in report
     assert (out / "curves.svg").read_text().lstrip().startswith("<?xml")
+
+    # Results lost, the service's run is still there: adopted by its spec, not run again
+    # (idempotency keys expire; a study spans sessions).
+    (out / "runs" / "maml-s0.csv").unlink()
+    third = study(tmp_path, "--seeds", "0")
+    assert third.returncode == 0, third.stderr
+    assert "maml-s0: experiment 1 (succeeded)" in third.stdout, third.stdout
+    assert (out / "runs" / "maml-s0.csv").exists()

@@ -59,6 +59,8 @@ def test_the_previous_release_database_upgrades_without_losing_a_row_and_resumes
         assert set(decode_state(blob)["theta"]) >= {"w0", "b0", "log_std"}
 
     with sqlite3.connect(tmp_path / "metarl.sqlite") as db:
+        # every stored experiment keeps its place in the queue
+        assert db.execute("SELECT DISTINCT priority FROM experiments").fetchall() == [(0,)]
         (killed,) = db.execute("SELECT id FROM experiments WHERE status = 'running'").fetchone()
         (checkpoint,) = db.execute(
             "SELECT epoch FROM checkpoints WHERE experiment_id = ?", (killed,)

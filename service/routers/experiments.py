@@ -1,4 +1,4 @@
-"""/experiments: submit, list, inspect, metrics (JSON and CSV), cancel."""
+"""/experiments: submit, list, inspect, metrics (JSON and CSV), reprioritise, cancel, retry."""
 
 from __future__ import annotations
 
@@ -15,7 +15,14 @@ from service import store
 from service.deps import ExperimentDep, SessionDep, SettingsDep, WriteAccess
 from service.models import Experiment, MetricRow, Status, StatusEvent
 from service.presenters import csv_response, metric_dicts, present_experiments
-from service.schemas import ExperimentOut, ExperimentPage, error_responses
+from service.schemas import (
+    PRIORITY_HELP,
+    PRIORITY_RANGE,
+    ExperimentOut,
+    ExperimentPage,
+    ExperimentPatch,
+    error_responses,
+)
 
 router = APIRouter(
     prefix="/experiments",
@@ -40,10 +47,13 @@ def submit_experiment(
     settings: SettingsDep,
     response: Response,
     idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
+    priority: Annotated[
+        int, Query(ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=PRIORITY_HELP)
+    ] = 0,
 ) -> ExperimentOut:
     store.ensure_queue_room(session, settings.max_queued, 1)
     key_ttl = timedelta(hours=settings.idempotency_key_hours)
-    experiment, created = store.submit(session, spec, idempotency_key, key_ttl)
+    experiment, created = store.submit(session, spec, idempotency_key, key_ttl, priority)
     if not created:
         response.status_code = status.HTTP_200_OK
     return present_experiments(session, [experiment])[0]
@@ -156,6 +166,16 @@ def read_metrics_csv(
     response = csv_response(rows, f"experiment-{experiment.id}.csv")
     response.headers["ETag"] = tag
     return response
+
+
+@router.patch("/{experiment_id}", response_model=ExperimentOut, dependencies=[WriteAccess])
+def update_experiment(
+    experiment: ExperimentDep, changes: ExperimentPatch, session: SessionDep
+) -> ExperimentOut:
+    """Change the priority; a queued experiment moves in the queue at once."""
+    store.set_priority(session, experiment, changes.priority)
+    session.refresh(experiment)
+    return present_experiments(session, [experiment])[0]
 
 
 @router.post("/{experiment_id}/cancel", response_model=ExperimentOut, dependencies=[WriteAccess])

@@ -82,7 +82,7 @@ def _sweep_loc(loc: tuple) -> tuple:
 def create_sweep(body: SweepIn, session: SessionDep, settings: SettingsDep) -> SweepOut:
     specs = expand(body, settings.max_sweep_size)
     store.ensure_queue_room(session, settings.max_queued, len(specs))
-    sweep = store.new_sweep(session, body.model_dump(mode="json"), specs)
+    sweep = store.new_sweep(session, body.model_dump(mode="json"), specs, body.priority)
     return present_sweep(session, sweep)
 
 
