@@ -46,7 +46,7 @@ def step(spec: ExperimentSpec, pre, post) -> tuple[float, torch.Tensor]:
     learner = MetaLearner(spec)
     before = flatten(learner.theta)
     started = time.perf_counter()
-    learner.meta_update(pre, post, 0, list(range(len(pre))))
+    learner.meta_update(post, 0, list(range(len(pre))), pre=pre)
     return time.perf_counter() - started, flatten(learner.theta) - before
 
 

@@ -40,7 +40,7 @@ def batch():
 pre, post = [batch() for _ in range(T)], [batch() for _ in range(T)]
 learner = MetaLearner(ExperimentSpec(task="reach-v3", meta_batch_size=T))
 started = time.perf_counter()
-learner.meta_update(pre, post, 0, list(range(T)))
+learner.meta_update(post, 0, list(range(T)), pre=pre)
 seconds = time.perf_counter() - started
 print(seconds, hashlib.sha256(flatten(learner.theta).numpy().tobytes()).hexdigest())
 """

@@ -5,9 +5,9 @@
 For each task, in alternating rounds (the machine is shared; medians are quoted):
   1. limit: raw `env.step` with random actions, one process per core, summed;
   2. paper: one process, one env, one policy forward per step (the paper's Runner);
-  3. ray:   this project's RaySampler, one epoch phase (T tasks x K episodes x 500 steps)
-            with the policy in the loop, on all cores;
-and the learner's share of an epoch (two sampling phases plus one meta-update).
+  3. sampling: this project's two sampling phases of a training epoch on Ray (T tasks x K
+            episodes x 500 steps each, adaptations included), on all cores;
+  4. epoch: the same plus the meta-update (no meta-test), and the learner's share of it.
 """
 
 from __future__ import annotations
@@ -21,8 +21,9 @@ import numpy as np
 import torch
 
 from core.envs import ML1Benchmark, TaskRef, sample_train_tasks
+from core.experiment import adapt_and_sample
 from core.policy import init_params, to_numpy
-from core.sampling import Phase, RolloutRequest, SeedKey, collect_episodes
+from core.sampling import Phase, SeedKey, collect_episodes
 from core.spec import ExperimentSpec
 
 HORIZON = 500
@@ -63,32 +64,20 @@ def paper_runner(spec: ExperimentSpec, episodes: int) -> float:
     return episodes * HORIZON / (time.perf_counter() - started)
 
 
-def ray_phase(spec: ExperimentSpec, sampler, learner) -> tuple[float, float, float]:
-    """Steps/s of the two sampling phases of one epoch, and the learner's seconds."""
-    tasks = sample_train_tasks(50, spec.meta_batch_size, spec.seed, 0)
-    theta = learner.policy_params()
+def ray_epoch(spec: ExperimentSpec, sampler, learner, epoch: int) -> tuple[float, float, float]:
+    """One training epoch on the real path: (env steps, sampling seconds, meta-update seconds).
+
+    Sampling covers both phases and the adaptations between them, as an epoch runs them.
+    """
+    tasks = sample_train_tasks(50, spec.meta_batch_size, spec.seed, epoch)
     started = time.perf_counter()
-    pre = sampler.sample(
-        [
-            RolloutRequest(t, theta, SeedKey(spec.seed, 0, Phase.TRAIN_PRE, i))
-            for i, t in enumerate(tasks)
-        ]
-    )
-    pre_seconds = time.perf_counter() - started
-    adapted = learner.adapt(pre)
-    started = time.perf_counter()
-    post = sampler.sample(
-        [
-            RolloutRequest(t, p, SeedKey(spec.seed, 0, Phase.TRAIN_POST, i))
-            for i, (t, p) in enumerate(zip(tasks, adapted, strict=True))
-        ]
-    )
-    post_seconds = time.perf_counter() - started
-    started = time.perf_counter()
-    learner.meta_update(pre, post, 0, [t.index for t in tasks])
-    learn_seconds = time.perf_counter() - started
-    steps = sum(b.n_steps for b in pre)
-    return steps / pre_seconds, pre_seconds + post_seconds, learn_seconds
+    phases = (Phase.TRAIN_PRE, Phase.TRAIN_POST)
+    pre, post = adapt_and_sample(spec, sampler, learner, tasks, epoch, phases)
+    sampled = time.perf_counter()
+    learner.meta_update(post, epoch, [t.index for t in tasks])
+    learned = time.perf_counter()
+    steps = sum(b.n_steps for b in pre + post)
+    return steps, sampled - started, learned - sampled
 
 
 def main() -> None:
@@ -110,8 +99,8 @@ def main() -> None:
     cpus = cluster_cpus()
     print(f"cores used: {cpus}; {args.rounds} alternating rounds, medians\n")
     header = (
-        f"{'task':<16}{'1 limit':>10}{'2 paper':>10}{'3 ray':>10}{'3/1':>7}{'3/2':>7}"
-        f"{'learn share':>13}{'epoch s':>9}"
+        f"{'task':<16}{'1 limit':>10}{'2 paper':>10}{'3 sample':>10}{'4 epoch':>10}"
+        f"{'3/1':>7}{'4/1':>7}{'learn share':>13}{'epoch s':>9}"
     )
     lines = []
     for task in args.tasks:
@@ -119,26 +108,28 @@ def main() -> None:
         sampler = RaySampler(spec, cpus)
         learner = RemoteLearner(spec)
         sampler.node_ids()  # wait until the actors are up
-        limits, papers, rays, shares, epochs = [], [], [], [], []
-        for _ in range(args.rounds):
+        limits, papers, samples, epochs, shares, seconds = [], [], [], [], [], []
+        for r in range(args.rounds):
             limits.append(limit(task, args.raw_steps, cpus))
             papers.append(paper_runner(spec, args.paper_episodes))
-            rate, sample_s, learn_s = ray_phase(spec, sampler, learner)
-            rays.append(rate)
+            steps, sample_s, learn_s = ray_epoch(spec, sampler, learner, r)
+            samples.append(steps / sample_s)
+            epochs.append(steps / (sample_s + learn_s))
             shares.append(learn_s / (sample_s + learn_s))
-            epochs.append(sample_s + learn_s)
+            seconds.append(sample_s + learn_s)
         sampler.shutdown()
         learner.shutdown()
         m = statistics.median
         lines.append(
-            f"{task:<16}{m(limits):>10.0f}{m(papers):>10.0f}{m(rays):>10.0f}"
-            f"{m(rays) / m(limits):>7.2f}{m(rays) / m(papers):>7.2f}"
-            f"{m(shares):>13.2f}{m(epochs):>9.1f}"
+            f"{task:<16}{m(limits):>10.0f}{m(papers):>10.0f}{m(samples):>10.0f}{m(epochs):>10.0f}"
+            f"{m(samples) / m(limits):>7.2f}{m(epochs) / m(limits):>7.2f}"
+            f"{m(shares):>13.2f}{m(seconds):>9.1f}"
         )
         print(header, *lines, sep="\n", flush=True)
         print()
     ray.shutdown()
     print("env steps per second; 'epoch s' = two sampling phases + one meta-update (no meta-test)")
+    print("rounds are epochs 0, 1, ... of one run: the first includes the actors' warm-up")
 
 
 if __name__ == "__main__":

@@ -32,20 +32,20 @@ from core.spec import ExperimentSpec
 
 class Learner(Protocol):
     def policy_params(self) -> NumpyParams: ...
-    def adapt(self, batches: list[EpisodeBatch]) -> list[NumpyParams]: ...
+    def adapt_task(self, batch: EpisodeBatch, key: SeedKey) -> NumpyParams: ...
     def meta_update(
-        self, pre: list[EpisodeBatch], post: list[EpisodeBatch], epoch: int, task_indices: list[int]
+        self, post: list[EpisodeBatch], epoch: int, task_indices: list[int]
     ) -> UpdateStats: ...
     def state_dict(self) -> dict[str, Any]: ...
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
 
 def _requests(
-    spec: ExperimentSpec, tasks: list[TaskRef], params: list[NumpyParams], epoch: int, phase: Phase
+    spec: ExperimentSpec, tasks: list[TaskRef], params: NumpyParams, epoch: int, phase: Phase
 ) -> list[RolloutRequest]:
     return [
-        RolloutRequest(task, p, SeedKey(spec.seed, epoch, phase, slot))
-        for slot, (task, p) in enumerate(zip(tasks, params, strict=True))
+        RolloutRequest(task, params, SeedKey(spec.seed, epoch, phase, slot))
+        for slot, task in enumerate(tasks)
     ]
 
 
@@ -57,12 +57,14 @@ def adapt_and_sample(
     epoch: int,
     phases: tuple[Phase, Phase],
 ) -> tuple[list[EpisodeBatch], list[EpisodeBatch]]:
-    """D_i with theta, then D'_i with theta'_i, for every task."""
-    theta = learner.policy_params()
-    pre = sampler.sample(_requests(spec, tasks, [theta] * len(tasks), epoch, phases[0]))
-    adapted = learner.adapt(pre)
-    post = sampler.sample(_requests(spec, tasks, adapted, epoch, phases[1]))
-    return pre, post
+    """D_i with theta, then D'_i with theta'_i, for every task.
+
+    The sampler adapts each task as soon as its D_i is in and collects its D'_i at once: no
+    barrier between the phases, and since each group's numbers depend only on its SeedKey,
+    the same episodes in any order.
+    """
+    requests = _requests(spec, tasks, learner.policy_params(), epoch, phases[0])
+    return sampler.sample_adapted(requests, learner, phases[1])
 
 
 def meta_test(
@@ -91,7 +93,7 @@ def run_epochs(
         )
         sampled = time.perf_counter()
         task_indices = [t.index for t in tasks]
-        stats = learner.meta_update(pre, post, epoch, task_indices)
+        stats = learner.meta_update(post, epoch, task_indices)
         learned = time.perf_counter()
 
         test_success = test_return = final_success = final_return = None

@@ -29,7 +29,7 @@ from core.policy import (
     to_numpy,
     unflatten,
 )
-from core.sampling import EpisodeBatch
+from core.sampling import EpisodeBatch, Phase, SeedKey
 from core.spec import ExperimentSpec
 from core.trpo import backtracking_line_search, hessian_vector_product, natural_gradient_step
 
@@ -62,6 +62,9 @@ class MetaLearner:
             if self.weighting is None
             else weighting.initial_state(self.weighting, spec.meta_batch_size, N_ML1_TASKS)
         )
+        # (epoch, slot) -> (D_i, theta'_i) of the meta-batch, kept from `adapt_task` for the
+        # meta-update, so the pre-adaptation episodes are neither sent nor adapted twice.
+        self._adapted: dict[tuple[int, int], tuple[TaskData, Params]] = {}
 
     # -- per-task adaptation -------------------------------------------------------------
 
@@ -70,32 +73,49 @@ class MetaLearner:
         scaling = s.advantage_scaling if s.normalize_advantages else None
         return task_data(batch, s.discount, s.gae_lambda, scaling)
 
-    def _adapt(self, theta: Params, data: TaskData) -> Params:
-        leaves = {k: v.detach().requires_grad_() for k, v in theta.items()}
+    def _adapt(self, batch: EpisodeBatch) -> tuple[TaskData, Params]:
+        """D_i and theta'_i = theta - alpha grad L_in(theta; D_i) (detached)."""
+        data = self._task_data(batch)
+        leaves = {k: v.detach().requires_grad_() for k, v in self.theta.items()}
         adapted = adapt(self.policy, leaves, data, self.spec.inner_lr, self.spec.inner_steps, False)
-        return {k: v.detach() for k, v in adapted.items()}
+        return data, {k: v.detach() for k, v in adapted.items()}
 
     def policy_params(self) -> NumpyParams:
         return to_numpy(self.theta)
 
-    def adapt(self, batches: list[EpisodeBatch]) -> list[NumpyParams]:
-        """theta'_i for each task's pre-adaptation episodes D_i."""
-        return [to_numpy(self._adapt(self.theta, self._task_data(b))) for b in batches]
+    def adapt_task(self, batch: EpisodeBatch, key: SeedKey) -> NumpyParams:
+        """theta'_i for one task's pre-adaptation episodes D_i (`key`: whose they are).
+
+        Meta-train adaptations are kept for the epoch's `meta_update`.
+        """
+        data, adapted = self._adapt(batch)
+        if key.phase is Phase.TRAIN_PRE:
+            self._adapted[(key.epoch, key.slot)] = (data, adapted)
+        return to_numpy(adapted)
 
     # -- meta-update -----------------------------------------------------------------------
 
     def meta_update(
         self,
-        pre: list[EpisodeBatch],
         post: list[EpisodeBatch],
         epoch: int,
         task_indices: list[int],
+        pre: list[EpisodeBatch] | None = None,
     ) -> UpdateStats:
+        """The outer step on D'_i; D_i and theta'_i as kept by `adapt_task` this epoch, or
+        adapted here from `pre` (a fixed batch, in tests and benchmarks)."""
         s = self.spec
+        if pre is not None:
+            adapted = [self._adapt(b) for b in pre]
+        else:
+            missing = [i for i in range(len(post)) if (epoch, i) not in self._adapted]
+            if missing:
+                raise RuntimeError(f"epoch {epoch}: slots {missing} were not adapted here")
+            adapted = [self._adapted[(epoch, i)] for i in range(len(post))]
+        self._adapted.clear()
         tasks = []
-        for pre_batch, post_batch in zip(pre, post, strict=True):
-            pre_data, post_data = self._task_data(pre_batch), self._task_data(post_batch)
-            old = self._adapt(self.theta, pre_data)
+        for (pre_data, old), post_batch in zip(adapted, post, strict=True):
+            post_data = self._task_data(post_batch)
             with torch.no_grad():
                 old_lp = log_prob(self.policy, old, post_data.observations, post_data.actions)
             tasks.append(OuterTask(pre_data, post_data, old, old_lp))

@@ -44,6 +44,8 @@ def _json_number(value: Any) -> Any:
 # What the OpenAPI schema promises is what is accepted: no strings for numbers, only
 # true/false for booleans.
 Int = Annotated[int, BeforeValidator(_json_number)]
+# One definition of a valid seed, for a spec and for each seed of a sweep.
+Seed = Annotated[int, Field(ge=0, le=2**31 - 1), BeforeValidator(_json_number)]
 Float = Annotated[float, BeforeValidator(_json_number)]
 Bool = Annotated[bool, Strict()]
 HiddenSize = Annotated[int, Field(ge=1, le=1024), BeforeValidator(_json_number)]
@@ -93,10 +95,8 @@ class ExperimentSpec(BaseModel):
         "maml",
         description="maml, or the paper's maml-spsa-delta / -track (a weighted multi-task loss)",
     )
-    seed: Int = Field(
+    seed: Seed = Field(
         0,
-        ge=0,
-        le=2**31 - 1,
         description="the seed of the initial policy, goals, task draws and noise",
     )
     preset: PresetName = Field(

@@ -7,7 +7,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from core.spec import Algorithm, Int, TaskName
+from core.spec import Algorithm, ExperimentSpec, Int, Seed, TaskName
 from service.models import Status
 
 
@@ -65,6 +65,16 @@ class ExperimentPatch(BaseModel):
     priority: Int = Field(ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=PRIORITY_HELP)
 
 
+PER_RUN_FIELDS = ("task", "algorithm", "seed")  # a sweep's lists, not its settings
+
+
+def _settings_schema(schema: dict[str, Any]) -> None:
+    """The settings are spec fields: their schema is the spec's, less the per-run fields."""
+    spec = ExperimentSpec.model_json_schema()["properties"]
+    schema["properties"] = {k: v for k, v in spec.items() if k not in PER_RUN_FIELDS}
+    schema["additionalProperties"] = False
+
+
 class SweepIn(BaseModel):
     """tasks x algorithms x seeds, each with the same shared spec settings."""
 
@@ -72,9 +82,11 @@ class SweepIn(BaseModel):
 
     tasks: list[TaskName] = Field(min_length=1, max_length=50, json_schema_extra=DISTINCT)
     algorithms: list[Algorithm] = Field(min_length=1, max_length=3, json_schema_extra=DISTINCT)
-    seeds: list[Int] = Field(min_length=1, max_length=100, json_schema_extra=DISTINCT)
+    seeds: list[Seed] = Field(min_length=1, max_length=100, json_schema_extra=DISTINCT)
     settings: dict[str, Any] = Field(
-        default_factory=dict, description="any spec field but task, algorithm and seed"
+        default_factory=dict,
+        description="any spec field but task, algorithm and seed",
+        json_schema_extra=_settings_schema,
     )
     priority: Int = Field(
         0, ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=f"of each run: {PRIORITY_HELP}"

@@ -154,7 +154,7 @@ def update_step(spec: ExperimentSpec, batch, weights: torch.Tensor | None = None
         learner.weights = weighting.WeightState(weights)
     before = flatten(learner.theta)
     pre, post, tasks = batch
-    learner.meta_update(pre, post, 0, tasks)
+    learner.meta_update(post, 0, tasks, pre=pre)
     return flatten(learner.theta) - before
 
 

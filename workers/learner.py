@@ -10,7 +10,7 @@ import torch
 
 from core.learner import LEARNER_THREADS, MetaLearner, UpdateStats
 from core.policy import NumpyParams
-from core.sampling import EpisodeBatch
+from core.sampling import EpisodeBatch, SeedKey
 from core.spec import ExperimentSpec
 
 
@@ -39,13 +39,17 @@ class RemoteLearner:
     def policy_params(self) -> NumpyParams:
         return ray.get(self.actor.policy_params.remote())
 
-    def adapt(self, batches: list[EpisodeBatch]) -> list[NumpyParams]:
-        return ray.get(self.actor.adapt.remote(batches))
+    def adapt_task_async(self, batch: EpisodeBatch | ray.ObjectRef, key: SeedKey) -> ray.ObjectRef:
+        """theta'_i, to come; `batch` may be a rollout's pending result."""
+        return self.actor.adapt_task.remote(batch, key)
+
+    def adapt_task(self, batch: EpisodeBatch, key: SeedKey) -> NumpyParams:
+        return ray.get(self.adapt_task_async(batch, key))
 
     def meta_update(
-        self, pre: list[EpisodeBatch], post: list[EpisodeBatch], epoch: int, task_indices: list[int]
+        self, post: list[EpisodeBatch], epoch: int, task_indices: list[int]
     ) -> UpdateStats:
-        return ray.get(self.actor.meta_update.remote(pre, post, epoch, task_indices))
+        return ray.get(self.actor.meta_update.remote(post, epoch, task_indices))
 
     def state_dict(self) -> dict[str, Any]:
         return ray.get(self.actor.state_dict.remote())

@@ -21,13 +21,11 @@ from service.presenters import (
     present_sweep,
     summarise_sweeps,
 )
-from service.schemas import SweepIn, SweepOut, SweepSummary, error_responses
+from service.schemas import PER_RUN_FIELDS, SweepIn, SweepOut, SweepSummary, error_responses
 
 router = APIRouter(
     prefix="/sweeps", tags=["sweeps"], responses=error_responses(400, 401, 404, 413, 429)
 )
-
-PER_RUN_FIELDS = ("task", "algorithm", "seed")
 
 
 def expand(sweep: SweepIn, max_size: int) -> list[ExperimentSpec]:
