@@ -32,7 +32,7 @@ from core.spec import ExperimentSpec
 
 class Learner(Protocol):
     def policy_params(self) -> NumpyParams: ...
-    def adapt_task(self, batch: EpisodeBatch, key: SeedKey) -> NumpyParams: ...
+    def adapt(self, batches: list[EpisodeBatch], keep: int | None = None) -> list[NumpyParams]: ...
     def meta_update(
         self, post: list[EpisodeBatch], epoch: int, task_indices: list[int]
     ) -> UpdateStats: ...
@@ -41,11 +41,11 @@ class Learner(Protocol):
 
 
 def _requests(
-    spec: ExperimentSpec, tasks: list[TaskRef], params: NumpyParams, epoch: int, phase: Phase
+    spec: ExperimentSpec, tasks: list[TaskRef], params: list[NumpyParams], epoch: int, phase: Phase
 ) -> list[RolloutRequest]:
     return [
-        RolloutRequest(task, params, SeedKey(spec.seed, epoch, phase, slot))
-        for slot, task in enumerate(tasks)
+        RolloutRequest(task, p, SeedKey(spec.seed, epoch, phase, slot))
+        for slot, (task, p) in enumerate(zip(tasks, params, strict=True))
     ]
 
 
@@ -59,12 +59,13 @@ def adapt_and_sample(
 ) -> tuple[list[EpisodeBatch], list[EpisodeBatch]]:
     """D_i with theta, then D'_i with theta'_i, for every task.
 
-    The sampler adapts each task as soon as its D_i is in and collects its D'_i at once: no
-    barrier between the phases, and since each group's numbers depend only on its SeedKey,
-    the same episodes in any order.
+    Meta-train adaptations are kept by the learner for the epoch's meta-update.
     """
-    requests = _requests(spec, tasks, learner.policy_params(), epoch, phases[0])
-    return sampler.sample_adapted(requests, learner, phases[1])
+    theta = learner.policy_params()
+    pre = sampler.sample(_requests(spec, tasks, [theta] * len(tasks), epoch, phases[0]))
+    adapted = learner.adapt(pre, keep=epoch if phases[0] is Phase.TRAIN_PRE else None)
+    post = sampler.sample(_requests(spec, tasks, adapted, epoch, phases[1]))
+    return pre, post
 
 
 def meta_test(

@@ -29,7 +29,7 @@ from core.policy import (
     to_numpy,
     unflatten,
 )
-from core.sampling import EpisodeBatch, Phase, SeedKey
+from core.sampling import EpisodeBatch
 from core.spec import ExperimentSpec
 from core.trpo import backtracking_line_search, hessian_vector_product, natural_gradient_step
 
@@ -62,9 +62,9 @@ class MetaLearner:
             if self.weighting is None
             else weighting.initial_state(self.weighting, spec.meta_batch_size, N_ML1_TASKS)
         )
-        # (epoch, slot) -> (D_i, theta'_i) of the meta-batch, kept from `adapt_task` for the
-        # meta-update, so the pre-adaptation episodes are neither sent nor adapted twice.
-        self._adapted: dict[tuple[int, int], tuple[TaskData, Params]] = {}
+        # (epoch, [(D_i, theta'_i)]) of the meta-batch, kept by `adapt` for the meta-update,
+        # so the pre-adaptation episodes are neither sent nor adapted twice.
+        self._kept: tuple[int, list[tuple[TaskData, Params]]] | None = None
 
     # -- per-task adaptation -------------------------------------------------------------
 
@@ -83,15 +83,13 @@ class MetaLearner:
     def policy_params(self) -> NumpyParams:
         return to_numpy(self.theta)
 
-    def adapt_task(self, batch: EpisodeBatch, key: SeedKey) -> NumpyParams:
-        """theta'_i for one task's pre-adaptation episodes D_i (`key`: whose they are).
-
-        Meta-train adaptations are kept for the epoch's `meta_update`.
-        """
-        data, adapted = self._adapt(batch)
-        if key.phase is Phase.TRAIN_PRE:
-            self._adapted[(key.epoch, key.slot)] = (data, adapted)
-        return to_numpy(adapted)
+    def adapt(self, batches: list[EpisodeBatch], keep: int | None = None) -> list[NumpyParams]:
+        """theta'_i for each task's pre-adaptation episodes D_i; `keep`: the epoch whose
+        meta-update uses them (meta-train), None for a meta-test."""
+        adapted = [self._adapt(b) for b in batches]
+        if keep is not None:
+            self._kept = (keep, adapted)
+        return [to_numpy(theta_i) for _, theta_i in adapted]
 
     # -- meta-update -----------------------------------------------------------------------
 
@@ -102,17 +100,16 @@ class MetaLearner:
         task_indices: list[int],
         pre: list[EpisodeBatch] | None = None,
     ) -> UpdateStats:
-        """The outer step on D'_i; D_i and theta'_i as kept by `adapt_task` this epoch, or
+        """The outer step on D'_i; D_i and theta'_i as kept by `adapt` this epoch, or
         adapted here from `pre` (a fixed batch, in tests and benchmarks)."""
         s = self.spec
         if pre is not None:
             adapted = [self._adapt(b) for b in pre]
+        elif self._kept is not None and self._kept[0] == epoch:
+            adapted = self._kept[1]
         else:
-            missing = [i for i in range(len(post)) if (epoch, i) not in self._adapted]
-            if missing:
-                raise RuntimeError(f"epoch {epoch}: slots {missing} were not adapted here")
-            adapted = [self._adapted[(epoch, i)] for i in range(len(post))]
-        self._adapted.clear()
+            raise RuntimeError(f"epoch {epoch}: its meta-batch was not adapted by this learner")
+        self._kept = None
         tasks = []
         for (pre_data, old), post_batch in zip(adapted, post, strict=True):
             post_data = self._task_data(post_batch)

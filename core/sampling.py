@@ -9,7 +9,7 @@ however the work is split across workers.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from enum import IntEnum
 from typing import Protocol
 
@@ -76,25 +76,10 @@ class RolloutRequest:
     seed: SeedKey
 
 
-class Adapter(Protocol):
-    """Who turns a task's pre-adaptation episodes into its adapted parameters."""
-
-    def adapt_task(self, batch: EpisodeBatch, key: SeedKey) -> NumpyParams: ...
-
-
 class Sampler(Protocol):
     """Collects episode groups; in-process (`LocalSampler`) or on Ray (`workers`)."""
 
-    def sample_adapted(
-        self, requests: list[RolloutRequest], adapter: Adapter, post_phase: Phase
-    ) -> tuple[list[EpisodeBatch], list[EpisodeBatch]]:
-        """Each request's group D_i, then D'_i of the same task with `adapter`'s theta'_i."""
-        ...
-
-
-def post_request(pre: RolloutRequest, params: NumpyParams, phase: Phase) -> RolloutRequest:
-    """The post-adaptation group of a pre-adaptation one: same task and slot."""
-    return RolloutRequest(pre.task, params, replace(pre.seed, phase=phase))
+    def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]: ...
 
 
 def collect_episodes(
@@ -150,21 +135,18 @@ class LocalSampler:
         self.max_episode_steps = max_episode_steps
         self.envs = [benchmark.make_env() for _ in range(episodes)]
 
-    def _collect(self, r: RolloutRequest) -> EpisodeBatch:
-        task = self.benchmark.task(r.task)
-        return collect_episodes(
-            self.envs, task, self.policy, r.params, r.seed, self.max_episode_steps
-        )
-
-    def sample_adapted(
-        self, requests: list[RolloutRequest], adapter: Adapter, post_phase: Phase
-    ) -> tuple[list[EpisodeBatch], list[EpisodeBatch]]:
-        pre, post = [], []
-        for r in requests:
-            pre.append(self._collect(r))
-            adapted = adapter.adapt_task(pre[-1], r.seed)
-            post.append(self._collect(post_request(r, adapted, post_phase)))
-        return pre, post
+    def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]:
+        return [
+            collect_episodes(
+                self.envs,
+                self.benchmark.task(r.task),
+                self.policy,
+                r.params,
+                r.seed,
+                self.max_episode_steps,
+            )
+            for r in requests
+        ]
 
 
 def success_rate(batches: list[EpisodeBatch]) -> float:

@@ -50,9 +50,9 @@ class RecordingSampler:
         self.sampler = sampler
         self.seen: list[tuple[Phase, TaskRef]] = []
 
-    def sample_adapted(self, requests, adapter, post_phase):
-        self.seen += [(phase, r.task) for r in requests for phase in (r.seed.phase, post_phase)]
-        return self.sampler.sample_adapted(requests, adapter, post_phase)
+    def sample(self, requests):
+        self.seen += [(r.seed.phase, r.task) for r in requests]
+        return self.sampler.sample(requests)
 
 
 def run_tiny(spec):

@@ -10,7 +10,7 @@ import torch
 
 from core.learner import LEARNER_THREADS, MetaLearner, UpdateStats
 from core.policy import NumpyParams
-from core.sampling import EpisodeBatch, SeedKey
+from core.sampling import EpisodeBatch
 from core.spec import ExperimentSpec
 
 
@@ -39,12 +39,8 @@ class RemoteLearner:
     def policy_params(self) -> NumpyParams:
         return ray.get(self.actor.policy_params.remote())
 
-    def adapt_task_async(self, batch: EpisodeBatch | ray.ObjectRef, key: SeedKey) -> ray.ObjectRef:
-        """theta'_i, to come; `batch` may be a rollout's pending result."""
-        return self.actor.adapt_task.remote(batch, key)
-
-    def adapt_task(self, batch: EpisodeBatch, key: SeedKey) -> NumpyParams:
-        return ray.get(self.adapt_task_async(batch, key))
+    def adapt(self, batches: list[EpisodeBatch], keep: int | None = None) -> list[NumpyParams]:
+        return ray.get(self.actor.adapt.remote(batches, keep))
 
     def meta_update(
         self, post: list[EpisodeBatch], epoch: int, task_indices: list[int]

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 from collections import deque
-from typing import TYPE_CHECKING
 
 import ray
 import torch
@@ -19,18 +18,8 @@ from ray.exceptions import RayActorError
 
 from core.envs import ML1Benchmark, TaskRef
 from core.policy import NumpyParams
-from core.sampling import (
-    EpisodeBatch,
-    Phase,
-    RolloutRequest,
-    SeedKey,
-    collect_episodes,
-    post_request,
-)
+from core.sampling import EpisodeBatch, RolloutRequest, SeedKey, collect_episodes
 from core.spec import ExperimentSpec
-
-if TYPE_CHECKING:
-    from workers.learner import RemoteLearner
 
 log = logging.getLogger(__name__)
 
@@ -72,73 +61,36 @@ class RaySampler:
         log.warning("rollout actor %d died (%s); starting a replacement", index, error)
         self.workers[index] = RemoteRolloutWorker.remote(self.spec)
 
-    def sample_adapted(
-        self, requests: list[RolloutRequest], adapter: RemoteLearner, post_phase: Phase
-    ) -> tuple[list[EpisodeBatch], list[EpisodeBatch]]:
-        """Pre groups, adaptations and post groups in one stream of calls, no phase barrier.
-
-        Each actor holds one group at a time, taken from a queue that starts with the pre
-        groups; when task i's D_i returns, the learner adapts it (the episodes go from the
-        object store to the learner, not through this driver) and task i's post group joins
-        the queue with theta'_i. A dead rollout actor's group is queued again; a dead
-        learner's RayActorError goes to the caller (the runner rebuilds it and re-runs the
-        epoch).
-        """
-        theta_refs: dict[int, ray.ObjectRef] = {}  # each distinct parameter set stored once
+    def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]:
+        # Each distinct parameter set goes to the object store once per phase.
+        refs: dict[int, ray.ObjectRef] = {}
         for r in requests:
-            if id(r.params) not in theta_refs:
-                theta_refs[id(r.params)] = ray.put(r.params)
-        n = len(requests)
-        pre: list[EpisodeBatch | None] = [None] * n
-        post: list[EpisodeBatch | None] = [None] * n
-        # a group: (slot, phase, the request, its parameters in the object store)
-        queue: deque[tuple[int, str, RolloutRequest, ray.ObjectRef]] = deque(
-            (i, "pre", r, theta_refs[id(r.params)]) for i, r in enumerate(requests)
-        )
-        rollouts: dict[ray.ObjectRef, tuple[int, tuple[int, str, RolloutRequest, ray.ObjectRef]]]
-        rollouts = {}  # call -> (actor, group)
-        adaptations: dict[ray.ObjectRef, int] = {}  # call -> slot
-        idle = list(range(len(self.workers)))
+            if id(r.params) not in refs:
+                refs[id(r.params)] = ray.put(r.params)
 
-        def dispatch() -> None:
-            while idle and queue:
-                worker, group = idle.pop(0), queue.popleft()
-                _, _, r, params = group
-                call = self.workers[worker].sample.remote(r.task, r.seed, params)
-                rollouts[call] = (worker, group)
+        pending = deque(range(len(requests)))
+        results: list[EpisodeBatch | None] = [None] * len(requests)
+        in_flight: dict[ray.ObjectRef, tuple[int, int]] = {}  # call -> (worker, request)
 
-        dispatch()
-        while rollouts or adaptations:
-            (done,), _ = ray.wait([*rollouts, *adaptations], num_returns=1)
-            if done in adaptations:
-                slot = adaptations.pop(done)
-                adapted = ray.get(done)  # a dead learner raises here
-                queue.append(
-                    (
-                        slot,
-                        "post",
-                        post_request(requests[slot], adapted, post_phase),
-                        ray.put(adapted),
-                    )
-                )
-                dispatch()
-                continue
-            worker, group = rollouts.pop(done)
-            slot, phase, r, _ = group
+        def submit(worker: int) -> None:
+            if pending:
+                i = pending.popleft()
+                r = requests[i]
+                call = self.workers[worker].sample.remote(r.task, r.seed, refs[id(r.params)])
+                in_flight[call] = (worker, i)
+
+        for w in range(len(self.workers)):
+            submit(w)
+        while in_flight:
+            done, _ = ray.wait(list(in_flight), num_returns=1)
+            worker, i = in_flight.pop(done[0])
             try:
-                batch = ray.get(done)
+                results[i] = ray.get(done[0])
             except RayActorError as error:
-                queue.appendleft(group)
+                pending.appendleft(i)
                 self._replace(worker, error)
-            else:
-                if phase == "pre":
-                    pre[slot] = batch
-                    adaptations[adapter.adapt_task_async(done, r.seed)] = slot
-                else:
-                    post[slot] = batch
-            idle.append(worker)
-            dispatch()
-        return pre, post  # type: ignore[return-value]
+            submit(worker)
+        return results  # type: ignore[return-value]
 
     def node_ids(self) -> list[str]:
         return ray.get([w.node_id.remote() for w in self.workers])
