@@ -26,6 +26,27 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def descendants(pid: int) -> list[tuple[int, str]]:
+    """(pid, command line) of every process below `pid`, by parent ids."""
+    children: dict[int, list[int]] = {}
+    commands: dict[int, str] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            command = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, ValueError):
+            continue
+        child = int(stat.parent.name)
+        children.setdefault(ppid, []).append(child)
+        commands[child] = command
+    members, todo = [], list(children.get(pid, []))
+    while todo:
+        child = todo.pop()
+        members.append((child, commands.get(child, "")))
+        todo += children.get(child, [])
+    return members
+
+
 class LocalService:
     def __init__(
         self,
@@ -33,12 +54,19 @@ class LocalService:
         env: dict[str, str] | None = None,
         port: int | None = None,
         own_ray: bool = True,
+        serve_args: tuple[str, ...] = (),
     ) -> None:
-        """`own_ray`: a local Ray of its own even where RAY_ADDRESS names a cluster."""
+        """`own_ray`: a local Ray of its own even where RAY_ADDRESS names a cluster;
+        `serve_args`: more flags for `metarl serve` (e.g. --no-workers)."""
+        self.serve_args = serve_args
         self.data_dir = data_dir
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        self.env = {**os.environ, **(env or {})}
+        # This checkout's code in the service, its worker and their Ray workers, even where
+        # the installed package is an editable install of another checkout (a study run
+        # from a frozen worktree must not pick up edits made meanwhile).
+        path = os.pathsep.join(p for p in (str(PROJECT), os.environ.get("PYTHONPATH")) if p)
+        self.env = {**os.environ, "PYTHONPATH": path, **(env or {})}
         if own_ray:
             self.env.pop("RAY_ADDRESS", None)
         self.log = data_dir / f"server-{self.port}.log"
@@ -48,6 +76,7 @@ class LocalService:
         """Start it and wait until /health answers; RuntimeError with the log's tail if not."""
         self.data_dir.mkdir(parents=True, exist_ok=True)
         serve = ["serve", "--port", str(self.port), "--data-dir", str(self.data_dir)]
+        serve += self.serve_args
         self.process = subprocess.Popen(
             [sys.executable, "-m", "service.cli", *serve],
             cwd=PROJECT,
@@ -71,23 +100,7 @@ class LocalService:
     def descendants(self) -> list[tuple[int, str]]:
         """(pid, command line) of every process below the API process."""
         assert self.process is not None
-        children: dict[int, list[int]] = {}
-        commands: dict[int, str] = {}
-        for stat in Path("/proc").glob("[0-9]*/stat"):
-            try:
-                ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
-                command = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except (OSError, ValueError):
-                continue
-            pid = int(stat.parent.name)
-            children.setdefault(ppid, []).append(pid)
-            commands[pid] = command
-        members, todo = [], list(children.get(self.process.pid, []))
-        while todo:
-            pid = todo.pop()
-            members.append((pid, commands.get(pid, "")))
-            todo += children.get(pid, [])
-        return members
+        return descendants(self.process.pid)
 
     def worker_processes(self) -> list[int]:
         return [pid for pid, cmd in self.descendants() if "service.cli worker" in cmd]

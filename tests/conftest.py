@@ -57,17 +57,26 @@ def local_ray():
     ray.shutdown()
 
 
+# Fast polling and heartbeats, a 2-CPU local Ray: for every service process a test starts.
+FAST = {
+    "METARL_RAY_NUM_CPUS": "2",
+    "METARL_POLL_SECONDS": "0.2",
+    "METARL_HEARTBEAT_SECONDS": "1",
+}
+
+
 class Server(LocalService):
     """`metarl serve` as a real process on a loopback port, with its own data directory,
     polling and heartbeating fast, on a 2-CPU local Ray."""
 
-    def __init__(self, data_dir: Path, env: dict | None = None, port: int | None = None) -> None:
-        fast = {
-            "METARL_RAY_NUM_CPUS": "2",
-            "METARL_POLL_SECONDS": "0.2",
-            "METARL_HEARTBEAT_SECONDS": "1",
-        }
-        super().__init__(data_dir, {**fast, **(env or {})}, port)
+    def __init__(
+        self,
+        data_dir: Path,
+        env: dict | None = None,
+        port: int | None = None,
+        serve_args: tuple[str, ...] = (),
+    ) -> None:
+        super().__init__(data_dir, {**FAST, **(env or {})}, port, serve_args=serve_args)
 
     def start(self, timeout: float = 120) -> "Server":
         super().start(timeout)
@@ -102,3 +111,26 @@ def tiny_flags(max_steps: int = 30, eval_every: int = 0) -> list[str]:
         "--eval-every",
         str(eval_every),
     ]
+
+
+@pytest.fixture(scope="session")
+def postgres_server():
+    """One PostgreSQL server for the session; in CI its absence is a failure, not a skip."""
+    from tests.postgres import binaries, temporary_server
+
+    if binaries() is None:
+        if os.environ.get("CI"):
+            pytest.fail("PostgreSQL is not installed; .ci/run installs Debian's postgresql")
+        pytest.skip("PostgreSQL binaries not found (apt-get install -y postgresql)")
+    with temporary_server() as url:
+        yield url
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def database_url(request, tmp_path) -> str:
+    """The same test on both databases the service supports: a fresh one each time."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'metarl.sqlite'}"
+    from tests.postgres import new_database
+
+    return new_database(request.getfixturevalue("postgres_server"))

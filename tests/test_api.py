@@ -38,7 +38,14 @@ def count_rows(data_dir, table: str) -> int:
         return db.execute(f"SELECT count(*) FROM {table}").fetchone()[0]
 
 
-def test_a_retry_gets_its_experiment_and_a_reused_key_with_another_body_is_refused(api):
+def test_a_retry_gets_its_experiment_and_a_reused_key_with_another_body_is_refused(
+    tmp_path, database_url
+):
+    with client_for(tmp_path, database_url=database_url) as api:
+        idempotent_submissions(api)
+
+
+def idempotent_submissions(api: TestClient) -> None:
     first = api.post("/experiments", json=SPEC, headers={"Idempotency-Key": "k1"})
     again = api.post("/experiments", json=SPEC, headers={"Idempotency-Key": "k1"})
     assert (first.status_code, again.status_code) == (201, 200)
@@ -412,12 +419,12 @@ def test_list_endpoints_make_the_same_number_of_queries_for_5_or_40_rows(tmp_pat
     assert queries(5) == queries(40)
 
 
-def claim_order(data_dir) -> list[int]:
+def claim_order(database_url: str) -> list[int]:
     """What a worker pool would run, in order: the real claim, until the queue is empty."""
     from service import store
     from service.db import make_engine, make_sessionmaker
 
-    sessions = make_sessionmaker(make_engine(f"sqlite:///{data_dir / 'metarl.sqlite'}"))
+    sessions = make_sessionmaker(make_engine(database_url))
     order = []
     with sessions() as session:
         while (claimed := store.claim_next(session, "test-worker", 60)) is not None:
@@ -425,7 +432,12 @@ def claim_order(data_dir) -> list[int]:
     return order
 
 
-def test_the_queue_runs_higher_priority_first_then_in_submission_order(api, data_dir):
+def test_the_queue_runs_higher_priority_first_then_in_submission_order(tmp_path, database_url):
+    with client_for(tmp_path, database_url=database_url) as api:
+        queue_with_priorities(api, database_url)
+
+
+def queue_with_priorities(api: TestClient, database_url: str) -> None:
     ids = [api.post("/experiments", json={**SPEC, "seed": s}).json()["id"] for s in range(3)]
     urgent = api.post("/experiments", json={**SPEC, "seed": 3}, params={"priority": 5}).json()
     assert urgent["priority"] == 5
@@ -444,4 +456,4 @@ def test_the_queue_runs_higher_priority_first_then_in_submission_order(api, data
     assert api.post("/experiments", json=SPEC, params={"priority": 1001}).status_code == 422
     assert api.patch("/experiments/999", json={"priority": 1}).status_code == 404
 
-    assert claim_order(data_dir) == [ids[2], urgent["id"], ids[0], ids[1], late]
+    assert claim_order(database_url) == [ids[2], urgent["id"], ids[0], ids[1], late]

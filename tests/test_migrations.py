@@ -6,8 +6,8 @@ from service.db import make_engine, upgrade_to_head
 from service.models import Base
 
 
-def test_migrations_run_from_empty_to_head_and_match_the_models(tmp_path):
-    url = f"sqlite:///{tmp_path / 'fresh.sqlite'}"
+def test_migrations_run_from_empty_to_head_and_match_the_models(database_url):
+    url = database_url
     upgrade_to_head(url)
     engine = make_engine(url)
     with engine.connect() as connection:
@@ -25,13 +25,15 @@ def test_migrations_run_from_empty_to_head_and_match_the_models(tmp_path):
     upgrade_to_head(url)  # idempotent on an up-to-date database
 
 
-def test_upgrading_a_0001_database_keeps_every_metric_row_and_converts_the_weights(tmp_path):
+def test_upgrading_a_0001_database_keeps_every_metric_row_and_converts_the_weights(
+    database_url,
+):
     from alembic import command
     from sqlalchemy import text
 
     from service.db import alembic_config
 
-    url = f"sqlite:///{tmp_path / 'old.sqlite'}"
+    url = database_url
     command.upgrade(alembic_config(url), "0001")
     engine = make_engine(url)
     with engine.begin() as connection:
@@ -39,7 +41,7 @@ def test_upgrading_a_0001_database_keeps_every_metric_row_and_converts_the_weigh
             text(
                 "INSERT INTO experiments (id, task, algorithm, seed, spec, epochs, status,"
                 " cancel_requested, attempts, created_at) VALUES (1, 'reach-v3',"
-                " 'maml-spsa-delta', 0, '{}', 2, 'succeeded', 0, 1, '2026-12-01 00:00:00')"
+                " 'maml-spsa-delta', 0, '{}', 2, 'succeeded', false, 1, '2026-12-01 00:00:00')"
             )
         )
         for epoch, weights in ((0, "0.1;0.100012"), (1, None)):
