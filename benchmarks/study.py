@@ -175,21 +175,24 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
 ADOPTION_ORDER = ("succeeded", "running", "queued", "failed")
 
 
-def adopt(api: ApiClient, spec: ExperimentSpec) -> dict[str, Any] | None:
-    """An experiment of the service with exactly this resolved spec, not cancelled.
+def experiments_of(api: ApiClient, task: str, algorithm: str) -> list[dict[str, Any]]:
+    """Every experiment of the service with this task and algorithm, all pages."""
+    found: list[dict[str, Any]] = []
+    while True:
+        page = api.experiments(task=task, algorithm=algorithm, limit=500, offset=len(found))
+        found += page["items"]
+        if not page["items"] or len(found) >= page["total"]:
+            return found
+
+
+def adopt(candidates: list[dict[str, Any]], spec: ExperimentSpec) -> dict[str, Any] | None:
+    """The experiment among `candidates` with exactly this resolved spec, not cancelled.
 
     Idempotency keys expire (a day by default) and a study spans sessions, so the study
     looks for its runs by what they are before it submits anything.
     """
     wanted = spec.model_dump(mode="json")
-    found: list[dict[str, Any]] = []
-    offset = 0
-    while True:
-        page = api.experiments(task=spec.task, algorithm=spec.algorithm, limit=500, offset=offset)
-        found += [e for e in page["items"] if e["spec"] == wanted and e["status"] in ADOPTION_ORDER]
-        offset += len(page["items"])
-        if not page["items"] or offset >= page["total"]:
-            break
+    found = [e for e in candidates if e["spec"] == wanted and e["status"] in ADOPTION_ORDER]
     found.sort(key=lambda e: (ADOPTION_ORDER.index(e["status"]), e["id"]))
     return found[0] if found else None
 
@@ -199,12 +202,16 @@ def run_study(
 ) -> None:
     pending: dict[int, tuple[str, int]] = {}
     retried: dict[int, int] = {}
+    listed: dict[tuple[str, str], list[dict[str, Any]]] = {}  # (task, algorithm) -> experiments
     for seed in study.seeds:  # seed-major: paired sets complete first
         for arm in study.arms:
             if (out / "runs" / f"{run_name(arm, seed)}.csv").exists():
                 continue
             spec = spec_of(study, arm, seed)
-            experiment = adopt(api, spec)
+            pair = (spec.task, spec.algorithm)
+            if pair not in listed:  # one listing per pair, not one per run
+                listed[pair] = experiments_of(api, *pair)
+            experiment = adopt(listed[pair], spec)
             if experiment is None:
                 # One key per run: the service compares the resolved specs, so a default added
                 # by a later release is the same request, and a changed study gets a 409.

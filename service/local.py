@@ -47,6 +47,18 @@ def descendants(pid: int) -> list[tuple[int, str]]:
     return members
 
 
+def kill_tree(process: subprocess.Popen) -> None:
+    """kill -9 of a process started in a session of its own, its group and every process
+    below it (Ray's workers leave the group), then reap it."""
+    everything = [pid for pid, _ in descendants(process.pid)]  # while the tree is there
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(process.pid, signal.SIGKILL)
+    for pid in everything:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    process.wait()
+
+
 class LocalService:
     def __init__(
         self,
@@ -117,13 +129,7 @@ class LocalService:
     def kill_all(self) -> None:
         """kill -9 of everything, Ray's workers outside the group included."""
         assert self.process is not None
-        everything = [pid for pid, _ in self.descendants()]
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.process.pid, signal.SIGKILL)
-        for pid in everything:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
-        self.process.wait()
+        kill_tree(self.process)
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 120) -> int:
         """Send `sig` and wait for the exit status. After SIGKILL, or if the wait times out

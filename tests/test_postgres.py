@@ -4,9 +4,7 @@
 fixture in their own test modules.)
 """
 
-import contextlib
 import os
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -15,7 +13,7 @@ import httpx
 import pytest
 from sqlalchemy import create_engine, text
 
-from service.local import descendants
+from service.local import kill_tree
 from tests.conftest import FAST, ROOT, TINY_FIELDS, Server, wait_for
 from tests.postgres import new_database
 
@@ -44,11 +42,7 @@ class WorkerProcess:
 
     def kill(self) -> None:
         """kill -9 of the worker and everything it started (its Ray)."""
-        tree = [pid for pid, _ in descendants(self.process.pid)]
-        for pid in [self.process.pid, *tree]:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
-        self.process.wait()
+        kill_tree(self.process)
 
 
 def claims(url: str) -> dict[int, list[str]]:
