@@ -20,7 +20,10 @@ pytestmark = [pytest.mark.subprocess]
 
 def test_schemathesis_finds_no_contract_failure(tmp_path):
     program = shutil.which("schemathesis") or str(Path(sys.executable).parent / "schemathesis")
-    options = ["--max-examples", "60", "--workers", "2", "--seed", "0"]
+    # One worker: schemathesis' workers are threads, and CPython 3.11's ast.parse keeps its
+    # recursion counter per interpreter, so two threads parsing at once raise a spurious
+    # "AST constructor recursion depth mismatch" (python/cpython#106905).
+    options = ["--max-examples", "60", "--workers", "1", "--seed", "0"]
     options += ["--phases", "examples,coverage,fuzzing"]
     server = Server(tmp_path, {"METARL_RUN_WORKERS": "false"}).start()
     try:
