@@ -35,7 +35,10 @@ services:
     environment:
       RAY_ADDRESS: "ray-head:6379"
       DATABASE_URL: "${DATABASE_URL:-}"
-      METARL_MAX_RUNNING: "1"
+      # As many experiments at once as the Ray nodes have room for, each with this many
+      # rollout actors (1 CPU each); add nodes with --scale ray-worker=N.
+      METARL_MAX_RUNNING: "${METARL_MAX_RUNNING:-auto}"
+      METARL_ROLLOUT_WORKERS: "${METARL_ROLLOUT_WORKERS:-}"
     volumes: ["metarl-data:/data"]
     depends_on: [ray-head, ray-worker, api]
 

@@ -141,7 +141,7 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
         write_csv(long, f, ("arm", "seed", *CSV_COLUMNS))
     report = build_report(runs, baseline="maml")
     (out / "report.md").write_text(to_markdown(report) + "\n")
-    (out / "report.html").write_text(to_html(report, f"study {study.name}"))
+    (out / "report.html").write_text(to_html(report, f"study {study.name}", curves="curves.svg"))
     (out / "curves.svg").write_bytes(render(runs, "svg", f"study {study.name}"))
 
     done = {(r.arm, r.seed) for r in runs if r.finished}

@@ -142,3 +142,12 @@ def policy_file(config: PolicyConfig, params: NumpyParams, metadata: dict) -> by
     buffer = io.BytesIO()
     torch.save(blob, buffer)
     return buffer.getvalue()
+
+
+def read_policy_file(data: bytes) -> tuple[NumpyParams, dict]:
+    """(theta, everything else) of a file written by `policy_file`."""
+    import io
+
+    blob = torch.load(io.BytesIO(data), weights_only=True)
+    theta = {name: t.numpy() for name, t in blob.pop("state_dict").items()}
+    return theta, blob

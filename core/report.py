@@ -307,7 +307,8 @@ def to_markdown(report: Report) -> str:
     return "\n".join(lines)
 
 
-def to_html(report: Report, title: str) -> str:
+def to_html(report: Report, title: str, curves: str | None = None) -> str:
+    """The report as one HTML page; `curves`: the address of its learning-curve figure."""
     e = html.escape
     parts = [
         f"<!doctype html><meta charset='utf-8'><title>{e(title)} report</title>",
@@ -323,4 +324,6 @@ def to_html(report: Report, title: str) -> str:
         parts.append("</table>")
     if report.unfinished:
         parts.append(f"<p>{e(_unfinished_note(report))}</p>")
+    if curves is not None:
+        parts.append(f"<h2>Curves</h2><img src='{e(curves)}' alt='learning curves'>")
     return "".join(parts)

@@ -28,6 +28,8 @@ class Phase(IntEnum):
     TEST_POST = 3
     FINAL_PRE = 4  # the final meta-test on `final_test_tasks` held-out tasks
     FINAL_POST = 5
+    EVALUATE_PRE = 6  # `metarl evaluate`'s per-goal count (core/evaluation.py)
+    EVALUATE_POST = 7
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ state. The salts keep the streams apart; changing one changes every result of th
     action noise           (seed, epoch, phase, slot)            one episode group
     SPSA perturbation      (seed, epoch, SPSA_PERTURBATION)      Delta_n of the weight update
     weight permutation     (seed, epoch, WEIGHT_PERMUTATION)     the permuted-weights control
+    evaluation noise       (seed, EVALUATION_NOISE)              Meta-World's evaluator's agent
     policy initialisation  torch.Generator(seed)                 theta_0
 """
 
@@ -23,6 +24,7 @@ TASK_DRAW = 0x7A5C
 TEST_TASKS = 0x7E57
 SPSA_PERTURBATION = 0x5B5A
 WEIGHT_PERMUTATION = 0x9E3D
+EVALUATION_NOISE = 0xE7A1
 
 
 def task_draw(seed: int, epoch: int) -> np.random.Generator:
@@ -43,3 +45,8 @@ def spsa_perturbation(seed: int, epoch: int) -> np.random.Generator:
 
 def weight_permutation(seed: int, epoch: int) -> np.random.Generator:
     return np.random.default_rng([seed, epoch, WEIGHT_PERMUTATION])
+
+
+def evaluation_noise(seed: int) -> np.random.Generator:
+    """One running stream: Meta-World's evaluator steps its envs itself, in its own order."""
+    return np.random.default_rng([seed, EVALUATION_NOISE])

@@ -108,7 +108,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         engine = make_engine(url)
         app.state.sessions = make_sessionmaker(engine)
         app.state.pool = None
-        if settings.run_workers and settings.max_running > 0:
+        if settings.runs_experiments:
             from service.worker import WorkerSupervisor
 
             app.state.pool = WorkerSupervisor(settings, app.state.sessions)

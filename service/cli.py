@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,6 +27,17 @@ def format_validation_error(error: ValidationError) -> str:
         error.title, error.title
     )
     return f"invalid {what}:\n" + "\n".join(lines)
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: a whole number >= 1 (argparse turns the error into a usage message)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def format_progress(m: EpochMetrics, epochs: int, seconds_so_far: float, epochs_done: int) -> str:
@@ -280,6 +292,46 @@ def cmd_policy(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import json
+
+    from core.evaluation import metaworld_score, per_goal_score
+    from core.policy import read_policy_file
+
+    data = Path(args.policy).read_bytes() if args.policy else client(args).policy(args.id)
+    theta, about = read_policy_file(data)
+    spec = ExperimentSpec.model_validate(about["spec"])
+    print(
+        f"experiment {about['experiment_id']} after epoch {about['epoch']}: {spec.task}, "
+        f"{spec.algorithm}, seed {spec.seed}; one inner step on {spec.episodes_per_task} "
+        "adaptation episodes per goal",
+        flush=True,
+    )
+    metaworld = metaworld_score(spec, theta, args.rounds, args.envs, args.evaluation_episodes)
+    print(
+        f"Meta-World's metalearning_evaluation ({args.rounds} rounds x {args.envs} envs, "
+        f"{args.evaluation_episodes} episodes each): success {metaworld.success:.3f}, "
+        f"return {metaworld.mean_return:.1f}",
+        flush=True,
+    )
+    per_goal = per_goal_score(spec, theta)
+    print(
+        f"per-goal count ({per_goal.goals} test goals once): first episode after adaptation "
+        f"{per_goal.first_episode_success:.3f}, mean of {spec.episodes_per_task} episodes "
+        f"{per_goal.mean_success:.3f}"
+    )
+    if args.json:
+        result = {
+            "experiment_id": about["experiment_id"],
+            "epoch": about["epoch"],
+            "metaworld": dataclasses.asdict(metaworld),
+            "per_goal": dataclasses.asdict(per_goal),
+        }
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
 def cmd_cancel(args: argparse.Namespace) -> int:
     print_experiment(client(args).cancel(args.id))
     return 0
@@ -331,6 +383,9 @@ def spec_field_help() -> str:
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from service.settings import Settings
+
+    max_running_help = Settings.model_fields["max_running"].description
     parser = argparse.ArgumentParser(prog="metarl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -359,7 +414,7 @@ def make_parser() -> argparse.ArgumentParser:
     serve.add_argument("--host", default=None, help="default $METARL_HOST or 127.0.0.1")
     serve.add_argument("--port", type=int, default=None, help="default $METARL_PORT or 8000")
     serve.add_argument("--data-dir", default=None, help="default $METARL_DATA_DIR or ./data")
-    serve.add_argument("--max-running", type=int, default=None, help="experiments at once")
+    serve.add_argument("--max-running", default=None, help=max_running_help)
     serve.add_argument("--rollout-workers", type=int, default=None)
     serve.add_argument("--ray-address", default=None, help="default $RAY_ADDRESS, else local")
     serve.add_argument(
@@ -371,7 +426,7 @@ def make_parser() -> argparse.ArgumentParser:
         "worker", help="a worker pool without the API (any number, on any machine)"
     )
     worker.add_argument("--data-dir", default=None, help="default $METARL_DATA_DIR or ./data")
-    worker.add_argument("--max-running", type=int, default=None, help="experiments at once")
+    worker.add_argument("--max-running", default=None, help=max_running_help)
     worker.add_argument("--rollout-workers", type=int, default=None)
     worker.add_argument("--ray-address", default=None, help="default $RAY_ADDRESS, else local")
     worker.add_argument("--worker-id", default=None, help="default: a new random id")
@@ -429,6 +484,27 @@ def make_parser() -> argparse.ArgumentParser:
     policy.add_argument("--out", required=True)
     add_client_flags(policy)
     policy.set_defaults(func=cmd_policy)
+
+    evaluate = sub.add_parser(
+        "evaluate",
+        help="score a trained policy on the ML1 test goals: Meta-World's evaluator and a "
+        "per-goal count (runs here, in this process)",
+    )
+    source = evaluate.add_mutually_exclusive_group(required=True)
+    source.add_argument("id", type=int, nargs="?", help="an experiment of the service")
+    source.add_argument("--policy", help="a policy file (`metarl policy ID --out FILE`)")
+    evaluate.add_argument("--rounds", type=positive_int, default=10, help="Meta-World's num_evals")
+    evaluate.add_argument(
+        "--envs",
+        type=int,
+        default=10,
+        choices=[1, 2, 5, 10, 25, 50],
+        help="Meta-World's vector envs (they share out the 50 test goals)",
+    )
+    evaluate.add_argument("--evaluation-episodes", type=positive_int, default=3)
+    evaluate.add_argument("--json", help="also write the scores to this file")
+    add_client_flags(evaluate)
+    evaluate.set_defaults(func=cmd_evaluate)
 
     cancel = sub.add_parser("cancel", help="cancel a queued or running experiment")
     cancel.add_argument("id", type=int)

@@ -1,8 +1,11 @@
 """The worker pool: claims queued experiments and runs them on Ray, epoch by epoch.
 
-`max_running` slot threads each claim one experiment at a time; a heartbeat thread keeps
-their leases alive during long epochs and returns expired leases (of dead pools) to the
-queue. Only this module writes results; the Ray actors never touch the database.
+Slot threads (`max_running` of them; `auto`: one per CPU of the Ray cluster) each run one
+experiment at a time: when the queue has work, a slot reserves the experiment's rollout CPUs
+on the cluster, and claims only once they are placed, so experiments run as many at once as
+the cluster holds and the rest stay queued. A heartbeat thread keeps the leases alive during
+long epochs and returns expired leases (of dead pools) to the queue. Only this module writes
+results; the Ray actors never touch the database.
 """
 
 from __future__ import annotations
@@ -10,7 +13,7 @@ from __future__ import annotations
 import logging
 import threading
 import uuid
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session, sessionmaker
@@ -19,6 +22,9 @@ from core.spec import ExperimentSpec
 from service import store
 from service.models import Status
 from service.settings import Settings
+
+if TYPE_CHECKING:
+    from workers.cluster import Reservation
 
 log = logging.getLogger(__name__)
 
@@ -54,13 +60,21 @@ class WorkerPool:
         self._threads = [
             threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
         ]
+        slots = self.slot_count()
         self._threads += [
             threading.Thread(target=self._slot_loop, args=(slot,), name=f"slot-{slot}", daemon=True)
-            for slot in range(self.settings.max_running)
+            for slot in range(slots)
         ]
         for thread in self._threads:
             thread.start()
-        log.info("worker pool %s started with %d slots", self.worker_id, self.settings.max_running)
+        log.info("worker pool %s started with %d slots", self.worker_id, slots)
+
+    def slot_count(self) -> int:
+        """`max_running`, or for `auto` one slot per cluster CPU (each experiment takes >= 1)."""
+        from workers.cluster import cluster_cpus
+
+        max_running = self.settings.max_running
+        return cluster_cpus() if max_running == "auto" else max_running
 
     def stop(self, timeout: float | None = None) -> None:
         """Finish the running epochs, checkpoint, release the leases, and return."""
@@ -83,40 +97,67 @@ class WorkerPool:
                 log.exception("heartbeat failed")
 
     def _slot_loop(self, slot: int) -> None:
+        reservation: Reservation | None = None
         while not self.stopping.is_set():
             if not self.ray_up.is_set():  # nothing is claimed while Ray is being recovered
                 self.stopping.wait(self.settings.poll_seconds)
                 continue
+            experiment = None
             try:
-                with self.sessions() as session:
-                    experiment = store.claim_next(
-                        session, self.worker_id, self.settings.lease_seconds
-                    )
+                reservation = reservation or self._reserve_if_queued()
+                # Pending (the cluster is full): stays reserved-pending, nothing is claimed.
+                if reservation is not None and reservation.wait(self.settings.poll_seconds):
+                    with self.sessions() as session:
+                        experiment = store.claim_next(
+                            session, self.worker_id, self.settings.lease_seconds
+                        )
+                    if experiment is None:  # another pool was faster
+                        reservation = self._released(reservation)
             except Exception:
-                log.exception("claiming failed")
-                experiment = None
+                log.exception("reserving or claiming failed")
+                reservation = self._released(reservation)
             if experiment is None:
-                self.stopping.wait(self.settings.poll_seconds)
+                if reservation is None:
+                    self.stopping.wait(self.settings.poll_seconds)
                 continue
             with self._lock:
                 self.running[experiment.id] = slot
             try:
-                self.run_experiment(experiment.id, experiment.spec)
+                assert reservation is not None
+                self.run_experiment(experiment.id, experiment.spec, reservation)
             finally:
+                reservation = self._released(reservation)
                 with self._lock:
                     self.running.pop(experiment.id, None)
+        self._released(reservation)
+
+    def _reserve_if_queued(self) -> Reservation | None:
+        """Ask the cluster for one experiment's rollout CPUs, if the queue holds work."""
+        from workers.cluster import Reservation, rollout_actor_count
+
+        with self.sessions() as session:
+            if store.count_queued(session) == 0:
+                return None
+        return Reservation(rollout_actor_count(self.settings.rollout_workers))
+
+    @staticmethod
+    def _released(reservation: Reservation | None) -> None:
+        if reservation is not None:
+            reservation.release()
+        return None
 
     # -- one experiment --------------------------------------------------------------------
 
-    def run_experiment(self, experiment_id: int, stored_spec: dict[str, Any]) -> None:
+    def run_experiment(
+        self, experiment_id: int, stored_spec: dict[str, Any], reservation: Reservation
+    ) -> None:
         from workers.runner import ExperimentRunner
 
-        s = self.settings
         try:
             spec = ExperimentSpec.model_validate(stored_spec)
             with self.sessions() as session:
                 state, next_epoch = store.resume_point(session, experiment_id)
-            with ExperimentRunner(spec, rollout_workers=s.rollout_workers) as runner:
+            with ExperimentRunner(spec, reservation=reservation) as runner:
                 if state is not None:
                     runner.restore(state, next_epoch)
                     log.info("experiment %d resumes at epoch %d", experiment_id, next_epoch)

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated, Literal
 
 from pydantic import AliasChoices, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
 class Settings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="METARL_", extra="ignore", populate_by_name=True)
+    # An empty variable is an unset one (compose passes `${VAR:-}` through as "").
+    model_config = SettingsConfigDict(
+        env_prefix="METARL_", extra="ignore", populate_by_name=True, env_ignore_empty=True
+    )
 
     data_dir: Path = Field(Path("data"), description="SQLite file, checkpoints, logs")
     database_url: str | None = Field(
@@ -25,8 +29,15 @@ class Settings(BaseSettings):
     run_workers: bool = Field(
         True, description="serve: run a worker process beside the API, restarted if it dies"
     )
-    max_running: int = Field(1, ge=0, le=64, description="experiments run at once")
-    rollout_workers: int | None = Field(None, ge=1, le=1024, description="default: Ray's CPUs")
+    max_running: Literal["auto"] | Annotated[int, Field(ge=0, le=1024)] = Field(
+        1, description="experiments run at once; auto: as many as the Ray cluster can place"
+    )
+    rollout_workers: int | None = Field(
+        None,
+        ge=1,
+        le=1024,
+        description="rollout actors (1 CPU each) per experiment; default: all CPUs",
+    )
     ray_address: str | None = Field(
         None, validation_alias=AliasChoices("RAY_ADDRESS", "METARL_RAY_ADDRESS")
     )
@@ -49,6 +60,10 @@ class Settings(BaseSettings):
     max_sweep_size: int = Field(500, ge=1)
     max_queued: int = Field(10_000, ge=1)
     api_token: str | None = Field(None, description="bearer token required for writes")
+
+    @property
+    def runs_experiments(self) -> bool:
+        return self.run_workers and self.max_running != 0
 
     @property
     def resolved_database_url(self) -> str:

@@ -75,8 +75,10 @@ class Server(LocalService):
         env: dict | None = None,
         port: int | None = None,
         serve_args: tuple[str, ...] = (),
+        own_ray: bool = True,
     ) -> None:
-        super().__init__(data_dir, {**FAST, **(env or {})}, port, serve_args=serve_args)
+        env = {**FAST, **(env or {})}
+        super().__init__(data_dir, env, port, own_ray=own_ray, serve_args=serve_args)
 
     def start(self, timeout: float = 120) -> "Server":
         super().start(timeout)

@@ -1,5 +1,7 @@
 """docker-compose.yml cannot run here (no Docker engine): check its shape and its commands."""
 
+import os
+import re
 import shutil
 from pathlib import Path
 
@@ -40,3 +42,23 @@ def test_every_command_in_compose_exists():
                 shutil.which("ray") or (Path(__import__("sys").executable).parent / "ray").exists()
             )
             assert args[0] == "start" and "--block" in args
+
+
+def compose_defaults(environment: dict[str, str]) -> dict[str, str]:
+    """The environment as compose sets it when the host sets none of the `${VAR:-default}`s."""
+    return {k: re.sub(r"\$\{\w+:-([^}]*)\}", r"\1", str(v)) for k, v in environment.items()}
+
+
+def test_the_compose_environment_gives_valid_settings_when_the_host_sets_nothing(monkeypatch):
+    from service.settings import Settings
+
+    services = yaml.safe_load((ROOT / "docker-compose.yml").read_text())["services"]
+    for name in ("api", "worker"):
+        for variable in list(os.environ):
+            if variable.startswith("METARL_") or variable in ("DATABASE_URL", "RAY_ADDRESS"):
+                monkeypatch.delenv(variable)
+        for variable, value in compose_defaults(services[name]["environment"]).items():
+            monkeypatch.setenv(variable, value)
+        settings = Settings()  # empty strings are unset: no token demanded, SQLite on /data
+        assert settings.api_token is None and settings.database_url is None, name
+    assert settings.max_running == "auto" and settings.rollout_workers is None

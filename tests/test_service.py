@@ -123,6 +123,8 @@ def test_a_sweep_creates_every_combination_and_a_long_csv(api):
     assert page.headers["content-type"].startswith("text/html")
     # Table I (train, test) and one evaluation table per task
     assert page.text.count("<table>") == 4 and "<td>maml-spsa-delta</td>" in page.text
+    figure = page.text.split("<img src='")[1].split("'")[0]  # the sweep's curves, inline
+    assert figure == f"/sweeps/{body['id']}/plot.svg" and api.get(figure).status_code == 200
     assert set(report["evaluation"]["reach-v3"]["final"]) == {"maml", "maml-spsa-delta"}
 
 
@@ -207,6 +209,15 @@ def test_the_command_line_client(server, tmp_path):
     assert [row["epoch"] for row in json.loads(as_json.stdout)] == [0, 1]
     listing = metarl("list", "--status", "succeeded", *url)
     assert f"experiment {experiment_id}:" in listing.stdout
+
+    scores = tmp_path / "scores.json"
+    rounds = ["--rounds", "1", "--envs", "5", "--evaluation-episodes", "1"]
+    evaluated = metarl("evaluate", experiment_id, *rounds, "--json", str(scores), *url)
+    assert evaluated.returncode == 0, evaluated.stderr[-3000:]
+    assert "metalearning_evaluation" in evaluated.stdout and "per-goal count" in evaluated.stdout
+    result = json.loads(scores.read_text())
+    assert result["experiment_id"] == int(experiment_id) and result["epoch"] == 1
+    assert result["metaworld"]["rounds"] == 1 and result["per_goal"]["goals"] == 50
 
     rejected = metarl("submit", "--task", "nope-v3", "--epochs", "0", *url)
     assert rejected.returncode == 1 and "Traceback" not in rejected.stderr

@@ -7,14 +7,17 @@ import subprocess
 import sys
 import threading
 import time
+from datetime import datetime
 
 import pytest
 import ray
 
 from core.experiment import run_in_process
 from core.metrics import TIMING_COLUMNS
+from service.client import ApiClient
 from service.local import free_port
-from tests.conftest import ROOT, metarl, tiny_flags, tiny_spec
+from tests.conftest import ROOT, TINY_FIELDS, Server, metarl, tiny_flags, tiny_spec, wait_for
+from workers.cluster import Reservation
 from workers.runner import ExperimentRunner
 
 pytestmark = [pytest.mark.ray]
@@ -50,6 +53,21 @@ def test_more_rollout_actors_than_cpus_are_capped_instead_of_waiting_forever(loc
     with ExperimentRunner(tiny_spec(epochs=1), rollout_workers=5) as runner:
         assert len(runner.sampler.workers) == 2
         assert len(list(runner.epochs())) == 1
+
+
+def test_a_reservation_holds_its_cpus_for_its_actors_until_released(local_ray):
+    first, second = Reservation(2), Reservation(1)
+    try:
+        assert first.wait(30)
+        assert not second.wait(1)  # both CPUs of the local Ray are held
+        with ExperimentRunner(tiny_spec(epochs=1), reservation=first) as runner:
+            assert len(runner.sampler.workers) == 2
+            assert len(list(runner.epochs())) == 1
+        first.release()
+        assert second.wait(30)
+    finally:
+        first.release()
+        second.release()
 
 
 def kill_after(delay: float, target) -> threading.Thread:
@@ -105,6 +123,7 @@ PLACEMENT_SCRIPT = """
 import json
 from tests.conftest import tiny_spec
 from workers.cluster import connect_ray
+from workers.cluster import Reservation
 from workers.runner import ExperimentRunner
 connect_ray()
 with ExperimentRunner(tiny_spec(epochs=1), rollout_workers=2) as runner:
@@ -113,7 +132,9 @@ with ExperimentRunner(tiny_spec(epochs=1), rollout_workers=2) as runner:
 """
 
 
-def test_two_node_cluster_on_loopback_through_ray_address(tmp_path):
+@pytest.fixture(scope="module")
+def two_node_cluster():
+    """A loopback Ray cluster started with `ray start`: a head and a worker, 1 CPU each."""
     port = free_port()
     address = f"127.0.0.1:{port}"
     nodes = [
@@ -124,7 +145,6 @@ def test_two_node_cluster_on_loopback_through_ray_address(tmp_path):
     try:
         time.sleep(5)
         nodes.append(ray_node(f"--address={address}", "--node-ip-address=127.0.0.1"))
-        env = {"RAY_ADDRESS": address}
         check = [
             sys.executable,
             "-c",
@@ -134,39 +154,84 @@ def test_two_node_cluster_on_loopback_through_ray_address(tmp_path):
         deadline = time.time() + 60
         while (
             subprocess.run(
-                check, env={**os.environ, **env}, cwd=ROOT, capture_output=True
+                check, env={**os.environ, "RAY_ADDRESS": address}, cwd=ROOT, capture_output=True
             ).returncode
             != 0
         ):
             assert time.time() < deadline, "the second node never joined"
             time.sleep(2)
-
-        placed = subprocess.run(
-            [sys.executable, "-c", PLACEMENT_SCRIPT],
-            env={**os.environ, **env},
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
-        assert placed.returncode == 0, placed.stderr[-3000:]
-        report = json.loads(placed.stdout.strip().splitlines()[-1])
-        assert report["epochs"] == 1 and len(set(report["nodes"])) == 2
-
-        out = tmp_path / "cluster-run"
-        result = metarl(
-            "run",
-            *tiny_flags(),
-            "--rollout-workers",
-            "2",
-            "--out",
-            str(out),
-            env=env,
-        )
-        assert result.returncode == 0, result.stderr[-3000:]
-        assert len((out / "metrics.csv").read_text().strip().splitlines()) == 3
+        yield address
     finally:
         for node in reversed(nodes):
             os.killpg(node.pid, signal.SIGTERM)
         for node in nodes:
             node.wait(timeout=60)
+
+
+def test_two_node_cluster_on_loopback_through_ray_address(two_node_cluster, tmp_path):
+    env = {"RAY_ADDRESS": two_node_cluster}
+    placed = subprocess.run(
+        [sys.executable, "-c", PLACEMENT_SCRIPT],
+        env={**os.environ, **env},
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert placed.returncode == 0, placed.stderr[-3000:]
+    report = json.loads(placed.stdout.strip().splitlines()[-1])
+    assert report["epochs"] == 1 and len(set(report["nodes"])) == 2
+
+    out = tmp_path / "cluster-run"
+    result = metarl("run", *tiny_flags(), "--rollout-workers", "2", "--out", str(out), env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert len((out / "metrics.csv").read_text().strip().splitlines()) == 3
+
+
+def most_at_once(intervals: list[tuple[datetime, datetime]]) -> int:
+    """The largest number of [start, end] intervals that overlap at one instant."""
+    edges = sorted([(start, 1) for start, _ in intervals] + [(end, -1) for _, end in intervals])
+    running = peak = 0
+    for _, step in edges:  # at a tie an end (-1) sorts first: touching is not overlapping
+        running += step
+        peak = max(peak, running)
+    return peak
+
+
+def test_max_running_auto_runs_as_many_experiments_as_the_cluster_places(
+    two_node_cluster, tmp_path
+):
+    """2 nodes x 1 CPU, one rollout actor each: a sweep of 4 runs 2 at a time, never 3."""
+    env = {
+        "RAY_ADDRESS": two_node_cluster,
+        "METARL_MAX_RUNNING": "auto",
+        "METARL_ROLLOUT_WORKERS": "1",
+    }
+    server = Server(tmp_path, env, own_ray=False).start()
+    try:
+        client = ApiClient(server.url)
+        settings = {**TINY_FIELDS, "epochs": 3, "max_episode_steps": 60, "eval_every": 0}
+        sweep = client.sweep(
+            {
+                "tasks": ["reach-v3"],
+                "algorithms": ["maml"],
+                "seeds": [0, 1, 2, 3],
+                "settings": settings,
+            }
+        )
+
+        def finished():
+            counts = client.sweep_status(sweep["id"])["counts"]
+            assert counts.get("failed", 0) == 0, counts
+            return counts.get("succeeded") == 4
+
+        wait_for(finished, timeout=400, what="the sweep to finish")
+        runs = client.experiments(sweep=sweep["id"])["items"]
+    finally:
+        server.stop()
+    intervals = [
+        (datetime.fromisoformat(r["started_at"]), datetime.fromisoformat(r["finished_at"]))
+        for r in runs
+    ]
+    assert most_at_once(intervals) == 2, intervals
+    assert "started with 2 slots" in server.log.read_text()

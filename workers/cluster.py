@@ -1,12 +1,18 @@
-"""Connect to Ray: join a cluster (`RAY_ADDRESS` / an address) or start a local one."""
+"""Connect to Ray (join a cluster or start a local one) and reserve CPUs for experiments."""
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import threading
+from typing import Any
 
 import ray
+from ray.util.placement_group import placement_group, remove_placement_group
+from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+
+log = logging.getLogger(__name__)
 
 
 def connect_ray(address: str | None = None, num_cpus: int | None = None) -> None:
@@ -53,3 +59,44 @@ def reconnect_ray(address: str | None = None, num_cpus: int | None = None) -> No
 
 def cluster_cpus() -> int:
     return int(ray.cluster_resources().get("CPU", 1))
+
+
+def rollout_actor_count(asked: int | None) -> int:
+    """Rollout actors for one experiment: as asked (default: every CPU), at most the CPUs.
+
+    An actor holds one CPU; more actors than the cluster's CPUs would never be scheduled and
+    their share of the epoch would wait forever.
+    """
+    cpus = cluster_cpus()
+    if asked and asked > cpus:
+        log.warning("%d rollout actors asked, the cluster has %d CPUs; using %d", asked, cpus, cpus)
+    return min(asked or cpus, cpus)
+
+
+class Reservation:
+    """One CPU per rollout actor of one experiment, held as a Ray placement group.
+
+    A pool reserves before it claims, so an experiment is marked running only once its
+    actors can start; what the cluster cannot place yet stays queued in the database, where
+    any pool may take it. PACK keeps an experiment's actors on as few nodes as fit.
+    """
+
+    def __init__(self, n_actors: int) -> None:
+        self.size = n_actors
+        self.group = placement_group([{"CPU": 1}] * n_actors, strategy="PACK")
+
+    def wait(self, timeout: float) -> bool:
+        """Placed within `timeout` seconds? (A pending group stays pending; ask again.)"""
+        return bool(self.group.wait(timeout_seconds=timeout))
+
+    def actor_options(self, index: int) -> dict[str, Any]:
+        """Ray actor options that put rollout actor `index` on its reserved CPU."""
+        strategy = PlacementGroupSchedulingStrategy(self.group, placement_group_bundle_index=index)
+        return {"scheduling_strategy": strategy}
+
+    def release(self) -> None:
+        """Free the CPUs (the actors in them are killed by Ray if still alive)."""
+        try:
+            remove_placement_group(self.group)
+        except Exception:  # the runtime is gone, and the group with it
+            log.debug("could not remove placement group", exc_info=True)

@@ -20,6 +20,7 @@ from core.envs import ML1Benchmark, TaskRef
 from core.policy import NumpyParams
 from core.sampling import EpisodeBatch, RolloutRequest, SeedKey, collect_episodes
 from core.spec import ExperimentSpec
+from workers.cluster import Reservation
 
 log = logging.getLogger(__name__)
 
@@ -45,13 +46,29 @@ RemoteRolloutWorker = ray.remote(num_cpus=1)(RolloutWorker)
 
 
 class RaySampler:
-    """A pool of rollout actors for one experiment; implements `core.sampling.Sampler`."""
+    """A pool of rollout actors for one experiment; implements `core.sampling.Sampler`.
 
-    def __init__(self, spec: ExperimentSpec, n_workers: int, max_replacements: int = 5) -> None:
+    With a reservation, actor i (and any replacement of it) runs on the reservation's CPU i.
+    """
+
+    def __init__(
+        self,
+        spec: ExperimentSpec,
+        n_workers: int,
+        reservation: Reservation | None = None,
+        max_replacements: int = 5,
+    ) -> None:
         self.spec = spec
-        self.workers = [RemoteRolloutWorker.remote(spec) for _ in range(n_workers)]
+        self.reservation = reservation
+        self.workers = [self._start(i) for i in range(n_workers)]
         self.replacements_left = max_replacements
         self.replacements = 0
+
+    def _start(self, index: int) -> ray.actor.ActorHandle:
+        if self.reservation is None:
+            return RemoteRolloutWorker.remote(self.spec)
+        options = self.reservation.actor_options(index)
+        return RemoteRolloutWorker.options(**options).remote(self.spec)
 
     def _replace(self, index: int, error: Exception) -> None:
         if self.replacements_left <= 0:
@@ -59,7 +76,7 @@ class RaySampler:
         self.replacements_left -= 1
         self.replacements += 1
         log.warning("rollout actor %d died (%s); starting a replacement", index, error)
-        self.workers[index] = RemoteRolloutWorker.remote(self.spec)
+        self.workers[index] = self._start(index)
 
     def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]:
         # Each distinct parameter set goes to the object store once per phase.

@@ -18,7 +18,7 @@ from core.experiment import run_epochs
 from core.learner import LEARNER_THREADS
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
-from workers.cluster import cluster_cpus
+from workers.cluster import Reservation, rollout_actor_count
 from workers.learner import RemoteLearner
 from workers.rollout import RaySampler
 
@@ -30,21 +30,16 @@ class ExperimentRunner:
         self,
         spec: ExperimentSpec,
         rollout_workers: int | None = None,
+        reservation: Reservation | None = None,
         learner_threads: int = LEARNER_THREADS,
         max_learner_restarts: int = 3,
     ) -> None:
+        """One rollout actor per CPU of `reservation`, else `rollout_workers` (capped)."""
         self.spec = spec
-        # An actor holds one CPU; more actors than CPUs would never be scheduled and their
-        # share of the epoch would wait forever.
-        n_workers = min(rollout_workers or cluster_cpus(), cluster_cpus())
-        if rollout_workers and rollout_workers > n_workers:
-            log.warning(
-                "%d rollout actors asked, the cluster has %d CPUs; using %d",
-                rollout_workers,
-                n_workers,
-                n_workers,
-            )
-        self.sampler = RaySampler(spec, n_workers)
+        if reservation is not None:
+            self.sampler = RaySampler(spec, reservation.size, reservation)
+        else:
+            self.sampler = RaySampler(spec, rollout_actor_count(rollout_workers))
         self.learner = RemoteLearner(spec, learner_threads)
         self.max_learner_restarts = max_learner_restarts
         self.learner_restarts = 0

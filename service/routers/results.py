@@ -15,7 +15,7 @@ from core.spec import ExperimentSpec
 from service.deps import ExperimentDep, SessionDep, SweepDep
 from service.models import Checkpoint, Experiment, MetricRow, Status
 from service.plots import render
-from service.presenters import metric_dicts
+from service.presenters import metric_dicts, sweep_links
 from service.schemas import error_responses
 from service.store import decode_state
 
@@ -117,5 +117,6 @@ def sweep_report(
     if format == "md":
         return PlainTextResponse(to_markdown(report), media_type="text/markdown")
     if format == "html":
-        return HTMLResponse(to_html(report, f"sweep {sweep.id}"))
+        page = to_html(report, f"sweep {sweep.id}", curves=sweep_links(sweep.id)["plot"])
+        return HTMLResponse(page)
     return JSONResponse(asdict(report))
