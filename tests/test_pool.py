@@ -1,4 +1,4 @@
-"""The queue and the worker pool on a real SQLite file and a real Ray."""
+"""The queue and the worker pool on a real database (SQLite and PostgreSQL) and a real Ray."""
 
 from concurrent.futures import ThreadPoolExecutor
 
@@ -16,8 +16,7 @@ from tests.conftest import TINY_FIELDS, wait_for
 pytestmark = [pytest.mark.ray]
 
 
-def database(tmp_path):
-    url = f"sqlite:///{tmp_path / 'metarl.sqlite'}"
+def database(url: str):
     upgrade_to_head(url)
     return url, make_sessionmaker(make_engine(url))
 
@@ -34,8 +33,8 @@ def queue(sessions, n: int, **fields) -> list[int]:
     return ids
 
 
-def test_claims_are_atomic_across_connections(tmp_path):
-    url, sessions = database(tmp_path)
+def test_claims_are_atomic_across_connections(database_url):
+    url, sessions = database(database_url)
     ids = queue(sessions, 30)
 
     def claim_all(worker: int) -> list[int]:
@@ -56,8 +55,10 @@ def test_claims_are_atomic_across_connections(tmp_path):
         assert running == 30
 
 
-def test_two_worker_pools_on_one_database_never_run_the_same_experiment(local_ray, tmp_path):
-    url, _ = database(tmp_path)
+def test_two_worker_pools_on_one_database_never_run_the_same_experiment(
+    local_ray, database_url, tmp_path
+):
+    url, _ = database(database_url)
     settings = Settings(
         data_dir=tmp_path, max_running=1, rollout_workers=1, poll_seconds=0.1, heartbeat_seconds=0.5
     )
@@ -92,7 +93,9 @@ def test_two_worker_pools_on_one_database_never_run_the_same_experiment(local_ra
         assert sorted(rows) == sorted((i, e) for i in ids for e in range(2))
 
 
-def test_a_failing_database_write_reruns_the_epoch_and_loses_nothing(local_ray, tmp_path):
+def test_a_failing_database_write_reruns_the_epoch_and_loses_nothing(
+    local_ray, database_url, tmp_path
+):
     """Fault injection: the second epoch's INSERT into metrics fails once (as a full disk)."""
     from sqlalchemy import event
     from sqlalchemy.exc import OperationalError
@@ -100,7 +103,7 @@ def test_a_failing_database_write_reruns_the_epoch_and_loses_nothing(local_ray, 
     from core.experiment import run_in_process
     from core.metrics import TIMING_COLUMNS
 
-    url, _ = database(tmp_path)
+    url, _ = database(database_url)
     engine = make_engine(url)
     inserts, failed = [], []
 
