@@ -191,8 +191,12 @@ def adopt(candidates: list[dict[str, Any]], spec: ExperimentSpec) -> dict[str, A
     Idempotency keys expire (a day by default) and a study spans sessions, so the study
     looks for its runs by what they are before it submits anything.
     """
-    wanted = spec.model_dump(mode="json")
-    found = [e for e in candidates if e["spec"] == wanted and e["status"] in ADOPTION_ORDER]
+    # Both resolved by today's spec: a run stored before a field was added still matches.
+    found = [
+        e
+        for e in candidates
+        if e["status"] in ADOPTION_ORDER and ExperimentSpec.model_validate(e["spec"]) == spec
+    ]
     found.sort(key=lambda e: (ADOPTION_ORDER.index(e["status"]), e["id"]))
     return found[0] if found else None
 

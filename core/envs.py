@@ -13,6 +13,7 @@ from typing import Literal
 import metaworld
 
 from core import streams
+from core.fast_env import accelerate
 
 Split = Literal["train", "test"]
 N_ML1_TASKS = 50  # ML1 has 50 train and 50 test tasks for every environment
@@ -27,8 +28,9 @@ class TaskRef:
 class ML1Benchmark:
     """One ML1 environment family built from one seed (goal positions depend on it)."""
 
-    def __init__(self, task_name: str, seed: int) -> None:
+    def __init__(self, task_name: str, seed: int, env_backend: str = "metaworld") -> None:
         self.task_name = task_name
+        self.fast = env_backend == "fast"
         self._ml1 = metaworld.ML1(task_name, seed=seed)
         self._tasks = {"train": list(self._ml1.train_tasks), "test": list(self._ml1.test_tasks)}
 
@@ -41,7 +43,8 @@ class ML1Benchmark:
     def make_env(self) -> metaworld.SawyerXYZEnv:
         """A fresh environment; `set_task` it before each episode (cheap, unlike building)."""
         # ML1's train and test classes are the same class; the split lives in the task data.
-        return self._ml1.train_classes[self.task_name]()
+        env = self._ml1.train_classes[self.task_name]()
+        return accelerate(env) if self.fast else env
 
 
 def sample_train_tasks(

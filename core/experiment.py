@@ -136,7 +136,7 @@ def run_epochs(
 
 
 def local_sampler(spec: ExperimentSpec) -> LocalSampler:
-    benchmark = ML1Benchmark(spec.task, spec.seed)
+    benchmark = ML1Benchmark(spec.task, spec.seed, spec.env_backend)
     return LocalSampler(
         benchmark, spec.policy_config(), spec.episodes_per_task, spec.max_episode_steps
     )

@@ -23,6 +23,7 @@ from pydantic import (
 )
 
 from core.advantages import Scaling
+from core.fast_env import FAST_TASKS
 from core.policy import PolicyConfig, Reduction
 from core.spsa import Schedule, SpsaConfig
 from core.weighting import Kind, Signal, WeightingConfig, WeightsBy
@@ -32,6 +33,7 @@ ALGORITHMS: tuple[str, ...] = ("maml", "maml-spsa-delta", "maml-spsa-track")
 
 Algorithm = Literal["maml", "maml-spsa-delta", "maml-spsa-track"]
 PresetName = Literal["paper", "standard"]
+EnvBackend = Literal["metaworld", "fast"]
 
 
 def _json_number(value: Any) -> Any:
@@ -194,6 +196,15 @@ class ExperimentSpec(BaseModel):
         "5); gauss-newton only, the exact product ignores it",
     )
 
+    env_backend: EnvBackend = Field(
+        "metaworld",
+        description="metaworld, or fast: Meta-World's envs with their observation and contact "
+        "hot spots computed without Python overhead (core/fast_env.py: equal rewards and "
+        "success flags, observations within 1e-12). Fast covers "
+        + ", ".join(sorted(FAST_TASKS))
+        + "; other tasks fall back to metaworld, and the stored spec says so",
+    )
+
     # Multi-task weights (SPSA variants only).
     spsa_warmup_epochs: Int = Field(
         50,
@@ -276,6 +287,11 @@ class ExperimentSpec(BaseModel):
     @classmethod
     def _known_task(cls, value: str) -> str:
         return canonical_task_name(value)
+
+    @field_validator("env_backend")
+    @classmethod
+    def _fast_where_covered(cls, value: str, info: ValidationInfo) -> str:
+        return "metaworld" if value == "fast" and info.data.get("task") not in FAST_TASKS else value
 
     @field_validator("curvature")
     @classmethod

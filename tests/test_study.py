@@ -43,3 +43,17 @@ def test_the_study_script_records_each_run_and_resumes_by_skipping_them(tmp_path
     assert third.returncode == 0, third.stderr
     assert "maml-s0: experiment 1 (succeeded)" in third.stdout, third.stdout
     assert (out / "runs" / "maml-s0.csv").exists()
+
+
+def test_a_run_stored_before_a_spec_field_existed_is_adopted():
+    """The service hands back specs as stored; one from an older release lacks later fields."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from study import STUDIES, adopt, spec_of
+
+    spec = spec_of(STUDIES["smoke"], "tilted", 1)
+    stored = spec.model_dump(mode="json")
+    del stored["env_backend"]  # added after the study's first runs
+    older = {"id": 7, "status": "succeeded", "spec": stored}
+    other = {"id": 8, "status": "succeeded", "spec": {**stored, "seed": 2}}
+    assert adopt([other, older], spec) is older
+    assert adopt([other], spec) is None

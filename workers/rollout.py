@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 class RolloutWorker:
     def __init__(self, spec: ExperimentSpec) -> None:
         torch.set_num_threads(1)  # one env loop per core; intra-op threads only contend
-        self.benchmark = ML1Benchmark(spec.task, spec.seed)
+        self.benchmark = ML1Benchmark(spec.task, spec.seed, spec.env_backend)
         self.policy = spec.policy_config()
         self.max_steps = spec.max_episode_steps
         self.envs = [self.benchmark.make_env() for _ in range(spec.episodes_per_task)]

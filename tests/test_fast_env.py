@@ -1,0 +1,92 @@
+"""The fast env path equals Meta-World: recorded episodes replayed through both.
+
+Episodes of random actions and of Meta-World's scripted expert (with noise, shown the goal
+that ML1 hides from the policy) on train and test goals, several episodes per env object
+so resets are covered. Rewards, success and every info entry must be identical; the
+observations may differ only by rounding in the object quaternion (SciPy vs MuJoCo).
+"""
+
+import numpy as np
+import pytest
+from metaworld.policies import SawyerPickPlaceV3Policy, SawyerPushV3Policy, SawyerReachV3Policy
+
+from core.envs import ML1Benchmark, TaskRef
+from core.experiment import run_in_process
+from core.fast_env import FAST_TASKS, accelerate
+from core.metrics import TIMING_COLUMNS
+from tests.conftest import tiny_spec
+
+EXPERTS = {
+    "reach-v3": SawyerReachV3Policy,
+    "push-v3": SawyerPushV3Policy,
+    "pick-place-v3": SawyerPickPlaceV3Policy,
+}
+OBS_TOLERANCE = 1e-12  # observed: <= 9e-16, in the quaternion entries only
+QUATERNION = np.r_[7:11, 25:29]  # the object quaternion of this and of the previous frame
+
+
+def record_and_replay(task: str, episodes: list[tuple[TaskRef, str, int]]) -> dict:
+    """Run each (goal, random | expert, steps) episode on a metaworld env, replaying its
+    actions at once on an accelerated one; return what was compared."""
+    bench = ML1Benchmark(task, seed=3)
+    reference, fast = bench.make_env(), accelerate(bench.make_env())
+    expert, rng = EXPERTS[task](), np.random.default_rng(0)
+    seen = {"max_obs_diff": 0.0, "max_other_diff": 0.0, "successes": 0, "touches": 0}
+    for goal, driver, steps in episodes:
+        for env in (reference, fast):
+            env.set_task(bench.task(goal))
+        obs, _ = reference.reset()
+        fast_obs, _ = fast.reset()
+        for _ in range(steps):
+            seen["max_obs_diff"] = max(seen["max_obs_diff"], np.abs(obs - fast_obs).max())
+            other = np.delete(np.abs(obs - fast_obs), QUATERNION)
+            seen["max_other_diff"] = max(seen["max_other_diff"], other.max())
+            if driver == "random":
+                action = rng.uniform(-1, 1, 4)
+            else:
+                shown = obs.copy()
+                shown[-3:] = reference._target_pos  # ML1 hides the goal from the policy
+                action = np.clip(expert.get_action(shown) + 0.1 * rng.standard_normal(4), -1, 1)
+            obs, reward, terminated, truncated, info = reference.step(action)
+            fast_obs, fast_reward, fast_terminated, fast_truncated, fast_info = fast.step(action)
+            assert (reward, terminated, truncated) == (fast_reward, fast_terminated, fast_truncated)
+            assert info == fast_info
+            assert reference.touching_main_object == fast.touching_main_object
+            seen["successes"] += int(info["success"])
+            seen["touches"] += int(reference.touching_main_object)
+    return seen
+
+
+@pytest.mark.parametrize("task", sorted(FAST_TASKS))
+def test_replayed_episodes_give_the_same_rewards_success_and_observations(task):
+    episodes = [
+        (TaskRef("train", 0), "random", 120),
+        (TaskRef("test", 5), "expert", 300),
+        (TaskRef("train", 17), "expert", 300),
+        (TaskRef("test", 41), "random", 80),
+    ]
+    seen = record_and_replay(task, episodes)
+    assert seen["max_obs_diff"] <= OBS_TOLERANCE and seen["max_other_diff"] == 0.0
+    assert seen["successes"] > 0  # the success check was exercised, not only failures
+    if task != "reach-v3":
+        assert seen["touches"] > 0  # and the gripper-object contact test
+
+
+def test_the_quaternion_takes_scipys_sign_on_every_branch():
+    from scipy.spatial.transform import Rotation
+
+    from core.fast_env import object_quaternion
+
+    rotations = Rotation.random(2000, random_state=0).as_matrix()
+    for matrix in rotations:
+        expected = Rotation.from_matrix(matrix).as_quat()
+        np.testing.assert_allclose(object_quaternion(matrix.reshape(-1)), expected, atol=1e-12)
+
+
+def test_a_spec_names_the_backend_it_ran_and_the_fast_run_matches_metaworlds():
+    assert tiny_spec(task="door-open-v3", env_backend="fast").env_backend == "metaworld"
+    fast, reference = (run_in_process(tiny_spec(env_backend=b)) for b in ("fast", "metaworld"))
+    for row, expected in zip(fast, reference, strict=True):
+        for name, value in expected.to_row().items():
+            if name not in TIMING_COLUMNS and isinstance(value, float):
+                assert row.to_row()[name] == pytest.approx(value, rel=1e-6, abs=1e-9), name
