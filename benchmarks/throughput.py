@@ -1,13 +1,16 @@
 """Sampling throughput: the raw environment, the paper's runner, and this project's Ray path.
 
-    python benchmarks/throughput.py --tasks reach-v3 push-v3 --rounds 3
+    python benchmarks/throughput.py --tasks reach-v3 push-v3 pick-place-v3 --rounds 3
 
 For each task, in alternating rounds (the machine is shared; medians are quoted):
-  1. limit: raw `env.step` with random actions, one process per core, summed;
+  1. limit: raw metaworld `env.step` with random actions, one process per core, summed;
+  1f. the same on the fast env path (`env_backend: fast`, core/fast_env.py);
   2. paper: one process, one env, one policy forward per step (the paper's Runner);
   3. sampling: this project's two sampling phases of a training epoch on Ray (T tasks x K
             episodes x 500 steps each, adaptations included), on all cores;
-  4. epoch: the same plus the meta-update (no meta-test), and the learner's share of it.
+  4. epoch: the same plus the meta-update (no meta-test), and the learner's share of it;
+  4f. the epoch on the fast env path.
+Every rate is also given as a ratio to 1, the raw metaworld limit of the same round.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import argparse
 import multiprocessing as mp
 import statistics
 import time
+from collections import defaultdict
 
 import numpy as np
 import torch
@@ -29,8 +33,8 @@ from core.spec import ExperimentSpec
 HORIZON = 500
 
 
-def raw_env_steps(task_name: str, n_steps: int, seed: int) -> float:
-    bench = ML1Benchmark(task_name, seed)
+def raw_env_steps(task_name: str, n_steps: int, seed: int, env_backend: str) -> float:
+    bench = ML1Benchmark(task_name, seed, env_backend)
     env = bench.make_env()
     rng = np.random.default_rng(seed)
     actions = rng.uniform(-1, 1, size=(n_steps, 4)).astype(np.float32)
@@ -44,9 +48,10 @@ def raw_env_steps(task_name: str, n_steps: int, seed: int) -> float:
     return n_steps / (time.perf_counter() - started)
 
 
-def limit(task_name: str, n_steps: int, processes: int) -> float:
+def limit(task_name: str, n_steps: int, processes: int, env_backend: str = "metaworld") -> float:
+    jobs = [(task_name, n_steps, i, env_backend) for i in range(processes)]
     with mp.get_context("spawn").Pool(processes) as pool:
-        rates = pool.starmap(raw_env_steps, [(task_name, n_steps, i) for i in range(processes)])
+        rates = pool.starmap(raw_env_steps, jobs)
     return sum(rates)
 
 
@@ -99,36 +104,46 @@ def main() -> None:
     cpus = cluster_cpus()
     print(f"cores used: {cpus}; {args.rounds} alternating rounds, medians\n")
     header = (
-        f"{'task':<16}{'1 limit':>10}{'2 paper':>10}{'3 sample':>10}{'4 epoch':>10}"
-        f"{'3/1':>7}{'4/1':>7}{'learn share':>13}{'epoch s':>9}"
+        f"{'task':<16}{'1 limit':>9}{'1f fast':>9}{'2 paper':>9}{'3 sample':>10}{'4 epoch':>9}"
+        f"{'4f fast':>9}{'1f/1':>6}{'3/1':>6}{'4/1':>6}{'4f/1':>6}{'learn':>7}{'epoch s':>9}"
     )
     lines = []
     for task in args.tasks:
-        spec = ExperimentSpec(task=task)  # standard preset: T=10, K=10, 500 steps
-        sampler = RaySampler(spec, cpus)
-        learner = RemoteLearner(spec)
-        sampler.node_ids()  # wait until the actors are up
-        limits, papers, samples, epochs, shares, seconds = [], [], [], [], [], []
+        specs = {
+            backend: ExperimentSpec(task=task, env_backend=backend)  # T=10, K=10, 500 steps
+            for backend in ("metaworld", "fast")
+        }
+        learner = RemoteLearner(specs["metaworld"])
+        figures: dict[str, list[float]] = defaultdict(list)
         for r in range(args.rounds):
-            limits.append(limit(task, args.raw_steps, cpus))
-            papers.append(paper_runner(spec, args.paper_episodes))
-            steps, sample_s, learn_s = ray_epoch(spec, sampler, learner, r)
-            samples.append(steps / sample_s)
-            epochs.append(steps / (sample_s + learn_s))
-            shares.append(learn_s / (sample_s + learn_s))
-            seconds.append(sample_s + learn_s)
-        sampler.shutdown()
+            figures["limit"].append(limit(task, args.raw_steps, cpus))
+            figures["fast limit"].append(limit(task, args.raw_steps, cpus, "fast"))
+            figures["paper"].append(paper_runner(specs["metaworld"], args.paper_episodes))
+            for backend, spec in specs.items():
+                # One backend's actors at a time: each holds a core.
+                sampler = RaySampler(spec, cpus)
+                sampler.node_ids()  # wait until the actors are up (not timed)
+                steps, sample_s, learn_s = ray_epoch(spec, sampler, learner, r)
+                sampler.shutdown()
+                figures[f"{backend} sample"].append(steps / sample_s)
+                figures[f"{backend} epoch"].append(steps / (sample_s + learn_s))
+                figures[f"{backend} share"].append(learn_s / (sample_s + learn_s))
+                figures[f"{backend} seconds"].append(sample_s + learn_s)
         learner.shutdown()
-        m = statistics.median
+        m = {name: statistics.median(values) for name, values in figures.items()}
+        base = m["limit"]
         lines.append(
-            f"{task:<16}{m(limits):>10.0f}{m(papers):>10.0f}{m(samples):>10.0f}{m(epochs):>10.0f}"
-            f"{m(samples) / m(limits):>7.2f}{m(epochs) / m(limits):>7.2f}"
-            f"{m(shares):>13.2f}{m(seconds):>9.1f}"
+            f"{task:<16}{base:>9.0f}{m['fast limit']:>9.0f}{m['paper']:>9.0f}"
+            f"{m['metaworld sample']:>10.0f}{m['metaworld epoch']:>9.0f}{m['fast epoch']:>9.0f}"
+            f"{m['fast limit'] / base:>6.2f}{m['metaworld sample'] / base:>6.2f}"
+            f"{m['metaworld epoch'] / base:>6.2f}{m['fast epoch'] / base:>6.2f}"
+            f"{m['metaworld share']:>7.2f}{m['metaworld seconds']:>9.1f}"
         )
         print(header, *lines, sep="\n", flush=True)
         print()
     ray.shutdown()
     print("env steps per second; 'epoch s' = two sampling phases + one meta-update (no meta-test)")
+    print("'learn' = the meta-update's share of a metaworld epoch; both epochs use one learner")
     print("rounds are epochs 0, 1, ... of one run: the first includes the actors' warm-up")
 
 
