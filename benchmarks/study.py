@@ -31,13 +31,17 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
-from core.metrics import CSV_COLUMNS, parse_csv_row, write_csv
-from core.report import Run, build_report, to_html, to_markdown
-from core.spec import ExperimentSpec
-from service.client import ApiClient
-from service.local import LocalService
-
 ROOT = Path(__file__).resolve().parents[1]
+# This checkout's code, even where the installed package is an editable install of another
+# one: a study run from a frozen worktree must not pick up edits made meanwhile (its service
+# and Ray workers follow from here: LocalService runs them on the checkout it comes from).
+sys.path.insert(0, str(ROOT))
+
+from core.metrics import CSV_COLUMNS, parse_csv_row, write_csv  # noqa: E402
+from core.report import Run, build_report, to_html, to_markdown  # noqa: E402
+from core.spec import ExperimentSpec  # noqa: E402
+from service.client import ApiClient  # noqa: E402
+from service.local import LocalService  # noqa: E402
 
 
 @dataclass(frozen=True)
