@@ -201,7 +201,8 @@ def adopt(candidates: list[dict[str, Any]], spec: ExperimentSpec) -> dict[str, A
         for e in candidates
         if e["status"] in ADOPTION_ORDER and ExperimentSpec.model_validate(e["spec"]) == spec
     ]
-    found.sort(key=lambda e: (ADOPTION_ORDER.index(e["status"]), e["id"]))
+    # The newest of a status: an older copy is a leftover of an earlier study session.
+    found.sort(key=lambda e: (ADOPTION_ORDER.index(e["status"]), -e["id"]))
     return found[0] if found else None
 
 

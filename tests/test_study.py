@@ -57,3 +57,6 @@ def test_a_run_stored_before_a_spec_field_existed_is_adopted():
     other = {"id": 8, "status": "succeeded", "spec": {**stored, "seed": 2}}
     assert adopt([other, older], spec) is older
     assert adopt([other], spec) is None
+    leftover = {"id": 3, "status": "failed", "spec": stored}
+    latest = {"id": 9, "status": "failed", "spec": stored}
+    assert adopt([leftover, latest], spec) is latest  # the newest of equal status
