@@ -1,6 +1,6 @@
 """API latency under polling load while an experiment trains, and the training slowdown.
 
-    python benchmarks/api_load.py --rate 50 --threads 8 --epochs 12
+    python benchmarks/api_load.py --rate 50 --threads 8 --epochs 12 [--conditional]
 
 Starts `metarl serve` on a fresh data directory, trains one experiment without load (the
 baseline), then the same experiment again while `--threads` clients poll
@@ -74,8 +74,11 @@ def poll(
     stop: threading.Event,
     latencies: list[float],
     errors: list[int],
+    conditional: bool,
 ) -> None:
+    """Poll as a dashboard does; `conditional`: send each path's last ETag (304 if unchanged)."""
     after = -1
+    tags: dict[str, str] = {}
     with httpx.Client(base_url=url, timeout=10) as client:
         next_at = time.perf_counter()
         i = 0
@@ -85,12 +88,15 @@ def poll(
                 if i % 2 == 0
                 else f"/experiments/{experiment_id}/metrics?after={after}"
             )
+            headers = {"If-None-Match": tags[path]} if conditional and path in tags else {}
             started = time.perf_counter()
-            response = client.get(path)
+            response = client.get(path, headers=headers)
             latencies.append(time.perf_counter() - started)
-            if response.status_code != 200:
+            if response.status_code == 200 and "etag" in response.headers:
+                tags[path] = response.headers["etag"]
+            if response.status_code not in (200, 304):
                 errors.append(response.status_code)
-            elif i % 2 == 1 and response.json():
+            elif response.status_code == 200 and i % 2 == 1 and response.json():
                 after = response.json()[-1]["epoch"]
             i += 1
             next_at += interval
@@ -103,6 +109,7 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=8)
     p.add_argument("--epochs", type=int, default=12)
     p.add_argument("--port", type=int, default=8765)
+    p.add_argument("--conditional", action="store_true", help="clients send If-None-Match (ETags)")
     args = p.parse_args()
 
     spec = {
@@ -132,6 +139,7 @@ def main() -> None:
                             stop,
                             latencies,
                             errors,
+                            args.conditional,
                         ),
                     )
                     for _ in range(args.threads)

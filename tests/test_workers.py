@@ -49,6 +49,12 @@ def test_metrics_do_not_depend_on_the_number_of_rollout_actors(
         assert values(runner.epochs()) == in_process_reference
 
 
+def test_the_fast_env_path_is_as_reproducible_across_actors(local_ray):
+    spec = SPEC.model_copy(update={"env_backend": "fast", "epochs": 2})
+    with ExperimentRunner(spec, rollout_workers=2) as runner:
+        assert values(runner.epochs()) == values(run_in_process(spec))
+
+
 def test_more_rollout_actors_than_cpus_are_capped_instead_of_waiting_forever(local_ray):
     with ExperimentRunner(tiny_spec(epochs=1), rollout_workers=5) as runner:
         assert len(runner.sampler.workers) == 2
