@@ -68,36 +68,48 @@ def wait_finished(server: Server, experiment_id: int, timeout: float = 300) -> d
     )
 
 
-def assert_complete_and_equal(server: Server, experiment_id: int, reference) -> None:
+def query(url: str, sql: str, **params) -> object:
+    """One value straight from the database (SQLite or PostgreSQL), not through the API."""
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(url)
+    try:
+        with engine.connect() as connection:
+            return connection.execute(text(sql), params).scalar()
+    finally:
+        engine.dispose()
+
+
+def assert_complete_and_equal(
+    server: Server, experiment_id: int, reference, url: str | None = None
+) -> None:
     rows = get(server, f"/experiments/{experiment_id}/metrics")
     assert [r["epoch"] for r in rows] == list(range(FIELDS["epochs"]))  # each epoch once
     # On a mismatch, the service's log says what happened in between (releases, resumes).
     assert [without_timings(r) for r in rows] == reference, server.log.read_text()[-6000:]
-    with sqlite3.connect(server.data_dir / "metarl.sqlite") as db:
-        assert (
-            db.execute(
-                "SELECT count(*) FROM metrics WHERE experiment_id = ?", (experiment_id,)
-            ).fetchone()[0]
-            == FIELDS["epochs"]
-        )
+    url = url or f"sqlite:///{server.data_dir / 'metarl.sqlite'}"
+    stored = query(url, "SELECT count(*) FROM metrics WHERE experiment_id = :id", id=experiment_id)
+    assert stored == FIELDS["epochs"]
 
 
-def test_kill_9_during_training_then_restart_resumes_with_identical_metrics(tmp_path, reference):
-    first = Server(tmp_path, FAST_LEASE).start()
+def test_kill_9_during_training_then_restart_resumes_with_identical_metrics(
+    tmp_path, reference, database_url
+):
+    env = {**FAST_LEASE, "METARL_DATABASE_URL": database_url}
+    first = Server(tmp_path, env).start()
     experiment_id = submit(first)
     wait_epochs(first, experiment_id, 2)
     first.stop(signal.SIGKILL)
-    with sqlite3.connect(tmp_path / "metarl.sqlite") as db:
-        assert db.execute("SELECT status FROM experiments").fetchone()[0] == "running"
+    assert query(database_url, "SELECT status FROM experiments") == "running"
 
-    second = Server(tmp_path, FAST_LEASE).start()
+    second = Server(tmp_path, env).start()
     try:
         done = wait_finished(second, experiment_id)
         assert done["status"] == "succeeded", done
         assert done["attempts"] == 2
         reasons = [(e["status"], e["reason"]) for e in done["history"]]
         assert any(s == "queued" and "expired" in r for s, r in reasons), reasons
-        assert_complete_and_equal(second, experiment_id, reference)
+        assert_complete_and_equal(second, experiment_id, reference, database_url)
     finally:
         second.stop()
 
