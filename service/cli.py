@@ -29,6 +29,9 @@ def format_validation_error(error: ValidationError) -> str:
     return f"invalid {what}:\n" + "\n".join(lines)
 
 
+EPOCH_HELP = "the policy after this epoch (default: the latest; kept after each meta-test)"
+
+
 def positive_int(text: str) -> int:
     """An argparse type: a whole number >= 1 (argparse turns the error into a usage message)."""
     try:
@@ -287,7 +290,7 @@ def cmd_results(args: argparse.Namespace) -> int:
 
 
 def cmd_policy(args: argparse.Namespace) -> int:
-    Path(args.out).write_bytes(client(args).policy(args.id))
+    Path(args.out).write_bytes(client(args).policy(args.id, args.epoch))
     print(f"wrote {args.out} (load it with torch.load(path, weights_only=True))")
     return 0
 
@@ -298,7 +301,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from core.evaluation import metaworld_score, per_goal_score
     from core.policy import read_policy_file
 
-    data = Path(args.policy).read_bytes() if args.policy else client(args).policy(args.id)
+    if args.policy:
+        data = Path(args.policy).read_bytes()
+    else:
+        data = client(args).policy(args.id, args.epoch)
     theta, about = read_policy_file(data)
     spec = ExperimentSpec.model_validate(about["spec"])
     print(
@@ -482,6 +488,7 @@ def make_parser() -> argparse.ArgumentParser:
     policy = sub.add_parser("policy", help="download an experiment's trained policy (.pt)")
     policy.add_argument("id", type=int)
     policy.add_argument("--out", required=True)
+    policy.add_argument("--epoch", type=int, default=None, help=EPOCH_HELP)
     add_client_flags(policy)
     policy.set_defaults(func=cmd_policy)
 
@@ -502,6 +509,7 @@ def make_parser() -> argparse.ArgumentParser:
         help="Meta-World's vector envs (they share out the 50 test goals)",
     )
     evaluate.add_argument("--evaluation-episodes", type=positive_int, default=3)
+    evaluate.add_argument("--epoch", type=int, default=None, help=EPOCH_HELP)
     evaluate.add_argument("--json", help="also write the scores to this file")
     add_client_flags(evaluate)
     evaluate.set_defaults(func=cmd_evaluate)

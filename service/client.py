@@ -83,8 +83,9 @@ class ApiClient:
     def csv(self, path: str) -> str:
         return self._call("GET", path).text
 
-    def policy(self, experiment_id: int) -> bytes:
-        return self._call("GET", f"/experiments/{experiment_id}/policy").content
+    def policy(self, experiment_id: int, epoch: int | None = None) -> bytes:
+        params = {} if epoch is None else {"epoch": epoch}
+        return self._call("GET", f"/experiments/{experiment_id}/policy", params=params).content
 
     def cancel(self, experiment_id: int) -> dict[str, Any]:
         return self._call("POST", f"/experiments/{experiment_id}/cancel").json()

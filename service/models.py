@@ -163,3 +163,14 @@ class Checkpoint(Base):
     epoch: Mapped[int] = mapped_column(Integer)
     state: Mapped[bytes] = mapped_column(LargeBinary)
     saved_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class PolicySnapshot(Base):
+    """theta after an epoch that was meta-tested: what `/policy?epoch=` serves besides the
+    latest checkpoint (written in the same transaction as that epoch's row)."""
+
+    __tablename__ = "policy_snapshots"
+
+    experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id"), primary_key=True)
+    epoch: Mapped[int] = mapped_column(Integer, primary_key=True)
+    theta: Mapped[bytes] = mapped_column(LargeBinary)

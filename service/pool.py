@@ -235,6 +235,7 @@ class WorkerPool:
         for metrics in runner.epochs():
             last = metrics.epoch == spec.epochs - 1
             due = (metrics.epoch + 1) % s.checkpoint_every == 0 or last or self.stopping.is_set()
+            due = due or store.keeps_policy(metrics)  # its policy is kept with the checkpoint
             with self.sessions() as session:
                 cancel = store.record_epoch(
                     session,

@@ -24,6 +24,7 @@ from service.models import (
     Checkpoint,
     Experiment,
     MetricRow,
+    PolicySnapshot,
     Status,
     StatusEvent,
     Sweep,
@@ -227,8 +228,37 @@ def record_epoch(
                 saved_at=utcnow(),
             )
         )
+        if keeps_policy(metrics):
+            theta = encode_state(checkpoint["theta"])
+            session.merge(
+                PolicySnapshot(experiment_id=experiment_id, epoch=metrics.epoch, theta=theta)
+            )
     session.commit()
     return bool(cancel)
+
+
+def keeps_policy(metrics: EpochMetrics) -> bool:
+    """An epoch whose policy is kept: one that was meta-tested (its score is known)."""
+    return metrics.test_success is not None or metrics.final_test_success is not None
+
+
+def policy_at(session: Session, experiment_id: int, epoch: int | None) -> tuple[int, Any] | None:
+    """(epoch, theta) of the latest checkpoint, or of `epoch` if its policy was kept."""
+    checkpoint = session.get(Checkpoint, experiment_id)
+    if checkpoint is not None and epoch in (None, checkpoint.epoch):
+        return checkpoint.epoch, decode_state(checkpoint.state)["theta"]
+    if epoch is None:
+        return None
+    snapshot = session.get(PolicySnapshot, (experiment_id, epoch))
+    return None if snapshot is None else (epoch, decode_state(snapshot.theta))
+
+
+def kept_policy_epochs(session: Session, experiment_id: int) -> list[int]:
+    epochs = session.scalars(
+        select(PolicySnapshot.epoch).where(PolicySnapshot.experiment_id == experiment_id)
+    ).all()
+    checkpoint = session.get(Checkpoint, experiment_id)
+    return sorted(set(epochs) | ({checkpoint.epoch} if checkpoint else set()))
 
 
 def _leave_running(
@@ -382,9 +412,10 @@ def resume_point(session: Session, experiment_id: int) -> tuple[dict[str, Any] |
     """The last checkpoint and the next epoch; rows after it are deleted (they will be re-run)."""
     checkpoint = session.get(Checkpoint, experiment_id)
     last = -1 if checkpoint is None else checkpoint.epoch
-    session.execute(
-        delete(MetricRow).where(MetricRow.experiment_id == experiment_id, MetricRow.epoch > last)
-    )
+    for table in (MetricRow, PolicySnapshot):
+        session.execute(
+            delete(table).where(table.experiment_id == experiment_id, table.epoch > last)
+        )
     session.commit()
     return (None if checkpoint is None else decode_state(checkpoint.state)), last + 1
 

@@ -374,6 +374,49 @@ def test_the_trained_policy_downloads_and_acts_like_the_services(api, data_dir, 
     assert api.get(created["links"]["policy"], params={"epoch": 3}).status_code == 404
 
 
+def test_the_policy_of_every_meta_tested_epoch_is_kept(api, data_dir, tmp_path):
+    """epochs 0-3, meta-tested after 0 and 2: ?epoch= serves those and the latest (3)."""
+    import dataclasses
+
+    import torch
+
+    from core.learner import MetaLearner
+    from service import store
+    from service.db import make_engine, make_sessionmaker
+
+    created = api.post("/experiments", json=SPEC).json()
+    learner = MetaLearner(ExperimentSpec(**SPEC))
+    sessions = make_sessionmaker(make_engine(f"sqlite:///{data_dir / 'metarl.sqlite'}"))
+    thetas = []
+    with sessions() as session:
+        assert store.claim_next(session, "w", 60).id == created["id"]
+        for epoch in range(4):
+            learner.theta = {k: v + 0.1 for k, v in learner.theta.items()}
+            thetas.append({k: v.clone() for k, v in learner.theta.items()})
+            tested = 0.5 if epoch in (0, 2) else None
+            row = dataclasses.replace(
+                epoch_zero(), epoch=epoch, test_success=tested, final_test_success=None
+            )
+            store.record_epoch(session, created["id"], "w", row, 60, learner.state_dict())
+
+    def theta_served(epoch: int | None) -> dict:
+        response = api.get(
+            created["links"]["policy"], params={} if epoch is None else {"epoch": epoch}
+        )
+        assert response.status_code == 200, response.text
+        path = tmp_path / f"policy-{epoch}.pt"
+        path.write_bytes(response.content)
+        blob = torch.load(path, weights_only=True)
+        return blob["epoch"], blob["state_dict"]
+
+    for asked, kept in ((0, 0), (2, 2), (3, 3), (None, 3)):
+        epoch, weights = theta_served(asked)
+        assert epoch == kept
+        assert all(torch.equal(weights[k], thetas[kept][k]) for k in weights)
+    missing = api.get(created["links"]["policy"], params={"epoch": 1})
+    assert missing.status_code == 404 and "kept: 0, 2, 3" in missing.json()["detail"]
+
+
 def test_unchanged_resources_answer_304_to_their_etag(api, data_dir):
     from service import store
     from service.db import make_engine, make_sessionmaker

@@ -18,6 +18,7 @@ def test_migrations_run_from_empty_to_head_and_match_the_models(database_url):
             "status_events",
             "metrics",
             "checkpoints",
+            "policy_snapshots",
             "alembic_version",
         } <= tables
         diff = compare_metadata(MigrationContext.configure(connection), Base.metadata)

@@ -12,12 +12,12 @@ from sqlalchemy import select
 from core.policy import policy_file
 from core.report import Run, build_report, to_html, to_markdown
 from core.spec import ExperimentSpec
+from service import store
 from service.deps import ExperimentDep, SessionDep, SweepDep
-from service.models import Checkpoint, Experiment, MetricRow, Status
+from service.models import Experiment, MetricRow, Status
 from service.plots import render
 from service.presenters import metric_dicts, sweep_links
 from service.schemas import error_responses
-from service.store import decode_state
 
 router = APIRouter(tags=["results"], responses=error_responses(400, 404, 413))
 MEDIA = {"svg": "image/svg+xml", "png": "image/png"}
@@ -77,24 +77,29 @@ def sweep_plot(sweep: SweepDep, fmt: Format, session: SessionDep) -> Response:
 def experiment_policy(
     experiment: ExperimentDep,
     session: SessionDep,
-    epoch: Annotated[int | None, Query(ge=0, le=10**9, description="default: latest")] = None,
+    epoch: Annotated[
+        int | None,
+        Query(ge=0, le=10**9, description="default: latest; else a meta-tested epoch"),
+    ] = None,
 ) -> Response:
-    """The trained policy of the latest checkpoint, as a torch file (see the README's loader)."""
-    checkpoint = session.get(Checkpoint, experiment.id)
-    if checkpoint is None:
-        raise HTTPException(404, f"experiment {experiment.id} has no checkpoint yet")
-    if epoch is not None and epoch != checkpoint.epoch:
+    """The trained policy as a torch file (see the README's loader): of the latest
+    checkpoint, or of `epoch` (the policy is kept after every meta-tested epoch)."""
+    found = store.policy_at(session, experiment.id, epoch)
+    if found is None:
+        kept = store.kept_policy_epochs(session, experiment.id)
+        if not kept:
+            raise HTTPException(404, f"experiment {experiment.id} has no checkpoint yet")
         raise HTTPException(
-            404, f"only the latest checkpoint is kept (after epoch {checkpoint.epoch})"
+            404, f"no policy kept after epoch {epoch}; kept: {', '.join(map(str, kept))}"
         )
+    kept_epoch, theta = found
     spec = ExperimentSpec.model_validate(experiment.spec)
     metadata = {
         "experiment_id": experiment.id,
-        "epoch": checkpoint.epoch,
+        "epoch": kept_epoch,
         "spec": spec.model_dump(mode="json"),
     }
-    theta = decode_state(checkpoint.state)["theta"]
-    name = f"experiment-{experiment.id}-epoch-{checkpoint.epoch}.pt"
+    name = f"experiment-{experiment.id}-epoch-{kept_epoch}.pt"
     return Response(
         policy_file(spec.policy_config(), theta, metadata),
         media_type="application/octet-stream",
