@@ -53,36 +53,38 @@ class Study:
 
 
 DIFFICULTY = {"weights_by": "task", "weight_signal": "return-gap"}
+# maml; the paper's two algorithms; the two new weightings; the permuted control.
+WEIGHTING_ARMS: dict[str, dict[str, Any]] = {
+    "maml": {"algorithm": "maml"},
+    "paper-delta": {"algorithm": "maml-spsa-delta"},
+    "paper-track": {"algorithm": "maml-spsa-track"},
+    "uncertainty": {"algorithm": "maml-spsa-delta", "weighting": "uncertainty", **DIFFICULTY},
+    "tilted": {"algorithm": "maml-spsa-delta", "weighting": "tilted", **DIFFICULTY},
+    "tilted-permuted": {
+        "algorithm": "maml-spsa-delta",
+        "weighting": "tilted",
+        "weight_permutation": True,
+        **DIFFICULTY,
+    },
+}
+# 20 epochs x 10 tasks x 2 phases x 10 episodes x 500 steps = 2e6 env steps a run;
+# meta-test every 5 epochs on 10 held-out tasks, then on all 50 after the last epoch.
+STUDY_2E6 = dict(
+    preset="standard", epochs=20, eval_every=5, spsa_warmup_epochs=5, final_test_tasks=50
+)
 STUDIES = {
     "reach-v3-2e6": Study(
         name="reach-v3-2e6",
-        # 20 epochs x 10 tasks x 2 phases x 10 episodes x 500 steps = 2e6 env steps a run;
-        # meta-test every 5 epochs on 10 held-out tasks, then on all 50 after the last epoch.
-        common=dict(
-            task="reach-v3",
-            preset="standard",
-            epochs=20,
-            eval_every=5,
-            spsa_warmup_epochs=5,
-            final_test_tasks=50,
-        ),
-        arms={
-            "maml": {"algorithm": "maml"},
-            "paper-delta": {"algorithm": "maml-spsa-delta"},
-            "paper-track": {"algorithm": "maml-spsa-track"},
-            "uncertainty": {
-                "algorithm": "maml-spsa-delta",
-                "weighting": "uncertainty",
-                **DIFFICULTY,
-            },
-            "tilted": {"algorithm": "maml-spsa-delta", "weighting": "tilted", **DIFFICULTY},
-            "tilted-permuted": {
-                "algorithm": "maml-spsa-delta",
-                "weighting": "tilted",
-                "weight_permutation": True,
-                **DIFFICULTY,
-            },
-        },
+        common=dict(task="reach-v3", **STUDY_2E6),
+        arms=WEIGHTING_ARMS,
+        seeds=(0, 1, 2, 3, 4),
+    ),
+    # Push steps at ~45 % of reach's rate; every arm runs on the fast env path (equal in
+    # distribution to metaworld's, ~3x its raw step rate on push), so a run costs less.
+    "push-v3-2e6": Study(
+        name="push-v3-2e6",
+        common=dict(task="push-v3", env_backend="fast", **STUDY_2E6),
+        arms=WEIGHTING_ARMS,
         seeds=(0, 1, 2, 3, 4),
     ),
     # Seconds long: checks the script itself (tests/test_study.py).
