@@ -7,6 +7,12 @@ observations and rewards), the standard spec, LEARNER_THREADS threads. Per round
 the meta-update with `curvature: exact`, `gauss-newton`, and `gauss-newton` with
 `curvature_subsample: 5`. Prints the median seconds, the ratio to exact, and how far each
 step is from the exact one (relative L2 distance of the parameter change).
+
+Then, how close the exact update is to the hardware: every matrix product it runs (mm,
+addmm, bmm, forward and backward) is recorded with its shapes, counted in FLOPs and
+replayed alone, back to back, on the same threads. The replay is what those products cost
+at this machine's matmul speed; its ratio to the update's time is the share of the
+update that is matmul work at that speed (the rest: elementwise ops, autograd, Python).
 """
 
 from __future__ import annotations
@@ -14,9 +20,11 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from typing import Any
 
 import numpy as np
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
 
 from core.learner import LEARNER_THREADS, MetaLearner
 from core.policy import flatten
@@ -50,6 +58,57 @@ def step(spec: ExperimentSpec, pre, post) -> tuple[float, torch.Tensor]:
     return time.perf_counter() - started, flatten(learner.theta) - before
 
 
+MATMULS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops.aten.bmm.default}
+
+
+class MatmulRecorder(TorchDispatchMode):
+    """Records (op, argument shapes, dtype) of every matrix product dispatched inside it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[tuple[Any, list[torch.Size], torch.dtype]] = []
+
+    def __torch_dispatch__(self, func: Any, types: Any, args: Any = (), kwargs: Any = None) -> Any:
+        if func in MATMULS:
+            tensors = [a for a in args if isinstance(a, torch.Tensor)]
+            self.calls.append((func, [t.shape for t in tensors], tensors[-1].dtype))
+        return func(*args, **(kwargs or {}))
+
+
+def matmul_flops(func: Any, shapes: list[torch.Size]) -> int:
+    """2 m n k for mm / addmm (the bias add ignored), times the batch for bmm."""
+    a, b = shapes[-2], shapes[-1]
+    if func is torch.ops.aten.bmm.default:
+        return 2 * a[0] * a[1] * a[2] * b[2]
+    return 2 * a[0] * a[1] * b[1]
+
+
+def replay_seconds(calls: list[tuple[Any, list[torch.Size], torch.dtype]], repeats: int) -> float:
+    """The recorded products alone, on fresh random operands: the best of `repeats` passes."""
+    operands = [[torch.randn(shape, dtype=dtype) for shape in shapes] for _, shapes, dtype in calls]
+    best = float("inf")
+    for _ in range(repeats):
+        started = time.perf_counter()
+        for (func, _, _), args in zip(calls, operands, strict=True):
+            func(*args)
+        best = min(best, time.perf_counter() - started)
+    return best
+
+
+def hardware_share(spec: ExperimentSpec, pre, post, update_seconds: float) -> None:
+    learner = MetaLearner(spec)
+    with MatmulRecorder() as recorder:
+        learner.meta_update(post, 0, list(range(len(pre))), pre=pre)
+    flops = sum(matmul_flops(func, shapes) for func, shapes, _ in recorder.calls)
+    alone = replay_seconds(recorder.calls, repeats=3)
+    print(
+        f"exact update: {len(recorder.calls)} matrix products, {flops / 1e9:.1f} GFLOP; "
+        f"{flops / update_seconds / 1e9:.1f} GFLOP/s in the update, "
+        f"{flops / alone / 1e9:.1f} GFLOP/s replayed alone ({alone:.2f} s): "
+        f"the update runs at {alone / update_seconds:.0%} of this machine's matmul speed"
+    )
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--rounds", type=int, default=3)
@@ -72,6 +131,7 @@ def main() -> None:
         median = statistics.median(seconds[mode])
         gap = float((steps[mode] - steps["exact"]).norm() / steps["exact"].norm())
         print(f"{mode:<16} median {median:6.2f} s  x{exact / median:4.2f}  step gap {gap:.1e}")
+    hardware_share(ExperimentSpec(task="reach-v3", meta_batch_size=args.tasks), pre, post, exact)
 
 
 if __name__ == "__main__":

@@ -85,6 +85,17 @@ def ray_epoch(spec: ExperimentSpec, sampler, learner, epoch: int) -> tuple[float
     return steps, sampled - started, learned - sampled
 
 
+def raw_only(tasks: list[str], rounds: int, steps: int, processes: int) -> None:
+    print(f"{'task':<16}{'1 limit':>9}{'1f fast':>9}{'1f/1':>6}   ({rounds} rounds, medians)")
+    for task in tasks:
+        rates: dict[str, list[float]] = defaultdict(list)
+        for _ in range(rounds):
+            for backend in ("metaworld", "fast"):
+                rates[backend].append(limit(task, steps, processes, backend))
+        base, fast = (statistics.median(rates[b]) for b in ("metaworld", "fast"))
+        print(f"{task:<16}{base:>9.0f}{fast:>9.0f}{fast / base:>6.2f}", flush=True)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--tasks", nargs="+", default=["reach-v3", "push-v3"])
@@ -92,7 +103,11 @@ def main() -> None:
     p.add_argument("--raw-steps", type=int, default=10_000, help="per process, per round")
     p.add_argument("--paper-episodes", type=int, default=10)
     p.add_argument("--cpus", type=int, default=None, help="default: all cores")
+    p.add_argument("--raw-only", action="store_true", help="only 1 and 1f (no Ray, no epochs)")
     args = p.parse_args()
+    if args.raw_only:
+        raw_only(args.tasks, args.rounds, args.raw_steps, args.cpus or mp.cpu_count())
+        return
 
     import ray
 
