@@ -2,7 +2,6 @@
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -15,7 +14,7 @@ import ray
 from core.experiment import run_in_process
 from core.metrics import TIMING_COLUMNS
 from service.client import ApiClient
-from service.local import free_port
+from service.local import free_port, kill_tree
 from tests.conftest import ROOT, TINY_FIELDS, Server, metarl, tiny_flags, tiny_spec, wait_for
 from workers.cluster import Reservation
 from workers.runner import ExperimentRunner
@@ -168,10 +167,8 @@ def two_node_cluster():
             time.sleep(2)
         yield address
     finally:
-        for node in reversed(nodes):
-            os.killpg(node.pid, signal.SIGTERM)
-        for node in nodes:
-            node.wait(timeout=60)
+        for node in reversed(nodes):  # kill -9: a graceful `ray start` shutdown takes ~35 s
+            kill_tree(node)
 
 
 def test_two_node_cluster_on_loopback_through_ray_address(two_node_cluster, tmp_path):
