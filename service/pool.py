@@ -1,6 +1,6 @@
 """The worker pool: claims queued experiments and runs them on Ray, epoch by epoch.
 
-Slot threads (`max_running` of them; `auto`: one per CPU of the Ray cluster) each run one
+Slot threads (`max_running` of them; `auto`: as many as the cluster's CPUs hold) each run one
 experiment at a time: when the queue has work, a slot reserves the experiment's rollout CPUs
 on the cluster, and claims only once they are placed, so experiments run as many at once as
 the cluster holds and the rest stay queued. A heartbeat thread keeps the leases alive during
@@ -70,11 +70,14 @@ class WorkerPool:
         log.info("worker pool %s started with %d slots", self.worker_id, slots)
 
     def slot_count(self) -> int:
-        """`max_running`, or for `auto` one slot per cluster CPU (each experiment takes >= 1)."""
-        from workers.cluster import cluster_cpus
+        """`max_running`, or for `auto` as many experiments as the cluster's CPUs hold at
+        their size (rollout actors of one CPU each); idle slots each poll the queue."""
+        from workers.cluster import cluster_cpus, rollout_actor_count
 
         max_running = self.settings.max_running
-        return cluster_cpus() if max_running == "auto" else max_running
+        if max_running != "auto":
+            return max_running
+        return max(1, cluster_cpus() // rollout_actor_count(self.settings.rollout_workers))
 
     def stop(self, timeout: float | None = None) -> None:
         """Finish the running epochs, checkpoint, release the leases, and return."""
