@@ -57,17 +57,21 @@ class MetaWorldAgent:
         self.init()
 
     def init(self) -> None:
-        self.params = [self.learner.policy_params()] * self.n_envs
+        self._use([self.learner.policy_params()] * self.n_envs)
         self.timesteps: list = []
+
+    def _use(self, params: list[NumpyParams]) -> None:
+        """Each env's parameters, and their tensors and sigma, built once, not every step."""
+        self.params = params
+        tensors = [from_numpy(p) for p in params]
+        self._acting = [(theta, log_std(theta).exp().numpy()) for theta in tensors]
 
     def _sample(self, observations: np.ndarray) -> np.ndarray:
         obs = torch.as_tensor(observations, dtype=torch.float32)
         actions = np.empty((self.n_envs, self.learner.policy.action_dim), dtype=np.float32)
         with torch.inference_mode():
-            for e, params in enumerate(self.params):
-                theta = from_numpy(params)
+            for e, (theta, std) in enumerate(self._acting):
                 mean = action_mean(self.learner.policy, theta, obs[e : e + 1])[0].numpy()
-                std = log_std(theta).exp().numpy()
                 actions[e] = mean + std * self.noise.standard_normal(mean.shape, np.float32)
         return actions
 
@@ -95,7 +99,7 @@ class MetaWorldAgent:
             EpisodeBatch(observations[e], actions[e], rewards[e], np.zeros(self.episodes, bool))
             for e in range(self.n_envs)
         ]
-        self.params = self.learner.adapt(batches)
+        self._use(self.learner.adapt(batches))
         self.timesteps = []
 
     def eval_action(self, observations: np.ndarray) -> np.ndarray:
