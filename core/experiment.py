@@ -8,7 +8,7 @@ workers, and a caller can stop, checkpoint and resume between any two epochs.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any, Protocol
 
 import torch
@@ -32,7 +32,12 @@ from core.spec import ExperimentSpec
 
 class Learner(Protocol):
     def policy_params(self) -> NumpyParams: ...
-    def adapt(self, batches: list[EpisodeBatch], keep: int | None = None) -> list[NumpyParams]: ...
+    def adapt(
+        self,
+        batches: list[EpisodeBatch],
+        keep: int | None = None,
+        slots: Sequence[int] | None = None,
+    ) -> list[NumpyParams]: ...
     def meta_update(
         self, post: list[EpisodeBatch], epoch: int, task_indices: list[int]
     ) -> UpdateStats: ...
@@ -40,13 +45,10 @@ class Learner(Protocol):
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
 
-def _requests(
-    spec: ExperimentSpec, tasks: list[TaskRef], params: list[NumpyParams], epoch: int, phase: Phase
-) -> list[RolloutRequest]:
-    return [
-        RolloutRequest(task, p, SeedKey(spec.seed, epoch, phase, slot))
-        for slot, (task, p) in enumerate(zip(tasks, params, strict=True))
-    ]
+def _request(
+    spec: ExperimentSpec, task: TaskRef, params: NumpyParams, epoch: int, phase: Phase, slot: int
+) -> RolloutRequest:
+    return RolloutRequest(task, params, SeedKey(spec.seed, epoch, phase, slot))
 
 
 def adapt_and_sample(
@@ -59,13 +61,22 @@ def adapt_and_sample(
 ) -> tuple[list[EpisodeBatch], list[EpisodeBatch]]:
     """D_i with theta, then D'_i with theta'_i, for every task.
 
-    Meta-train adaptations are kept by the learner for the epoch's meta-update.
+    Task i is adapted as soon as D_i arrives and D'_i is collected as soon as an actor is
+    free, while other tasks' D_j are still being collected. Meta-train adaptations are kept
+    by the learner for the epoch's meta-update.
     """
     theta = learner.policy_params()
-    pre = sampler.sample(_requests(spec, tasks, [theta] * len(tasks), epoch, phases[0]))
-    adapted = learner.adapt(pre, keep=epoch if phases[0] is Phase.TRAIN_PRE else None)
-    post = sampler.sample(_requests(spec, tasks, adapted, epoch, phases[1]))
-    return pre, post
+    pre_phase, post_phase = phases
+    keep = epoch if pre_phase is Phase.TRAIN_PRE else None
+
+    def adapted_request(slot: int, batch: EpisodeBatch) -> RolloutRequest:
+        (theta_i,) = learner.adapt([batch], keep=keep, slots=[slot])
+        return _request(spec, tasks[slot], theta_i, epoch, post_phase, slot)
+
+    pre_requests = [
+        _request(spec, task, theta, epoch, pre_phase, slot) for slot, task in enumerate(tasks)
+    ]
+    return sampler.sample_then(pre_requests, adapted_request)
 
 
 def meta_test(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -62,9 +63,9 @@ class MetaLearner:
             if self.weighting is None
             else weighting.initial_state(self.weighting, spec.meta_batch_size, N_ML1_TASKS)
         )
-        # (epoch, [(D_i, theta'_i)]) of the meta-batch, kept by `adapt` for the meta-update,
-        # so the pre-adaptation episodes are neither sent nor adapted twice.
-        self._kept: tuple[int, list[tuple[TaskData, Params]]] | None = None
+        # (epoch, {slot i: (D_i, theta'_i)}) of the meta-batch, kept by `adapt` for the
+        # meta-update, so the pre-adaptation episodes are neither sent nor adapted twice.
+        self._kept: tuple[int, dict[int, tuple[TaskData, Params]]] | None = None
 
     # -- per-task adaptation -------------------------------------------------------------
 
@@ -83,12 +84,22 @@ class MetaLearner:
     def policy_params(self) -> NumpyParams:
         return to_numpy(self.theta)
 
-    def adapt(self, batches: list[EpisodeBatch], keep: int | None = None) -> list[NumpyParams]:
+    def adapt(
+        self,
+        batches: list[EpisodeBatch],
+        keep: int | None = None,
+        slots: Sequence[int] | None = None,
+    ) -> list[NumpyParams]:
         """theta'_i for each task's pre-adaptation episodes D_i; `keep`: the epoch whose
-        meta-update uses them (meta-train), None for a meta-test."""
+        meta-update uses them (meta-train), None for a meta-test. `slots`: the meta-batch
+        slots of `batches` (default 0, 1, ...), so that an epoch's tasks can be adapted one
+        at a time, as their episodes arrive; each task's theta'_i depends on its D_i alone."""
         adapted = [self._adapt(b) for b in batches]
         if keep is not None:
-            self._kept = (keep, adapted)
+            if self._kept is None or self._kept[0] != keep:
+                self._kept = (keep, {})
+            slots = range(len(batches)) if slots is None else slots
+            self._kept[1].update(zip(slots, adapted, strict=True))
         return [to_numpy(theta_i) for _, theta_i in adapted]
 
     # -- meta-update -----------------------------------------------------------------------
@@ -105,8 +116,12 @@ class MetaLearner:
         s = self.spec
         if pre is not None:
             adapted = [self._adapt(b) for b in pre]
-        elif self._kept is not None and self._kept[0] == epoch:
-            adapted = self._kept[1]
+        elif (
+            self._kept is not None
+            and self._kept[0] == epoch
+            and sorted(self._kept[1]) == list(range(len(post)))
+        ):
+            adapted = [self._kept[1][slot] for slot in range(len(post))]
         else:
             raise RuntimeError(f"epoch {epoch}: its meta-batch was not adapted by this learner")
         self._kept = None

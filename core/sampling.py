@@ -9,6 +9,7 @@ however the work is split across workers.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Protocol
@@ -78,10 +79,21 @@ class RolloutRequest:
     seed: SeedKey
 
 
+FollowUp = Callable[[int, EpisodeBatch], RolloutRequest]
+"""(i, the episodes of request i) -> the request that must follow it (e.g. after adapting)."""
+
+
 class Sampler(Protocol):
     """Collects episode groups; in-process (`LocalSampler`) or on Ray (`workers`)."""
 
     def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]: ...
+
+    def sample_then(
+        self, requests: list[RolloutRequest], follow_up: FollowUp
+    ) -> tuple[list[EpisodeBatch], list[EpisodeBatch]]:
+        """Each request, then its follow-up, which may start as soon as that one request is
+        done (no barrier between the two phases); the results in request order."""
+        ...
 
 
 def collect_episodes(
@@ -149,6 +161,12 @@ class LocalSampler:
             )
             for r in requests
         ]
+
+    def sample_then(
+        self, requests: list[RolloutRequest], follow_up: FollowUp
+    ) -> tuple[list[EpisodeBatch], list[EpisodeBatch]]:
+        first = self.sample(requests)
+        return first, self.sample([follow_up(i, b) for i, b in enumerate(first)])
 
 
 def success_rate(batches: list[EpisodeBatch]) -> float:

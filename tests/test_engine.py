@@ -54,6 +54,15 @@ class RecordingSampler:
         self.seen += [(r.seed.phase, r.task) for r in requests]
         return self.sampler.sample(requests)
 
+    def sample_then(self, requests, follow_up):
+        def recorded(i, batch):
+            request = follow_up(i, batch)
+            self.seen.append((request.seed.phase, request.task))
+            return request
+
+        self.seen += [(r.seed.phase, r.task) for r in requests]
+        return self.sampler.sample_then(requests, recorded)
+
 
 def run_tiny(spec):
     learner = MetaLearner(spec)

@@ -13,6 +13,7 @@ import ray
 
 from core.experiment import run_in_process
 from core.metrics import TIMING_COLUMNS
+from core.sampling import Phase
 from service.client import ApiClient
 from service.local import free_port, kill_tree
 from tests.conftest import ROOT, TINY_FIELDS, Server, metarl, tiny_flags, tiny_spec, wait_for
@@ -52,6 +53,20 @@ def test_the_fast_env_path_is_as_reproducible_across_actors(local_ray):
     spec = SPEC.model_copy(update={"env_backend": "fast", "epochs": 2})
     with ExperimentRunner(spec, rollout_workers=2) as runner:
         assert values(runner.epochs()) == values(run_in_process(spec))
+
+
+def test_a_task_is_adapted_and_resampled_while_other_tasks_are_still_sampled(local_ray):
+    """No barrier between the phases: 3 tasks on 2 actors, so after the first two pre groups
+    one actor starts task 2's pre group and the other, at once, task 0's post group."""
+    spec = tiny_spec(epochs=1, meta_batch_size=3, n_test_tasks=1, final_test_tasks=0)
+    with ExperimentRunner(spec, rollout_workers=2) as runner:
+        list(runner.epochs())
+        spans = [s for w in runner.sampler.workers for s in ray.get(w.recent_spans.remote())]
+    train = [s for s in spans if s[0].phase in (Phase.TRAIN_PRE, Phase.TRAIN_POST)]
+    assert len(train) == 6
+    last_pre_end = max(end for key, _, end in train if key.phase is Phase.TRAIN_PRE)
+    first_post_start = min(start for key, start, _ in train if key.phase is Phase.TRAIN_POST)
+    assert first_post_start < last_pre_end
 
 
 def test_more_rollout_actors_than_cpus_are_capped_instead_of_waiting_forever(local_ray):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from typing import Any
 
 import ray
@@ -39,8 +40,13 @@ class RemoteLearner:
     def policy_params(self) -> NumpyParams:
         return ray.get(self.actor.policy_params.remote())
 
-    def adapt(self, batches: list[EpisodeBatch], keep: int | None = None) -> list[NumpyParams]:
-        return ray.get(self.actor.adapt.remote(batches, keep))
+    def adapt(
+        self,
+        batches: list[EpisodeBatch],
+        keep: int | None = None,
+        slots: Sequence[int] | None = None,
+    ) -> list[NumpyParams]:
+        return ray.get(self.actor.adapt.remote(batches, keep, slots))
 
     def meta_update(
         self, post: list[EpisodeBatch], epoch: int, task_indices: list[int]

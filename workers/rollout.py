@@ -3,13 +3,15 @@
 An actor builds its ML1 benchmark and its K environments once, then collects whole episode
 groups (K episodes of one task in lock-step) for parameters it is handed by object ref.
 The sampler keeps every actor busy with one group at a time, so faster actors take more
-groups; a group's episodes depend only on its `SeedKey`, so neither the split nor a
-re-run after an actor death changes a single number.
+groups, and queues a task's second group (after adaptation) as soon as its first is done,
+with no barrier between the phases. A group's episodes depend only on its `SeedKey`, so
+neither the split, nor the order, nor a re-run after an actor death changes a number.
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from collections import deque
 
 import ray
@@ -18,7 +20,7 @@ from ray.exceptions import RayActorError
 
 from core.envs import ML1Benchmark, TaskRef
 from core.policy import NumpyParams
-from core.sampling import EpisodeBatch, RolloutRequest, SeedKey, collect_episodes
+from core.sampling import EpisodeBatch, FollowUp, RolloutRequest, SeedKey, collect_episodes
 from core.spec import ExperimentSpec
 from workers.cluster import Reservation
 
@@ -32,11 +34,20 @@ class RolloutWorker:
         self.policy = spec.policy_config()
         self.max_steps = spec.max_episode_steps
         self.envs = [self.benchmark.make_env() for _ in range(spec.episodes_per_task)]
+        # (group, start, end) of the latest groups, on the node's monotonic clock: what each
+        # actor did when, for diagnostics and the scheduling test.
+        self.spans: deque[tuple[SeedKey, float, float]] = deque(maxlen=256)
 
     def sample(self, task: TaskRef, seed: SeedKey, params: NumpyParams) -> EpisodeBatch:
-        return collect_episodes(
+        start = time.monotonic()
+        batch = collect_episodes(
             self.envs, self.benchmark.task(task), self.policy, params, seed, self.max_steps
         )
+        self.spans.append((seed, start, time.monotonic()))
+        return batch
+
+    def recent_spans(self) -> list[tuple[SeedKey, float, float]]:
+        return list(self.spans)
 
     def node_id(self) -> str:
         return ray.get_runtime_context().get_node_id()
@@ -79,34 +90,60 @@ class RaySampler:
         self.workers[index] = self._start(index)
 
     def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]:
-        # Each distinct parameter set goes to the object store once per phase.
+        return self._collect(requests, None)
+
+    def sample_then(
+        self, requests: list[RolloutRequest], follow_up: FollowUp
+    ) -> tuple[list[EpisodeBatch], list[EpisodeBatch]]:
+        results = self._collect(requests, follow_up)
+        return results[: len(requests)], results[len(requests) :]
+
+    def _collect(
+        self, requests: list[RolloutRequest], follow_up: FollowUp | None
+    ) -> list[EpisodeBatch]:
+        """Every request's episodes, then (with `follow_up`) every follow-up's, in one list.
+
+        A free actor takes the oldest queued group. A follow-up is queued when its request
+        is done, after the actor that did it has been given its next group, so the actors
+        work while the follow-up is made (an adaptation, on the learner).
+        """
+        n = len(requests)
+        jobs = dict(enumerate(requests))  # i < n: a request; n + i: the follow-up of i
+        pending = deque(range(n))
+        idle = deque(range(len(self.workers)))
+        results: list[EpisodeBatch | None] = [None] * (n if follow_up is None else 2 * n)
+        in_flight: dict[ray.ObjectRef, tuple[int, int]] = {}  # call -> (worker, job)
+        # Each distinct parameter set goes to the object store once.
         refs: dict[int, ray.ObjectRef] = {}
-        for r in requests:
-            if id(r.params) not in refs:
-                refs[id(r.params)] = ray.put(r.params)
 
-        pending = deque(range(len(requests)))
-        results: list[EpisodeBatch | None] = [None] * len(requests)
-        in_flight: dict[ray.ObjectRef, tuple[int, int]] = {}  # call -> (worker, request)
-
-        def submit(worker: int) -> None:
-            if pending:
-                i = pending.popleft()
-                r = requests[i]
+        def dispatch() -> None:
+            while idle and pending:
+                worker, job = idle.popleft(), pending.popleft()
+                r = jobs[job]
+                if id(r.params) not in refs:
+                    refs[id(r.params)] = ray.put(r.params)
                 call = self.workers[worker].sample.remote(r.task, r.seed, refs[id(r.params)])
-                in_flight[call] = (worker, i)
+                in_flight[call] = (worker, job)
 
-        for w in range(len(self.workers)):
-            submit(w)
+        dispatch()
         while in_flight:
             done, _ = ray.wait(list(in_flight), num_returns=1)
-            worker, i = in_flight.pop(done[0])
+            worker, job = in_flight.pop(done[0])
             try:
-                results[i] = ray.get(done[0])
+                batch = ray.get(done[0])
             except RayActorError as error:
-                pending.appendleft(i)
+                pending.appendleft(job)
                 self._replace(worker, error)
-            submit(worker)
+                idle.append(worker)
+                dispatch()
+                continue
+            results[job] = batch
+            idle.append(worker)
+            dispatch()
+            if follow_up is not None and job < n:
+                jobs[n + job] = follow_up(job, batch)
+                pending.append(n + job)
+                dispatch()
         return results  # type: ignore[return-value]
 
     def node_ids(self) -> list[str]:
