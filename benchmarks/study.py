@@ -67,6 +67,7 @@ WEIGHTING_ARMS: dict[str, dict[str, Any]] = {
         **DIFFICULTY,
     },
 }
+CHEAP_CURVATURE = {"algorithm": "maml", "curvature": "gauss-newton", "curvature_subsample": 5}
 # 20 epochs x 10 tasks x 2 phases x 10 episodes x 500 steps = 2e6 env steps a run;
 # meta-test every 5 epochs on 10 held-out tasks, then on all 50 after the last epoch.
 STUDY_2E6 = dict(
@@ -76,7 +77,9 @@ STUDIES = {
     "reach-v3-2e6": Study(
         name="reach-v3-2e6",
         common=dict(task="reach-v3", **STUDY_2E6),
-        arms=WEIGHTING_ARMS,
+        # And maml with the opt-in cheap curvature (Gauss-Newton on every 5th step): its
+        # effect on learning, paired with maml's seeds like every weighting arm.
+        arms={**WEIGHTING_ARMS, "maml-gn5": CHEAP_CURVATURE},
         seeds=(0, 1, 2, 3, 4),
     ),
     # Push steps at ~45 % of reach's rate; every arm runs on the fast env path (equal in

@@ -8,6 +8,8 @@ For each task, in alternating rounds (the machine is shared; medians are quoted)
   2. paper: one process, one env, one policy forward per step (the paper's Runner);
   3. sampling: this project's two sampling phases of a training epoch on Ray (T tasks x K
             episodes x 500 steps each, adaptations included), on all cores;
+  3b. the same with a barrier between the phases (all D_i, then all adaptations, then all
+            D'_i), as before the phases were pipelined;
   4. epoch: the same plus the meta-update (no meta-test), and the learner's share of it;
   4f. the epoch on the fast env path.
 Every rate is also given as a ratio to 1, the raw metaworld limit of the same round.
@@ -27,7 +29,7 @@ import torch
 from core.envs import ML1Benchmark, TaskRef, sample_train_tasks
 from core.experiment import adapt_and_sample
 from core.policy import init_params, to_numpy
-from core.sampling import Phase, SeedKey, collect_episodes
+from core.sampling import Phase, RolloutRequest, SeedKey, collect_episodes
 from core.spec import ExperimentSpec
 
 HORIZON = 500
@@ -85,6 +87,27 @@ def ray_epoch(spec: ExperimentSpec, sampler, learner, epoch: int) -> tuple[float
     return steps, sampled - started, learned - sampled
 
 
+def barrier_sampling(spec: ExperimentSpec, sampler, learner, epoch: int) -> float:
+    """Env steps per second of both phases, each task's D'_i only after every D_j is in."""
+    tasks = sample_train_tasks(50, spec.meta_batch_size, spec.seed, epoch)
+    started = time.perf_counter()
+    theta = learner.policy_params()
+    pre = sampler.sample(
+        [
+            RolloutRequest(t, theta, SeedKey(spec.seed, epoch, Phase.TRAIN_PRE, i))
+            for i, t in enumerate(tasks)
+        ]
+    )
+    adapted = learner.adapt(pre)
+    post = sampler.sample(
+        [
+            RolloutRequest(t, p, SeedKey(spec.seed, epoch, Phase.TRAIN_POST, i))
+            for i, (t, p) in enumerate(zip(tasks, adapted, strict=True))
+        ]
+    )
+    return sum(b.n_steps for b in pre + post) / (time.perf_counter() - started)
+
+
 def raw_only(tasks: list[str], rounds: int, steps: int, processes: int) -> None:
     print(f"{'task':<16}{'1 limit':>9}{'1f fast':>9}{'1f/1':>6}   ({rounds} rounds, medians)")
     for task in tasks:
@@ -119,8 +142,9 @@ def main() -> None:
     cpus = cluster_cpus()
     print(f"cores used: {cpus}; {args.rounds} alternating rounds, medians\n")
     header = (
-        f"{'task':<16}{'1 limit':>9}{'1f fast':>9}{'2 paper':>9}{'3 sample':>10}{'4 epoch':>9}"
-        f"{'4f fast':>9}{'1f/1':>6}{'3/1':>6}{'4/1':>6}{'4f/1':>6}{'learn':>7}{'epoch s':>9}"
+        f"{'task':<16}{'1 limit':>9}{'1f fast':>9}{'2 paper':>9}{'3 sample':>10}{'3b':>7}"
+        f"{'4 epoch':>9}{'4f fast':>9}{'1f/1':>6}{'3b/1':>6}{'3/1':>6}{'4/1':>6}{'4f/1':>6}"
+        f"{'learn':>7}{'epoch s':>9}"
     )
     lines = []
     for task in args.tasks:
@@ -138,6 +162,8 @@ def main() -> None:
                 # One backend's actors at a time: each holds a core.
                 sampler = RaySampler(spec, cpus)
                 sampler.node_ids()  # wait until the actors are up (not timed)
+                if backend == "metaworld":
+                    figures["barrier sample"].append(barrier_sampling(spec, sampler, learner, r))
                 steps, sample_s, learn_s = ray_epoch(spec, sampler, learner, r)
                 sampler.shutdown()
                 figures[f"{backend} sample"].append(steps / sample_s)
@@ -149,8 +175,10 @@ def main() -> None:
         base = m["limit"]
         lines.append(
             f"{task:<16}{base:>9.0f}{m['fast limit']:>9.0f}{m['paper']:>9.0f}"
-            f"{m['metaworld sample']:>10.0f}{m['metaworld epoch']:>9.0f}{m['fast epoch']:>9.0f}"
-            f"{m['fast limit'] / base:>6.2f}{m['metaworld sample'] / base:>6.2f}"
+            f"{m['metaworld sample']:>10.0f}{m['barrier sample']:>7.0f}"
+            f"{m['metaworld epoch']:>9.0f}{m['fast epoch']:>9.0f}"
+            f"{m['fast limit'] / base:>6.2f}{m['barrier sample'] / base:>6.2f}"
+            f"{m['metaworld sample'] / base:>6.2f}"
             f"{m['metaworld epoch'] / base:>6.2f}{m['fast epoch'] / base:>6.2f}"
             f"{m['metaworld share']:>7.2f}{m['metaworld seconds']:>9.1f}"
         )
