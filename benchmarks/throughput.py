@@ -162,9 +162,12 @@ def main() -> None:
                 # One backend's actors at a time: each holds a core.
                 sampler = RaySampler(spec, cpus)
                 sampler.node_ids()  # wait until the actors are up (not timed)
-                if backend == "metaworld":
+                # The barrier variant before the epoch in even rounds, after it in odd ones.
+                if backend == "metaworld" and r % 2 == 0:
                     figures["barrier sample"].append(barrier_sampling(spec, sampler, learner, r))
                 steps, sample_s, learn_s = ray_epoch(spec, sampler, learner, r)
+                if backend == "metaworld" and r % 2 == 1:
+                    figures["barrier sample"].append(barrier_sampling(spec, sampler, learner, r))
                 sampler.shutdown()
                 figures[f"{backend} sample"].append(steps / sample_s)
                 figures[f"{backend} epoch"].append(steps / (sample_s + learn_s))
