@@ -4,12 +4,13 @@ import csv
 
 import numpy as np
 import pytest
+import torch
 
-from core.envs import ML1Benchmark, TaskRef
-from core.experiment import local_sampler, run_epochs
+from core.envs import ML1Benchmark, TaskRef, sample_train_tasks
+from core.experiment import adapt_and_sample, local_sampler, run_epochs
 from core.learner import MetaLearner
 from core.metrics import CSV_COLUMNS, TIMING_COLUMNS
-from core.policy import PolicyConfig, init_params, to_numpy
+from core.policy import PolicyConfig, flatten, init_params, to_numpy
 from core.sampling import LocalSampler, Phase, SeedKey, collect_episodes
 from tests.conftest import metarl, tiny_flags, tiny_spec
 
@@ -156,3 +157,30 @@ def test_metarl_run_rejects_bad_input_with_a_message(tmp_path):
     assert "unknown ML1 task 'nope-v3'" in result.stderr and "epochs" in result.stderr
     assert "Traceback" not in result.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_tasks_adapted_one_at_a_time_in_any_order_give_the_same_meta_update():
+    """What the pipelined sampler does: each task adapted on its own call, as it arrives."""
+    spec = tiny_spec(meta_batch_size=3)
+    tasks = sample_train_tasks(50, spec.meta_batch_size, spec.seed, 0)
+    phases = (Phase.TRAIN_PRE, Phase.TRAIN_POST)
+    pre, post = adapt_and_sample(spec, local_sampler(spec), MetaLearner(spec), tasks, 0, phases)
+    indices = [t.index for t in tasks]
+
+    whole = MetaLearner(spec)
+    whole.adapt(pre, keep=0)
+    whole.meta_update(post, 0, indices)
+    parts = MetaLearner(spec)
+    for slot in (2, 0, 1):
+        parts.adapt([pre[slot]], keep=0, slots=[slot])
+    parts.meta_update(post, 0, indices)
+    assert torch.equal(flatten(whole.theta), flatten(parts.theta))
+
+    missing = MetaLearner(spec)
+    missing.adapt(pre[:2], keep=0)
+    with pytest.raises(RuntimeError, match="not adapted"):
+        missing.meta_update(post, 0, indices)
+    stale = MetaLearner(spec)
+    stale.adapt(pre, keep=1)
+    with pytest.raises(RuntimeError, match="not adapted"):
+        stale.meta_update(post, 0, indices)
