@@ -95,6 +95,21 @@ def test_lookups_links_and_refusals(api):
     assert retried["history"][-1]["reason"].startswith("retried")
 
 
+def test_a_sweep_stores_every_combination_of_tasks_algorithms_and_seeds(api):
+    body = {
+        "tasks": ["reach-v3", "push-v3"],
+        "algorithms": ["maml", "maml-spsa-delta", "maml-spsa-track"],
+        "seeds": [0, 1, 5],
+        "settings": {"epochs": 3},
+    }
+    experiments = api.post("/sweeps", json=body).json()["experiments"]
+    combos = [(e["task"], e["algorithm"], e["seed"]) for e in experiments]
+    assert sorted(combos) == sorted(
+        (t, a, s) for t in body["tasks"] for a in body["algorithms"] for s in body["seeds"]
+    )
+    assert {e["spec"]["epochs"] for e in experiments} == {3}
+
+
 def test_a_full_queue_is_refused_with_429_and_stores_nothing(tmp_path):
     with client_for(tmp_path, max_queued=1) as api:
         assert api.post("/experiments", json=SPEC).status_code == 201

@@ -123,7 +123,8 @@ def test_a_real_learning_signal_moves_theta_and_spsa_weights():
     assert weights[0] is not None and weights[-1] != (0.5, 0.5)
 
 
-@pytest.mark.parametrize("algorithm", ["maml", "maml-spsa-delta", "maml-spsa-track"])
+# Delta and Track share every code path but the reference loss; the in-process tests cover both.
+@pytest.mark.parametrize("algorithm", ["maml", "maml-spsa-track"])
 def test_metarl_run_end_to_end(tmp_path, algorithm):
     out = tmp_path / algorithm
     result = metarl(

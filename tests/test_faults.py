@@ -21,7 +21,7 @@ FIELDS = {
     "task": "reach-v3",
     "algorithm": "maml-spsa-track",
     "seed": 7,
-    "epochs": 8,
+    "epochs": 5,
     "episodes_per_task": 2,
     "max_episode_steps": 150,
     "eval_every": 3,

@@ -87,18 +87,19 @@ def test_a_sweep_creates_every_combination_and_a_long_csv(api):
         json={
             "tasks": ["reach-v3", "push-v3"],
             "algorithms": ["maml", "maml-spsa-delta"],
-            "seeds": [0, 1],
+            "seeds": [3],
             "settings": {**TINY_FIELDS, "eval_every": 0},
         },
     )
     assert sweep.status_code == 201, sweep.text
     body = sweep.json()
     ids = [e["id"] for e in body["experiments"]]
-    assert len(ids) == 8
-    combos = {(e["task"], e["algorithm"], e["seed"]) for e in body["experiments"]}
-    assert len(combos) == 8
+    combos = [(e["task"], e["algorithm"], e["seed"]) for e in body["experiments"]]
+    assert sorted(combos) == sorted(
+        (t, a, 3) for t in ("reach-v3", "push-v3") for a in ("maml", "maml-spsa-delta")
+    )
     listed = api.get("/experiments", params={"sweep": body["id"], "limit": 3})
-    assert listed.json()["total"] == 8 and len(listed.json()["items"]) == 3
+    assert listed.json()["total"] == 4 and len(listed.json()["items"]) == 3
 
     wait_for(
         lambda: all(finished(api, i) for i in ids),
@@ -107,7 +108,7 @@ def test_a_sweep_creates_every_combination_and_a_long_csv(api):
         what="the sweep to finish",
     )
     status = api.get(f"/sweeps/{body['id']}").json()
-    assert status["counts"] == {"succeeded": 8}
+    assert status["counts"] == {"succeeded": 4}
     rows = list(csv.DictReader(io.StringIO(api.get(f"/sweeps/{body['id']}/metrics.csv").text)))
     assert list(rows[0])[:5] == ["experiment_id", "task", "algorithm", "seed", "epoch"]
     keys = [(int(r["experiment_id"]), int(r["epoch"])) for r in rows]

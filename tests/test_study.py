@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from tests.conftest import ROOT
+from tests.conftest import ROOT, Server
 
 pytestmark = [pytest.mark.subprocess, pytest.mark.ray]
 
@@ -24,7 +24,17 @@ def test_the_study_script_records_each_run_and_resumes_by_skipping_them(tmp_path
     assert sorted(p.name for p in (out / "runs").glob("*.csv")) == ["maml-s0.csv", "tilted-s0.csv"]
     assert "UNFINISHED" not in (out / "STUDY.md").read_text()
 
-    second = study(tmp_path)  # both seeds: only seed 1 is missing
+    # The next session: a service on the same data (here one started by the test, shared by
+    # the two invocations below, instead of one each).
+    server = Server(tmp_path / "data").start()
+    try:
+        resumed_and_adopted(tmp_path, out, ["--url", server.url])
+    finally:
+        server.stop()
+
+
+def resumed_and_adopted(tmp_path, out, url: list[str]) -> None:
+    second = study(tmp_path, *url)  # both seeds: only seed 1 is missing
     assert second.returncode == 0, second.stderr
     assert second.stdout.count("(queued)") == 2 and "maml-s0" not in second.stdout
     rows = list(csv.DictReader((out / "sweep.csv").open()))
@@ -39,7 +49,7 @@ def test_the_study_script_records_each_run_and_resumes_by_skipping_them(tmp_path
     # Results lost, the service's run is still there: adopted by its spec, not run again
     # (idempotency keys expire; a study spans sessions).
     (out / "runs" / "maml-s0.csv").unlink()
-    third = study(tmp_path, "--seeds", "0")
+    third = study(tmp_path, "--seeds", "0", *url)
     assert third.returncode == 0, third.stderr
     assert "maml-s0: experiment 1 (succeeded)" in third.stdout, third.stdout
     assert (out / "runs" / "maml-s0.csv").exists()
