@@ -27,9 +27,9 @@ import numpy as np
 import torch
 
 from core.envs import ML1Benchmark, TaskRef, sample_train_tasks
-from core.experiment import adapt_and_sample
+from core.experiment import adapt_and_sample, rollout_request
 from core.policy import init_params, to_numpy
-from core.sampling import Phase, RolloutRequest, SeedKey, collect_episodes
+from core.sampling import Phase, SeedKey, collect_episodes
 from core.spec import ExperimentSpec
 
 HORIZON = 500
@@ -93,15 +93,12 @@ def barrier_sampling(spec: ExperimentSpec, sampler, learner, epoch: int) -> floa
     started = time.perf_counter()
     theta = learner.policy_params()
     pre = sampler.sample(
-        [
-            RolloutRequest(t, theta, SeedKey(spec.seed, epoch, Phase.TRAIN_PRE, i))
-            for i, t in enumerate(tasks)
-        ]
+        [rollout_request(spec, t, theta, epoch, Phase.TRAIN_PRE, i) for i, t in enumerate(tasks)]
     )
     adapted = learner.adapt(pre)
     post = sampler.sample(
         [
-            RolloutRequest(t, p, SeedKey(spec.seed, epoch, Phase.TRAIN_POST, i))
+            rollout_request(spec, t, p, epoch, Phase.TRAIN_POST, i)
             for i, (t, p) in enumerate(zip(tasks, adapted, strict=True))
         ]
     )

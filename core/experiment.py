@@ -45,9 +45,10 @@ class Learner(Protocol):
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
 
-def _request(
+def rollout_request(
     spec: ExperimentSpec, task: TaskRef, params: NumpyParams, epoch: int, phase: Phase, slot: int
 ) -> RolloutRequest:
+    """The episode group of meta-batch slot `slot` in (epoch, phase), with `params`."""
     return RolloutRequest(task, params, SeedKey(spec.seed, epoch, phase, slot))
 
 
@@ -71,10 +72,10 @@ def adapt_and_sample(
 
     def adapted_request(slot: int, batch: EpisodeBatch) -> RolloutRequest:
         (theta_i,) = learner.adapt([batch], keep=keep, slots=[slot])
-        return _request(spec, tasks[slot], theta_i, epoch, post_phase, slot)
+        return rollout_request(spec, tasks[slot], theta_i, epoch, post_phase, slot)
 
     pre_requests = [
-        _request(spec, task, theta, epoch, pre_phase, slot) for slot, task in enumerate(tasks)
+        rollout_request(spec, t, theta, epoch, pre_phase, slot) for slot, t in enumerate(tasks)
     ]
     return sampler.sample_then(pre_requests, adapted_request)
 

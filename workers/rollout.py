@@ -130,17 +130,14 @@ class RaySampler:
             done, _ = ray.wait(list(in_flight), num_returns=1)
             worker, job = in_flight.pop(done[0])
             try:
-                batch = ray.get(done[0])
+                results[job] = ray.get(done[0])
             except RayActorError as error:
                 pending.appendleft(job)
                 self._replace(worker, error)
-                idle.append(worker)
-                dispatch()
-                continue
-            results[job] = batch
             idle.append(worker)
             dispatch()
-            if follow_up is not None and job < n:
+            batch = results[job]
+            if follow_up is not None and job < n and batch is not None:
                 jobs[n + job] = follow_up(job, batch)
                 pending.append(n + job)
                 dispatch()
