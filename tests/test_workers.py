@@ -57,12 +57,24 @@ def test_the_fast_env_path_is_as_reproducible_across_actors(local_ray):
 
 def test_a_task_is_adapted_and_resampled_while_other_tasks_are_still_sampled(local_ray):
     """No barrier between the phases: 3 tasks on 2 actors, so after the first two pre groups
-    one actor starts task 2's pre group and the other, at once, task 0's post group."""
-    spec = tiny_spec(epochs=1, meta_batch_size=3, n_test_tasks=1, final_test_tasks=0)
+    one actor starts task 2's pre group and the other, at once, a post group. Only the second
+    epoch counts: in the first, one actor may start its first group late (its own start-up),
+    and that stagger, not the sampler, decides the order. Groups are 1000 steps (~0.5 s), so
+    the margin, about one group, outlasts an adaptation and the jitter of a loaded machine."""
+    spec = tiny_spec(
+        epochs=2,
+        meta_batch_size=3,
+        episodes_per_task=4,
+        max_episode_steps=250,
+        n_test_tasks=1,
+        final_test_tasks=0,
+    )
     with ExperimentRunner(spec, rollout_workers=2) as runner:
         list(runner.epochs())
         spans = [s for w in runner.sampler.workers for s in ray.get(w.recent_spans.remote())]
-    train = [s for s in spans if s[0].phase in (Phase.TRAIN_PRE, Phase.TRAIN_POST)]
+    train = [
+        s for s in spans if s[0].epoch == 1 and s[0].phase in (Phase.TRAIN_PRE, Phase.TRAIN_POST)
+    ]
     assert len(train) == 6
     last_pre_end = max(end for key, _, end in train if key.phase is Phase.TRAIN_PRE)
     first_post_start = min(start for key, start, _ in train if key.phase is Phase.TRAIN_POST)
