@@ -11,7 +11,11 @@ For each task, in alternating rounds (the machine is shared; medians are quoted)
   3b. the same with a barrier between the phases (all D_i, then all adaptations, then all
             D'_i), as before the phases were pipelined;
   4. epoch: the same plus the meta-update (no meta-test), and the learner's share of it;
-  4f. the epoch on the fast env path.
+  4f. the epoch on the fast env path;
+  4g, 4fg. the epoch with the opt-in cheap curvature (Gauss-Newton products on every 5th
+            step, `curvature: gauss-newton`, `curvature_subsample: 5`), on metaworld and on
+            the fast env path.
+Each epoch column has its own learner (its own theta, updated once a round).
 Every rate is also given as a ratio to 1, the raw metaworld limit of the same round.
 """
 
@@ -141,36 +145,43 @@ def main() -> None:
     header = (
         f"{'task':<16}{'1 limit':>9}{'1f fast':>9}{'2 paper':>9}{'3 sample':>10}{'3b':>7}"
         f"{'4 epoch':>9}{'4f fast':>9}{'1f/1':>6}{'3b/1':>6}{'3/1':>6}{'4/1':>6}{'4f/1':>6}"
-        f"{'learn':>7}{'epoch s':>9}"
+        f"{'4g/1':>6}{'4fg/1':>6}{'learn':>7}{'learn g':>8}{'epoch s':>9}"
     )
     lines = []
     for task in args.tasks:
+        exact = ExperimentSpec(task=task)  # T=10, K=10, 500 steps, exact curvature
+        cheap = {"curvature": "gauss-newton", "curvature_subsample": 5}
         specs = {
-            backend: ExperimentSpec(task=task, env_backend=backend)  # T=10, K=10, 500 steps
-            for backend in ("metaworld", "fast")
+            "metaworld": exact,
+            "fast": exact.model_copy(update={"env_backend": "fast"}),
+            "metaworld gn5": exact.model_copy(update=cheap),
+            "fast gn5": exact.model_copy(update={"env_backend": "fast", **cheap}),
         }
-        learner = RemoteLearner(specs["metaworld"])
+        learners = {name: RemoteLearner(spec) for name, spec in specs.items()}
         figures: dict[str, list[float]] = defaultdict(list)
         for r in range(args.rounds):
             figures["limit"].append(limit(task, args.raw_steps, cpus))
             figures["fast limit"].append(limit(task, args.raw_steps, cpus, "fast"))
             figures["paper"].append(paper_runner(specs["metaworld"], args.paper_episodes))
-            for backend, spec in specs.items():
-                # One backend's actors at a time: each holds a core.
+            # Odd rounds run the columns in reverse order, so no column always goes first.
+            for name in list(specs) if r % 2 == 0 else reversed(specs):
+                spec, learner = specs[name], learners[name]
+                # One column's actors at a time: each holds a core.
                 sampler = RaySampler(spec, cpus)
                 sampler.node_ids()  # wait until the actors are up (not timed)
                 # The barrier variant before the epoch in even rounds, after it in odd ones.
-                if backend == "metaworld" and r % 2 == 0:
+                if name == "metaworld" and r % 2 == 0:
                     figures["barrier sample"].append(barrier_sampling(spec, sampler, learner, r))
                 steps, sample_s, learn_s = ray_epoch(spec, sampler, learner, r)
-                if backend == "metaworld" and r % 2 == 1:
+                if name == "metaworld" and r % 2 == 1:
                     figures["barrier sample"].append(barrier_sampling(spec, sampler, learner, r))
                 sampler.shutdown()
-                figures[f"{backend} sample"].append(steps / sample_s)
-                figures[f"{backend} epoch"].append(steps / (sample_s + learn_s))
-                figures[f"{backend} share"].append(learn_s / (sample_s + learn_s))
-                figures[f"{backend} seconds"].append(sample_s + learn_s)
-        learner.shutdown()
+                figures[f"{name} sample"].append(steps / sample_s)
+                figures[f"{name} epoch"].append(steps / (sample_s + learn_s))
+                figures[f"{name} share"].append(learn_s / (sample_s + learn_s))
+                figures[f"{name} seconds"].append(sample_s + learn_s)
+        for learner in learners.values():
+            learner.shutdown()
         m = {name: statistics.median(values) for name, values in figures.items()}
         base = m["limit"]
         lines.append(
@@ -180,13 +191,15 @@ def main() -> None:
             f"{m['fast limit'] / base:>6.2f}{m['barrier sample'] / base:>6.2f}"
             f"{m['metaworld sample'] / base:>6.2f}"
             f"{m['metaworld epoch'] / base:>6.2f}{m['fast epoch'] / base:>6.2f}"
-            f"{m['metaworld share']:>7.2f}{m['metaworld seconds']:>9.1f}"
+            f"{m['metaworld gn5 epoch'] / base:>6.2f}{m['fast gn5 epoch'] / base:>6.2f}"
+            f"{m['metaworld share']:>7.2f}{m['metaworld gn5 share']:>8.2f}"
+            f"{m['metaworld seconds']:>9.1f}"
         )
         print(header, *lines, sep="\n", flush=True)
         print()
     ray.shutdown()
     print("env steps per second; 'epoch s' = two sampling phases + one meta-update (no meta-test)")
-    print("'learn' = the meta-update's share of a metaworld epoch; both epochs use one learner")
+    print("'learn', 'learn g' = the meta-update's share of a metaworld epoch, exact and gn5")
     print("rounds are epochs 0, 1, ... of one run: the first includes the actors' warm-up")
 
 
