@@ -3,9 +3,11 @@
     python benchmarks/learner_load.py --hogs 2 --rounds 3
 
 Starts `--hogs` busy processes (what rollout actors are to the learner), then times one
-meta-update of a fixed synthetic batch in a fresh process with OMP_WAIT_POLICY=ACTIVE and
-=PASSIVE, alternating, and prints the medians, their ratio, and whether the two updates are
-bit-identical (they must be: the policy changes scheduling, not the work split).
+meta-update of a fixed synthetic batch in a fresh process under each OpenMP wait policy,
+alternating, and prints the medians, their ratios to PASSIVE, and whether the updates are
+bit-identical (they must be: the policy changes scheduling, not the work split). libgomp's
+policies: ACTIVE spins at a barrier without end, PASSIVE sleeps at once, `unset` (no
+OMP_WAIT_POLICY) spins GOMP_SPINCOUNT = 300,000 rounds, then sleeps, and `spin:N` spins N.
 """
 
 from __future__ import annotations
@@ -53,12 +55,25 @@ def hog() -> None:
 
 def one_update(policy: str, args: argparse.Namespace) -> tuple[float, str]:
     code = UPDATE.format(tasks=args.tasks, episodes=args.episodes, steps=args.steps)
-    env = {**os.environ, "OMP_WAIT_POLICY": policy, "PYTHONPATH": str(ROOT)}
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+    env["PYTHONPATH"] = str(ROOT)
+    if policy.startswith("spin:"):
+        env["GOMP_SPINCOUNT"] = policy.removeprefix("spin:")
+    elif policy != "unset":
+        env["OMP_WAIT_POLICY"] = policy
     out = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
     )
     seconds, digest = out.stdout.split()
     return float(seconds), digest
+
+
+def wait_policy(text: str) -> str:
+    """ACTIVE, PASSIVE, unset or spin:N (argparse's type)."""
+    count = text.removeprefix("spin:")
+    if text in ("ACTIVE", "PASSIVE", "unset") or (text.startswith("spin:") and count.isdigit()):
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r}: ACTIVE, PASSIVE, unset or spin:N")
 
 
 def main() -> None:
@@ -68,13 +83,20 @@ def main() -> None:
     p.add_argument("--tasks", type=int, default=10)
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--steps", type=int, default=500)
+    p.add_argument(
+        "--policies",
+        nargs="+",
+        default=["ACTIVE", "PASSIVE", "unset"],
+        type=wait_policy,
+        metavar="P",
+    )
     args = p.parse_args()
 
     hogs = [mp.Process(target=hog, daemon=True) for _ in range(args.hogs)]
     for h in hogs:
         h.start()
     try:
-        times: dict[str, list[float]] = {"ACTIVE": [], "PASSIVE": []}
+        times: dict[str, list[float]] = {policy: [] for policy in args.policies}
         digests = set()
         for _ in range(args.rounds):
             for policy in times:
@@ -84,11 +106,13 @@ def main() -> None:
     finally:
         for h in hogs:
             h.terminate()
-    active, passive = (statistics.median(times[k]) for k in ("ACTIVE", "PASSIVE"))
     print(f"{args.hogs} busy processes; batch {args.tasks} x {args.episodes} x {args.steps}")
-    print(f"OMP_WAIT_POLICY=ACTIVE  median {active:7.2f} s  {times['ACTIVE']}")
-    print(f"OMP_WAIT_POLICY=PASSIVE median {passive:7.2f} s  {times['PASSIVE']}")
-    print(f"ratio ACTIVE/PASSIVE: {active / passive:.1f}; bit-identical: {len(digests) == 1}")
+    medians = {policy: statistics.median(seconds) for policy, seconds in times.items()}
+    for policy, median in medians.items():
+        ratio = f"  {median / medians['PASSIVE']:.2f}x PASSIVE" if "PASSIVE" in medians else ""
+        rounds = ", ".join(f"{s:.2f}" for s in times[policy])
+        print(f"{policy:<12} median {median:7.2f} s ({rounds}){ratio}")
+    print(f"bit-identical: {len(digests) == 1}")
 
 
 if __name__ == "__main__":
