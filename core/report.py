@@ -11,6 +11,9 @@ on all held-out tasks, and for each of the three statistics, across seeds, each 
 difference to the baseline with a 95 % paired bootstrap interval (seeds paired: the same
 seed gives both arms the same initial policy and task draws).
 
+The weights section shows, per run of a weighting arm, how far the relative weights moved
+and whether they followed the per-task signal that fed them.
+
 Unfinished runs are reported apart, never averaged in.
 """
 
@@ -129,6 +132,39 @@ class Evaluation:
 
 
 @dataclass
+class WeightTrace:
+    """How one run's multi-task weights moved: the range of the relative weights p_i (mean 1)
+    applied in the objective over its epochs, and the mean over epochs of Pearson's r between
+    p and the per-task signal that fed the update (r > 0: tasks with a larger signal weigh
+    more; with the return gap as the signal, the hard ones)."""
+
+    arm: str
+    task: str
+    seed: int
+    low: float
+    high: float
+    mean_corr: float | None
+    epochs_with_corr: int  # the weights vary (after the warm-up): r is defined
+
+
+def weight_trace(run: Run) -> WeightTrace | None:
+    """None for a run without weights (maml)."""
+    weights = [w for row in run.rows if (w := row.get("relative_weights"))]
+    if not weights:
+        return None
+    corrs = [c for row in run.rows if (c := row.get("weight_signal_corr")) is not None]
+    return WeightTrace(
+        run.arm,
+        run.task,
+        run.seed,
+        min(min(w) for w in weights),
+        max(max(w) for w in weights),
+        _mean(corrs),
+        len(corrs),
+    )
+
+
+@dataclass
 class Report:
     threshold: float
     tasks: list[str]
@@ -139,6 +175,7 @@ class Report:
     relative_to_maml: dict[str, dict[str, float | None]] = field(default_factory=dict)
     # evaluation[task][statistic][arm]
     evaluation: dict[str, dict[str, dict[str, Evaluation]]] = field(default_factory=dict)
+    weights: list[WeightTrace] = field(default_factory=list)  # finished runs with weights
     unfinished: list[int] = field(default_factory=list)
 
 
@@ -179,6 +216,8 @@ def build_report(runs: list[Run], threshold: float = 0.5, baseline: str = "maml"
         unfinished=sorted(r.experiment_id for r in runs if not r.finished),
     )
     report.evaluation = {task: evaluate(finished, task, arms, baseline) for task in tasks}
+    traces = [t for r in finished if (t := weight_trace(r)) is not None]
+    report.weights = sorted(traces, key=lambda t: (t.task, arms.index(t.arm), t.seed))
     for phase in PHASES:
         report.table[phase] = {}
         for arm in arms:
@@ -269,6 +308,29 @@ def evaluation_rows(report: Report, task: str) -> list[list[str]]:
     return rows
 
 
+def weight_rows(report: Report) -> list[list[str]]:
+    """The weights section as text cells, the header first."""
+    header = ["arm", "task", "seed", "relative weights, min-max", "mean r(p, signal)", "epochs"]
+    return [header] + [
+        [
+            t.arm,
+            t.task,
+            str(t.seed),
+            f"{t.low:.3f}-{t.high:.3f}",
+            _fmt(t.mean_corr, "{:+.2f}"),
+            str(t.epochs_with_corr),
+        ]
+        for t in report.weights
+    ]
+
+
+WEIGHTS_CAPTION = (
+    "Relative weights p_i (mean 1) as applied in the objective, over a run's epochs, and "
+    "Pearson's r between p and the per-task signal that fed the update, averaged over the "
+    "epochs where the weights vary (r > 0: tasks with a larger signal weigh more)"
+)
+
+
 def report_caption(report: Report) -> str:
     return f"Maximum success rate, mean ± std over seeds (threshold {report.threshold})"
 
@@ -288,6 +350,8 @@ def sections(report: Report) -> list[tuple[str, str, list[list[str]]]]:
         (f"Evaluation, {task}", EVALUATION_CAPTION, evaluation_rows(report, task))
         for task in report.tasks
     ]
+    if report.weights:
+        out.append(("Weights", WEIGHTS_CAPTION, weight_rows(report)))
     return out
 
 

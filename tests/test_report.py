@@ -118,3 +118,29 @@ def test_last_mean_final_score_and_the_evaluation_section():
     assert evaluation["final"]["maml"].versus_baseline is None
     markdown, page = to_markdown(report), to_html(report, "study")
     assert "+0.075 [-0.050, +0.200] (n=2)" in markdown and page.count("<table>") == 3
+
+
+def weighted(seed, weights, corrs, arm="tilted", finished=True):
+    run_rows = rows([0.0] * len(weights), [None] * len(weights))
+    for row, w, c in zip(run_rows, weights, corrs, strict=True):
+        row["relative_weights"], row["weight_signal_corr"] = w, c
+    return Run(seed, "reach-v3", arm, seed, finished, run_rows)
+
+
+def test_the_weights_section_gives_each_runs_weight_range_and_mean_correlation():
+    uniform = [1.0, 1.0, 1.0]
+    runs = [
+        evaluated(0, [0.5, 0.5, 0.5], 0.5),  # maml: no weights, no line
+        weighted(1, [uniform, [0.8, 1.0, 1.2], [0.6, 1.1, 1.3]], [None, 0.5, -0.1]),
+        weighted(0, [uniform, uniform, [0.9, 0.95, 1.15]], [None, None, 0.3]),
+        weighted(2, [uniform, [0.1, 1.0, 1.9], uniform], [None, 0.9, None], finished=False),
+    ]
+    report = build_report(runs)
+    assert [(t.arm, t.seed) for t in report.weights] == [("tilted", 0), ("tilted", 1)]
+    seed0, seed1 = report.weights
+    assert (seed1.low, seed1.high, seed1.epochs_with_corr) == (0.6, 1.3, 2)
+    assert seed1.mean_corr == pytest.approx(0.2)  # the warm-up's undefined r left out
+    assert (seed0.low, seed0.high, seed0.mean_corr) == (0.9, 1.15, 0.3)
+    markdown = to_markdown(report)
+    assert "| tilted | reach-v3 | 1 | 0.600-1.300 | +0.20 | 2 |" in markdown
+    assert to_html(report, "study").count("<table>") == 4

@@ -122,8 +122,12 @@ def test_a_sweep_creates_every_combination_and_a_long_csv(api):
     assert "| maml-spsa-delta |" in api.get(f"/sweeps/{body['id']}/report?format=md").text
     page = api.get(f"/sweeps/{body['id']}/report?format=html")
     assert page.headers["content-type"].startswith("text/html")
-    # Table I (train, test) and one evaluation table per task
-    assert page.text.count("<table>") == 4 and "<td>maml-spsa-delta</td>" in page.text
+    # Table I (train, test), one evaluation table per task, and the SPSA runs' weights
+    assert page.text.count("<table>") == 5 and "<td>maml-spsa-delta</td>" in page.text
+    assert sorted((w["arm"], w["task"]) for w in report["weights"]) == [
+        ("maml-spsa-delta", "push-v3"),
+        ("maml-spsa-delta", "reach-v3"),
+    ]
     figure = page.text.split("<img src='")[1].split("'")[0]  # the sweep's curves, inline
     assert figure == f"/sweeps/{body['id']}/plot.svg" and api.get(figure).status_code == 200
     assert set(report["evaluation"]["reach-v3"]["final"]) == {"maml", "maml-spsa-delta"}
