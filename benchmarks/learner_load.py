@@ -8,6 +8,8 @@ alternating, and prints the medians, their ratios to PASSIVE, and whether the up
 bit-identical (they must be: the policy changes scheduling, not the work split). libgomp's
 policies: ACTIVE spins at a barrier without end, PASSIVE sleeps at once, `unset` (no
 OMP_WAIT_POLICY) spins GOMP_SPINCOUNT = 300,000 rounds, then sleeps, and `spin:N` spins N.
+`--threads 1 2` times each policy with each torch thread count (the project fixes 2: the
+count decides the bits, so digests are compared within a count).
 """
 
 from __future__ import annotations
@@ -24,12 +26,12 @@ ROOT = Path(__file__).resolve().parents[1]
 UPDATE = """
 import hashlib, time
 import numpy as np, torch
-from core.learner import LEARNER_THREADS, MetaLearner
+from core.learner import MetaLearner
 from core.policy import flatten
 from core.sampling import EpisodeBatch
 from core.spec import ExperimentSpec
 
-torch.set_num_threads(LEARNER_THREADS)
+torch.set_num_threads({threads})
 rng = np.random.default_rng(0)
 T, K, H = {tasks}, {episodes}, {steps}
 def batch():
@@ -53,8 +55,10 @@ def hog() -> None:
         pass
 
 
-def one_update(policy: str, args: argparse.Namespace) -> tuple[float, str]:
-    code = UPDATE.format(tasks=args.tasks, episodes=args.episodes, steps=args.steps)
+def one_update(policy: str, threads: int, args: argparse.Namespace) -> tuple[float, str]:
+    code = UPDATE.format(
+        tasks=args.tasks, episodes=args.episodes, steps=args.steps, threads=threads
+    )
     env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
     env["PYTHONPATH"] = str(ROOT)
     if policy.startswith("spin:"):
@@ -90,29 +94,38 @@ def main() -> None:
         type=wait_policy,
         metavar="P",
     )
+    p.add_argument(
+        "--threads", type=int, nargs="+", default=[2], help="torch threads (the project: 2)"
+    )
     args = p.parse_args()
+    configs = [(policy, threads) for threads in args.threads for policy in args.policies]
 
     hogs = [mp.Process(target=hog, daemon=True) for _ in range(args.hogs)]
     for h in hogs:
         h.start()
     try:
-        times: dict[str, list[float]] = {policy: [] for policy in args.policies}
-        digests = set()
-        for _ in range(args.rounds):
-            for policy in times:
-                seconds, digest = one_update(policy, args)
-                times[policy].append(seconds)
-                digests.add(digest)
+        times: dict[tuple[str, int], list[float]] = {config: [] for config in configs}
+        # The thread count splits the reductions, hence the bits: compare within a count.
+        digests: dict[int, set[str]] = {threads: set() for threads in args.threads}
+        for r in range(args.rounds):
+            for policy, threads in configs if r % 2 == 0 else reversed(configs):
+                seconds, digest = one_update(policy, threads, args)
+                times[policy, threads].append(seconds)
+                digests[threads].add(digest)
     finally:
         for h in hogs:
             h.terminate()
     print(f"{args.hogs} busy processes; batch {args.tasks} x {args.episodes} x {args.steps}")
-    medians = {policy: statistics.median(seconds) for policy, seconds in times.items()}
-    for policy, median in medians.items():
-        ratio = f"  {median / medians['PASSIVE']:.2f}x PASSIVE" if "PASSIVE" in medians else ""
-        rounds = ", ".join(f"{s:.2f}" for s in times[policy])
-        print(f"{policy:<12} median {median:7.2f} s ({rounds}){ratio}")
-    print(f"bit-identical: {len(digests) == 1}")
+    medians = {config: statistics.median(seconds) for config, seconds in times.items()}
+    first = configs[0]
+    for (policy, threads), median in medians.items():
+        rounds = ", ".join(f"{s:.2f}" for s in times[policy, threads])
+        print(
+            f"{policy:<12} {threads} threads  median {median:7.2f} s ({rounds})"
+            f"  {median / medians[first]:.2f}x {first[0]}, {first[1]} threads"
+        )
+    same = all(len(d) == 1 for d in digests.values())
+    print(f"bit-identical across policies, for each thread count: {same}")
 
 
 if __name__ == "__main__":
