@@ -88,6 +88,9 @@ def test_more_rollout_actors_than_cpus_are_capped_instead_of_waiting_forever(loc
 
 
 def test_a_reservation_holds_its_cpus_for_its_actors_until_released(local_ray):
+    # `ray.kill` is asynchronous: the actors of the tests before give their CPUs back when
+    # their processes are gone, which on a loaded machine took over 30 s once.
+    wait_for(lambda: ray.available_resources().get("CPU") == 2, 120, what="the 2 CPUs free")
     first, second = Reservation(2), Reservation(1)
     try:
         assert first.wait(30)
