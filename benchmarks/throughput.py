@@ -149,14 +149,16 @@ def main() -> None:
     )
     lines = []
     for task in args.tasks:
-        exact = ExperimentSpec(task=task)  # T=10, K=10, 500 steps, exact curvature
+        # T=10, K=10, 500 steps. Built, not model_copy'd: validation falls back to metaworld
+        # for a task the fast path does not cover.
         cheap = {"curvature": "gauss-newton", "curvature_subsample": 5}
-        specs = {
-            "metaworld": exact,
-            "fast": exact.model_copy(update={"env_backend": "fast"}),
-            "metaworld gn5": exact.model_copy(update=cheap),
-            "fast gn5": exact.model_copy(update={"env_backend": "fast", **cheap}),
+        columns = {
+            "metaworld": {},
+            "fast": {"env_backend": "fast"},
+            "metaworld gn5": cheap,
+            "fast gn5": {"env_backend": "fast", **cheap},
         }
+        specs = {name: ExperimentSpec(task=task, **fields) for name, fields in columns.items()}
         learners = {name: RemoteLearner(spec) for name, spec in specs.items()}
         figures: dict[str, list[float]] = defaultdict(list)
         for r in range(args.rounds):
