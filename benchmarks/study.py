@@ -131,7 +131,9 @@ def load_runs(study: Study, out: Path) -> list[Run]:
             if path.exists():
                 rows = [parse_csv_row(r) for r in csv.DictReader(path.open())]
                 spec = spec_of(study, arm, seed)
-                runs.append(Run(len(runs), spec.task, arm, seed, len(rows) == spec.epochs, rows))
+                finished = len(rows) == spec.epochs
+                by_task = spec.weights_by == "task"
+                runs.append(Run(len(runs), spec.task, arm, seed, finished, rows, by_task))
     return runs
 
 

@@ -25,6 +25,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import torch
+
+from core.weighting import correlation
 
 PHASES = {"train": "train_success_post", "test": "test_success"}
 
@@ -37,6 +40,7 @@ class Run:
     seed: int
     finished: bool
     rows: list[dict[str, Any]]  # metric rows ordered by epoch
+    weights_by_task: bool = False  # x has one entry per train task, not per meta-batch slot
 
 
 def ema(values: list[float], coefficient: float = 0.8) -> list[float]:
@@ -133,10 +137,21 @@ class Evaluation:
 
 @dataclass
 class WeightTrace:
-    """How one run's multi-task weights moved: the range of the relative weights p_i (mean 1)
-    applied in the objective over its epochs, and the mean over epochs of Pearson's r between
-    p and the per-task signal that fed the update (r > 0: tasks with a larger signal weigh
-    more; with the return gap as the signal, the hard ones)."""
+    """How one run's multi-task weights moved and what they learned.
+
+    - low, high: the range of the relative weights p_i (mean 1) applied in the objective;
+    - mean_corr: the mean over epochs of Pearson's r between p and the per-task signal that
+      fed the update (r > 0: tasks with a larger signal weigh more; with the return gap as
+      the signal, the hard ones);
+    - moves: the mean number of epochs in which an entry of the weighting's x changed (an
+      entry is updated only in epochs that sample it, and not where it sits at its clip);
+    - learned_corr: r, over the entries of x, between x after the last epoch and the mean
+      signal each entry was fed in the epochs that updated x. Every weighting's optimum
+      grows with the signal (w^2 = l, s = ln l, eta = l / tau), so the designed sign is
+      positive for all of them;
+    - signal_repeatability: r, over the train tasks drawn more than once, between a task's
+      first signal and the mean of its later ones: how much of the signal is the task's.
+    """
 
     arm: str
     task: str
@@ -145,6 +160,42 @@ class WeightTrace:
     high: float
     mean_corr: float | None
     epochs_with_corr: int  # the weights vary (after the warm-up): r is defined
+    moves: float | None = None
+    learned_corr: float | None = None
+    signal_repeatability: float | None = None
+
+
+def _pearson(x: list[float], y: list[float]) -> float | None:
+    """Pearson's r; None for fewer than 3 pairs or a constant vector."""
+    if len(x) < 3:
+        return None
+    return correlation(torch.tensor(x, dtype=torch.float64), torch.tensor(y, dtype=torch.float64))
+
+
+def update_rows(run: Run) -> list[dict[str, Any]]:
+    """The rows of the epochs whose SPSA step changed x: x differs from the epoch before's
+    (in the first epoch: x is no longer uniform, as it starts)."""
+    out, previous = [], None
+    for row in run.rows:
+        x = row.get("spsa_weights")
+        if x and (x != previous if previous is not None else len(set(x)) > 1):
+            out.append(row)
+        previous = x
+    return out
+
+
+def signals_by_entry(rows: list[dict[str, Any]], by_task: bool) -> dict[int, list[float]]:
+    """The signal values of each entry, in epoch order: entries are train tasks (`by_task`)
+    or meta-batch slots."""
+    out: dict[int, list[float]] = {}
+    for row in rows:
+        signal = row.get("weight_signal")
+        entries = row.get("train_tasks") if by_task else range(len(signal or ()))
+        if not signal or not entries:
+            continue
+        for entry, value in zip(entries, signal, strict=True):
+            out.setdefault(entry, []).append(value)
+    return out
 
 
 def weight_trace(run: Run) -> WeightTrace | None:
@@ -153,6 +204,11 @@ def weight_trace(run: Run) -> WeightTrace | None:
     if not weights:
         return None
     corrs = [c for row in run.rows if (c := row.get("weight_signal_corr")) is not None]
+    xs = np.array([x for row in run.rows if (x := row.get("spsa_weights"))], dtype=float)
+    moves = float((np.diff(xs, axis=0) != 0).sum(axis=0).mean()) if len(xs) > 1 else None
+    fed = signals_by_entry(update_rows(run), run.weights_by_task)
+    entries = sorted(e for e in fed if len(xs) and e < xs.shape[1])
+    drawn_again = [v for v in signals_by_entry(run.rows, True).values() if len(v) > 1]
     return WeightTrace(
         run.arm,
         run.task,
@@ -161,6 +217,9 @@ def weight_trace(run: Run) -> WeightTrace | None:
         max(max(w) for w in weights),
         _mean(corrs),
         len(corrs),
+        moves,
+        _pearson([xs[-1, e] for e in entries], [statistics.fmean(fed[e]) for e in entries]),
+        _pearson([v[0] for v in drawn_again], [statistics.fmean(v[1:]) for v in drawn_again]),
     )
 
 
@@ -310,7 +369,17 @@ def evaluation_rows(report: Report, task: str) -> list[list[str]]:
 
 def weight_rows(report: Report) -> list[list[str]]:
     """The weights section as text cells, the header first."""
-    header = ["arm", "task", "seed", "relative weights, min-max", "mean r(p, signal)", "epochs"]
+    header = [
+        "arm",
+        "task",
+        "seed",
+        "relative weights, min-max",
+        "mean r(p, signal)",
+        "epochs",
+        "moves per entry",
+        "r(final x, signal)",
+        "signal repeatability",
+    ]
     return [header] + [
         [
             t.arm,
@@ -319,15 +388,23 @@ def weight_rows(report: Report) -> list[list[str]]:
             f"{t.low:.3f}-{t.high:.3f}",
             _fmt(t.mean_corr, "{:+.2f}"),
             str(t.epochs_with_corr),
+            _fmt(t.moves, "{:.1f}"),
+            _fmt(t.learned_corr, "{:+.2f}"),
+            _fmt(t.signal_repeatability, "{:+.2f}"),
         ]
         for t in report.weights
     ]
 
 
 WEIGHTS_CAPTION = (
-    "Relative weights p_i (mean 1) as applied in the objective, over a run's epochs, and "
+    "Relative weights p_i (mean 1) as applied in the objective, over a run's epochs; "
     "Pearson's r between p and the per-task signal that fed the update, averaged over the "
-    "epochs where the weights vary (r > 0: tasks with a larger signal weigh more)"
+    "epochs where the weights vary (r > 0: tasks with a larger signal weigh more); how many "
+    "epochs moved each entry of the weighting's x, on average; r over the entries between x "
+    "after the last epoch and the mean signal each was fed (designed sign: positive for "
+    "every weighting; the permuted control learns x like tilted and applies it shuffled); "
+    "r over the train tasks drawn twice or more between a task's first signal and the mean "
+    "of its later ones"
 )
 
 

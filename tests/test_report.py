@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 
 from core.report import (
@@ -10,6 +11,7 @@ from core.report import (
     paired_bootstrap,
     to_html,
     to_markdown,
+    weight_trace,
 )
 
 
@@ -144,3 +146,31 @@ def test_the_weights_section_gives_each_runs_weight_range_and_mean_correlation()
     markdown = to_markdown(report)
     assert "| tilted | reach-v3 | 1 | 0.600-1.300 | +0.20 | 2 |" in markdown
     assert to_html(report, "study").count("<table>") == 4
+
+
+def test_the_weights_section_says_what_the_weights_learned_from_the_epochs_that_updated_them():
+    # 4 train tasks weighted by task, 2 per epoch. Epoch 0 is the warm-up (x stays uniform,
+    # its signal feeds no update); in epoch 2 task 1 sits at its clip and does not move.
+    epochs = [
+        ([0, 3], [0.9, 0.0], [0.0, 0.0, 0.0, 0.0]),
+        ([0, 1], [0.1, 0.2], [0.1, 0.2, 0.0, 0.0]),
+        ([2, 1], [0.2, 0.4], [0.1, 0.2, 0.3, 0.0]),
+        ([3, 2], [0.4, 0.2], [0.1, 0.2, 0.3, 0.4]),
+    ]
+    run_rows = rows([0.0] * 4, [None] * 4)
+    for row, (tasks, signal, x) in zip(run_rows, epochs, strict=True):
+        row.update(train_tasks=tasks, weight_signal=signal, spsa_weights=x)
+        row.update(relative_weights=[1.0, 1.0], weight_signal_corr=None)
+    trace = weight_trace(Run(0, "reach-v3", "tilted", 0, True, run_rows, weights_by_task=True))
+    assert trace.moves == 1.0  # 5 moves of 4 entries would be 1.25: task 1 was clipped once
+    # Fed means, tasks 0-3: 0.1, (0.2 + 0.4) / 2, (0.2 + 0.2) / 2, 0.4 against x 0.1-0.4:
+    # deviations (-1.5, -0.5, 0.5, 1.5) and (-1.5, 0.5, -0.5, 1.5), r = 4 / 5.
+    assert trace.learned_corr == pytest.approx(0.8)
+    # every epoch's signal, warm-up included: each task's first value against its later ones
+    first, later = [0.9, 0.2, 0.2, 0.0], [0.1, 0.4, 0.2, 0.4]
+    assert trace.signal_repeatability == pytest.approx(np.corrcoef(first, later)[0, 1])
+    # by slot: 2 entries, too few for an r
+    by_slot = weight_trace(Run(0, "reach-v3", "paper", 0, True, run_rows))
+    assert by_slot.learned_corr is None and by_slot.moves == 1.0
+    markdown = to_markdown(build_report([Run(0, "reach-v3", "tilted", 0, True, run_rows, True)]))
+    assert "| 1.0 | +0.80 | -0.83 |" in markdown

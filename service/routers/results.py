@@ -33,17 +33,14 @@ def load_runs(session: SessionDep, experiments: list[Experiment]) -> list[Run]:
     )
     for row in session.scalars(query):
         rows[row.experiment_id].append(row)
-    return [
-        Run(
-            e.id,
-            e.task,
-            ExperimentSpec.model_validate(e.spec).arm,
-            e.seed,
-            e.status == Status.SUCCEEDED,
-            metric_dicts(rows[e.id]),
+    runs = []
+    for e in experiments:
+        spec = ExperimentSpec.model_validate(e.spec)
+        finished, by_task = e.status == Status.SUCCEEDED, spec.weights_by == "task"
+        runs.append(
+            Run(e.id, e.task, spec.arm, e.seed, finished, metric_dicts(rows[e.id]), by_task)
         )
-        for e in experiments
-    ]
+    return runs
 
 
 @router.get(
