@@ -160,9 +160,9 @@ class WeightTrace:
     high: float
     mean_corr: float | None
     epochs_with_corr: int  # the weights vary (after the warm-up): r is defined
-    moves: float | None = None
-    learned_corr: float | None = None
-    signal_repeatability: float | None = None
+    moves: float | None
+    learned_corr: float | None
+    signal_repeatability: float | None
 
 
 def _pearson(x: list[float], y: list[float]) -> float | None:
@@ -207,7 +207,7 @@ def weight_trace(run: Run) -> WeightTrace | None:
     xs = np.array([x for row in run.rows if (x := row.get("spsa_weights"))], dtype=float)
     moves = float((np.diff(xs, axis=0) != 0).sum(axis=0).mean()) if len(xs) > 1 else None
     fed = signals_by_entry(update_rows(run), run.weights_by_task)
-    entries = sorted(e for e in fed if len(xs) and e < xs.shape[1])
+    entries = sorted(e for e in fed if e < xs.shape[-1])
     drawn_again = [v for v in signals_by_entry(run.rows, True).values() if len(v) > 1]
     return WeightTrace(
         run.arm,
