@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 
+import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -22,6 +23,10 @@ def colour(arm: str) -> str:
 
 
 STYLES = {"train": "-", "test": "--"}
+# The same runs give the same bytes: SVG element ids from a fixed salt, and no date
+# (committed study curves change only when their numbers do).
+matplotlib.rcParams["svg.hashsalt"] = "metarl"
+METADATA = {"svg": {"Date": None}, "png": {}}
 
 
 def _curve(run: Run, phase: str) -> tuple[np.ndarray, np.ndarray]:
@@ -71,5 +76,5 @@ def render(runs: list[Run], fmt: str, title: str) -> bytes:
     fig.suptitle(title)
     fig.tight_layout()
     buffer = io.BytesIO()
-    fig.savefig(buffer, format=fmt)
+    fig.savefig(buffer, format=fmt, metadata=METADATA[fmt])
     return buffer.getvalue()
