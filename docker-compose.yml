@@ -24,7 +24,8 @@ services:
     command: ["metarl", "serve", "--host", "0.0.0.0", "--port", "8000", "--data-dir", "/data", "--no-workers"]
     environment:
       DATABASE_URL: "${DATABASE_URL:-}"
-      METARL_API_TOKEN: "${METARL_API_TOKEN:-}"
+      # Published on a port: `metarl serve` refuses a non-loopback address without a token.
+      METARL_API_TOKEN: "${METARL_API_TOKEN:?set METARL_API_TOKEN, the bearer token for writes}"
     ports: ["8000:8000"]
     volumes: ["metarl-data:/data"]
 

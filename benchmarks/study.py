@@ -11,6 +11,16 @@ study's long CSV, its report (Markdown and HTML) and its curves (SVG) are rebuil
 every finished run, and STUDY.md records the command, versions and what is missing.
 Without --url the script starts `metarl serve` on a free port with its data in
 runs/study/<study>/ (an interrupted run resumes from its checkpoint there).
+
+A pre-registered study (one with results/<study>/PLAN.md) runs from one frozen commit only:
+the commit that last changed its PLAN.md, with a clean tree. Run it from a worktree there:
+
+    git worktree add ../frozen $(git log -1 --format=%H -- results/<study>/PLAN.md)
+    cd ../frozen && python benchmarks/study.py --study <study> --results ../main/results \
+        --commit
+
+`--commit` commits each recorded run, with the study's outputs, to the repository that holds
+--results, as soon as it is written (only those paths: whatever else is staged there stays).
 """
 
 from __future__ import annotations
@@ -42,6 +52,7 @@ from core.report import Run, build_report, to_html, to_markdown  # noqa: E402
 from core.spec import ExperimentSpec  # noqa: E402
 from service.client import ApiClient  # noqa: E402
 from service.local import LocalService  # noqa: E402
+from service.provenance import PACKAGES  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -50,6 +61,7 @@ class Study:
     common: dict[str, Any]
     arms: dict[str, dict[str, Any]]  # arm name -> spec fields; "maml" is the baseline
     seeds: tuple[int, ...]
+    pre_registered: bool = False  # runs only from the commit of its PLAN.md
 
 
 DIFFICULTY = {"weights_by": "task", "weight_signal": "return-gap"}
@@ -67,7 +79,17 @@ WEIGHTING_ARMS: dict[str, dict[str, Any]] = {
         **DIFFICULTY,
     },
 }
-CHEAP_CURVATURE = {"algorithm": "maml", "curvature": "gauss-newton", "curvature_subsample": 5}
+CHEAP_CURVATURE_FIELDS = {"curvature": "gauss-newton", "curvature_subsample": 5}
+CHEAP_CURVATURE = {"algorithm": "maml", **CHEAP_CURVATURE_FIELDS}
+# The direct update on the return gap (the most repeatable signal measured on reach-v3 by
+# benchmarks/signals.py), k = 1, tau 0.25 and floor 1e-2, written out: PLAN.md says why.
+DIRECT = {
+    "algorithm": "maml-spsa-delta",
+    **DIFFICULTY,
+    "weight_update": "direct",
+    "weight_prior_looks": 1.0,
+}
+TILTED_DIRECT = {**DIRECT, "weighting": "tilted", "tilt_temperature": 0.25}
 # 20 epochs x 10 tasks x 2 phases x 10 episodes x 500 steps = 2e6 env steps a run;
 # meta-test every 5 epochs on 10 held-out tasks, then on all 50 after the last epoch.
 STUDY_2E6 = dict(
@@ -89,6 +111,21 @@ STUDIES = {
         common=dict(task="push-v3", env_backend="fast", **STUDY_2E6),
         arms=WEIGHTING_ARMS,
         seeds=(0, 1, 2, 3, 4),
+    ),
+    # Pre-registered (results/reach-v3-direct-2e6/PLAN.md): weights that apply their design,
+    # 16 paired seeds (80 % power for +0.03 at the first study's inert spread), every arm on
+    # the cheapest configuration shown to learn like the exact one.
+    "reach-v3-direct-2e6": Study(
+        name="reach-v3-direct-2e6",
+        common=dict(task="reach-v3", env_backend="fast", **CHEAP_CURVATURE_FIELDS, **STUDY_2E6),
+        arms={
+            "maml": {"algorithm": "maml"},
+            "tilted-direct": TILTED_DIRECT,
+            "uncertainty-direct": {**DIRECT, "weighting": "uncertainty", "uncertainty_floor": 0.01},
+            "tilted-direct-permuted": {**TILTED_DIRECT, "weight_permutation": True},
+        },
+        seeds=tuple(range(16)),
+        pre_registered=True,
     ),
     # Seconds long: checks the script itself (tests/test_study.py).
     "smoke": Study(
@@ -132,15 +169,62 @@ def load_runs(study: Study, out: Path) -> list[Run]:
                 rows = [parse_csv_row(r) for r in csv.DictReader(path.open())]
                 spec = spec_of(study, arm, seed)
                 finished = len(rows) == spec.epochs
-                by_task = spec.weights_by == "task"
-                runs.append(Run(len(runs), spec.task, arm, seed, finished, rows, by_task))
+                weights = spec.weighting_config() if spec.uses_spsa else None
+                runs.append(Run(len(runs), spec.task, arm, seed, finished, rows, weights))
     return runs
 
 
-def git_commit() -> str:
-    return subprocess.run(
-        ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT
-    ).stdout.strip()
+def git(*args: str) -> str:
+    return subprocess.run(["git", *args], capture_output=True, text=True, cwd=ROOT).stdout.strip()
+
+
+# What decides a run's numbers: a study's frozen commit must hold these unchanged.
+CODE_PATHS = ("core", "workers", "service", "migrations", "benchmarks", "pyproject.toml")
+
+
+def plan_commit(study: Study) -> str:
+    """The commit that last changed the study's PLAN.md: the code every run must come from."""
+    return git("log", "-1", "--format=%H", "--", f"results/{study.name}/PLAN.md")
+
+
+def check_frozen(study: Study) -> str | None:
+    """Why this checkout may not run the pre-registered study; None where it may."""
+    frozen = plan_commit(study)
+    if not frozen:
+        return f"{study.name} is pre-registered but results/{study.name}/PLAN.md is not committed"
+    head = git("rev-parse", "HEAD")
+    if head != frozen:
+        return (
+            f"{study.name} runs from its plan's commit {frozen[:12]} only, this checkout is at "
+            f"{head[:12]}: git worktree add ../frozen {frozen[:12]} and run it from there"
+        )
+    if git("status", "--porcelain", "--", *CODE_PATHS):
+        return f"{study.name}: this checkout has uncommitted changes in {', '.join(CODE_PATHS)}"
+    return None
+
+
+def claims_of(experiment: dict[str, Any]) -> list[dict[str, Any] | None]:
+    """The provenance of each claim of an experiment (None: recorded before provenance)."""
+    return [e.get("provenance") for e in experiment["history"] if e["reason"] == "claimed"]
+
+
+def code_of(claim: dict[str, Any] | None) -> str:
+    if claim is None:
+        return "unrecorded"
+    return f"{(claim['commit'] or 'no git')[:12]}{'+dirty' if claim['dirty'] else ''}"
+
+
+def mixed_code(out: Path) -> tuple[dict[str, list[str]], list[str]]:
+    """({run: its codes} for the runs whose claims did not all run one clean commit, the runs
+    recorded before claims carried provenance)."""
+    mixed, unrecorded = {}, []
+    for path in sorted((out / "runs").glob("*.json")):
+        codes = sorted({code_of(c) for c in claims_of(json.loads(path.read_text())["experiment"])})
+        if codes == ["unrecorded"]:
+            unrecorded.append(path.stem)
+        elif len(codes) > 1 or any(c.endswith("+dirty") or c == "unrecorded" for c in codes):
+            mixed[path.stem] = codes
+    return mixed, unrecorded
 
 
 def write_outputs(study: Study, out: Path, command: str) -> None:
@@ -157,19 +241,39 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
 
     done = {(r.arm, r.seed) for r in runs if r.finished}
     missing = [run_name(a, s) for s in study.seeds for a in study.arms if (a, s) not in done]
-    commit = git_commit()
-    versions = ", ".join(
-        f"{p} {version(p)}" for p in ("torch", "metaworld", "mujoco", "ray", "numpy")
-    )
+    versions = ", ".join(f"{p} {version(p)}" for p in PACKAGES)
     state = "finished" if not missing else f"UNFINISHED: {len(missing)} runs missing"
+    code = (
+        f"every run from the plan's commit {plan_commit(study)}"
+        if study.pre_registered
+        else f"written by commit {git('rev-parse', 'HEAD')}"
+    )
+    mixed, unrecorded = mixed_code(out)
     lines = [
         f"# Study {study.name} ({state})",
         "",
         f"Command: `{command}`",
         "",
-        f"Code: commit {commit} (runs record theirs in runs/*.json); {versions}; "
-        f"Python {platform.python_version()}",
+        f"Code: {code}; each run's claims record theirs in runs/*.json. This summary was "
+        f"written with {versions}; Python {platform.python_version()}",
         "",
+        "Runs whose claims did not all run one clean commit: "
+        + (
+            "; ".join(f"{name} ({', '.join(codes)})" for name, codes in mixed.items())
+            if mixed
+            else "none"
+        ),
+        "",
+        *(
+            [
+                f"Runs recorded before claims carried their code ({len(unrecorded)}): their "
+                "JSON's `commit` is the one checked out when the run was recorded, not "
+                "necessarily the one that ran it",
+                "",
+            ]
+            if unrecorded
+            else []
+        ),
         f"Common spec fields: `{json.dumps(study.common)}`",
         "",
         "| arm | spec fields | seeds finished |",
@@ -213,8 +317,33 @@ def adopt(candidates: list[dict[str, Any]], spec: ExperimentSpec) -> dict[str, A
     return found[0] if found else None
 
 
+def commit_recorded(out: Path, message: str) -> None:
+    """Commit the study's folder, and nothing else, in the repository that holds it."""
+    for attempt in range(20):  # another git command may hold the index for a moment
+        added = subprocess.run(["git", "add", "--", "."], cwd=out, capture_output=True, text=True)
+        done = added.returncode == 0 and (
+            subprocess.run(
+                ["git", "commit", "-q", "-m", message, "--", "."],
+                cwd=out,
+                capture_output=True,
+                text=True,
+            ).returncode
+            == 0
+        )
+        if done:
+            return
+        time.sleep(1 + attempt)
+    print(f"could not commit {out}: commit it by hand", flush=True)
+
+
 def run_study(
-    study: Study, out: Path, api: ApiClient, command: str, poll: float, retries: int
+    study: Study,
+    out: Path,
+    api: ApiClient,
+    command: str,
+    poll: float,
+    retries: int,
+    commit: bool = False,
 ) -> None:
     pending: dict[int, tuple[str, int]] = {}
     retried: dict[int, int] = {}
@@ -256,14 +385,17 @@ def run_study(
             text = api.csv(f"/experiments/{experiment_id}/metrics.csv")
             assert len(list(csv.DictReader(io.StringIO(text)))) == e["epochs_total"]
             (out / "runs").mkdir(parents=True, exist_ok=True)
-            meta = {
-                "experiment": e,
-                "commit": git_commit(),
-            }
+            # Each claim's provenance is in e["history"]; "code" sums it up per claim.
+            meta = {"experiment": e, "code": [code_of(c) for c in claims_of(e)]}
             (out / "runs" / f"{run_name(arm, seed)}.json").write_text(json.dumps(meta, indent=1))
             (out / "runs" / f"{run_name(arm, seed)}.csv").write_text(text)
-            write_outputs(study, out, command)
             print(f"recorded {run_name(arm, seed)} (experiment {experiment_id})", flush=True)
+            try:
+                write_outputs(study, out, command)
+            except Exception as error:  # the run is on disk; --report-only rebuilds the rest
+                print(f"the report was not rebuilt ({error!r}); run --report-only", flush=True)
+            if commit:
+                commit_recorded(out, f"study {study.name}: {run_name(arm, seed)} recorded")
         time.sleep(poll)
 
 
@@ -278,6 +410,7 @@ def main() -> None:
     p.add_argument("--report-only", action="store_true")
     p.add_argument("--poll", type=float, default=10.0)
     p.add_argument("--retries", type=int, default=2, help="per failed run, in this invocation")
+    p.add_argument("--commit", action="store_true", help="commit each recorded run (git)")
     args = p.parse_args()
 
     study = STUDIES[args.study]
@@ -295,6 +428,8 @@ def main() -> None:
     if args.report_only:
         write_outputs(study, out, command)
         return
+    if study.pre_registered and (refusal := check_frozen(study)):
+        sys.exit(refusal)
 
     server = None
     url = args.url
@@ -307,7 +442,7 @@ def main() -> None:
         url = server.url
         print(f"service at {url} (data in {data})", flush=True)
     try:
-        run_study(study, out, ApiClient(url), command, args.poll, args.retries)
+        run_study(study, out, ApiClient(url), command, args.poll, args.retries, args.commit)
     finally:
         if server is not None:
             server.stop(timeout=600)  # graceful: the running epoch is checkpointed first

@@ -144,6 +144,7 @@ def run_epochs(
             train_tasks=tuple(task_indices),
             final_test_success=final_success,
             final_test_return=final_return,
+            weight_design_corr=stats.weight_design_corr,
         )
 
 

@@ -50,6 +50,7 @@ class UpdateStats:
     relative_weights: tuple[float, ...] | None  # r_i as applied this epoch, slot order
     weight_signal: tuple[float, ...] | None  # l_i of this epoch, slot order
     weight_signal_corr: float | None  # Pearson's r of the two above
+    weight_design_corr: float | None  # r of the applied r_i and the optimum at the estimates
 
 
 class MetaLearner:
@@ -200,6 +201,7 @@ class MetaLearner:
             relative_weights=None,
             weight_signal=None,
             weight_signal_corr=None,
+            weight_design_corr=None,
         )
         if config is None or state is None or index is None or applied is None:
             return stats
@@ -211,6 +213,8 @@ class MetaLearner:
             torch.tensor([b.success_rate for b in post]),
             s.max_episode_steps,
         )
+        # Before this epoch's looks: the estimate the applied weights could have used.
+        designed = weighting.designed_weights(config, state.estimate, index)
         # The paper's signal is measured at the accepted theta: no step, no measurement.
         # A difficulty signal does not depend on the step, so it always counts.
         if config.signal != "surrogate" or result.step >= 0:
@@ -223,12 +227,13 @@ class MetaLearner:
             relative_weights=tuple(relative.tolist()),
             weight_signal=tuple(signal.tolist()),
             weight_signal_corr=weighting.correlation(relative, signal),
+            weight_design_corr=weighting.correlation(relative, designed) if weighted else None,
         )
 
     # -- checkpointing ---------------------------------------------------------------------
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything the learner needs to continue: theta and the SPSA state.
+        """Everything the learner needs to continue: theta, the weights and their estimate.
 
         The linear baseline is refitted on every batch and task draws and perturbations are
         pure functions of (seed, epoch), so there is no other state to keep.
@@ -238,13 +243,26 @@ class MetaLearner:
             state["spsa_weights"] = self.weights.values.numpy().copy()
             prev = self.weights.previous_signal
             state["spsa_previous_losses"] = None if prev is None else prev.numpy().copy()
+            estimate = self.weights.estimate
+            state["signal_sums"] = estimate.sums.numpy().copy()
+            state["signal_looks"] = estimate.looks.numpy().copy()
+            state["signal_level"] = estimate.level
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.theta = {k: v.clone() for k, v in from_numpy(state["theta"]).items()}
         if self.weights is not None:
             prev = state.get("spsa_previous_losses")
-            self.weights = weighting.WeightState(
-                torch.from_numpy(np.array(state["spsa_weights"])),
-                None if prev is None else torch.from_numpy(np.array(prev)),
+            weights = weighting.WeightState.unobserved(
+                torch.from_numpy(np.array(state["spsa_weights"]))
             )
+            # A checkpoint written before the estimate existed resumes with none: only its
+            # diagnostic starts afresh (an SPSA update does not read it).
+            if "signal_sums" in state:
+                weights.estimate = weighting.SignalEstimate(
+                    torch.from_numpy(np.array(state["signal_sums"])),
+                    torch.from_numpy(np.array(state["signal_looks"])),
+                    None if state.get("signal_level") is None else float(state["signal_level"]),
+                )
+            weights.previous_signal = None if prev is None else torch.from_numpy(np.array(prev))
+            self.weights = weights

@@ -33,6 +33,9 @@ class EpochMetrics:
     train_tasks: tuple[int, ...] | None  # ML1 train-task index of each slot
     final_test_success: float | None  # last epoch only: meta-test on `final_test_tasks`
     final_test_return: float | None
+    # Added with the direct update: r(applied relative weights, those of the optimum at the
+    # estimates before the epoch's looks); 1 where only the design is applied.
+    weight_design_corr: float | None
 
     def to_row(self) -> dict[str, Any]:
         """JSON-ready values: vectors as lists, missing values None."""

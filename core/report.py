@@ -7,9 +7,12 @@ env steps and wall time at which a run first reaches a success threshold.
 
 The maximum over noisy evaluations grows with their number, so it is biased upwards. The
 evaluation section adds, per run, the mean of the last 3 meta-tests and the final meta-test
-on all held-out tasks, and for each of the three statistics, across seeds, each arm's mean
-difference to the baseline with a 95 % paired bootstrap interval (seeds paired: the same
-seed gives both arms the same initial policy and task draws).
+on all held-out tasks, and for each of the three statistics, across seeds, each arm's paired
+difference to the baseline (seeds paired: the same seed gives both arms the same initial
+policy and task draws): its mean, the two-sided paired t test's 95 % interval and p, the
+exact sign-flip p (every assignment of signs to the per-seed differences), the percentile
+bootstrap interval beside them (at small n it is too narrow), and the smallest effect this
+many seeds find with 80 % power at the differences' sd. Every sd is the sample sd (n - 1).
 
 The weights section shows, per run of a weighting arm, how far the relative weights moved
 and whether they followed the per-task signal that fed them.
@@ -20,14 +23,17 @@ Unfinished runs are reported apart, never averaged in.
 from __future__ import annotations
 
 import html
+import itertools
 import statistics
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
+from scipy import optimize, stats
 
-from core.weighting import correlation
+from core import weighting
+from core.weighting import WeightingConfig, correlation
 
 PHASES = {"train": "train_success_post", "test": "test_success"}
 
@@ -40,7 +46,12 @@ class Run:
     seed: int
     finished: bool
     rows: list[dict[str, Any]]  # metric rows ordered by epoch
-    weights_by_task: bool = False  # x has one entry per train task, not per meta-batch slot
+    weighting: WeightingConfig | None = None  # the run's weighting; None for maml
+
+    @property
+    def weights_by_task(self) -> bool:
+        """x has one entry per train task, not per meta-batch slot."""
+        return self.weighting is not None and self.weighting.by == "task"
 
 
 def ema(values: list[float], coefficient: float = 0.8) -> list[float]:
@@ -96,6 +107,96 @@ def paired_bootstrap(
     return Interval(float(d.mean()), float(low), float(high), len(d))
 
 
+ALPHA, POWER = 0.05, 0.8
+
+
+def paired_t(differences: list[float], level: float = 0.95) -> tuple[float, float, float]:
+    """(low, high, two-sided p) of the paired t test on the per-seed differences (n >= 2)."""
+    d = np.asarray(differences, dtype=float)
+    n, sd = len(d), float(d.std(ddof=1))
+    if sd == 0.0:  # every seed moved by the same amount: no spread to test against
+        return float(d.mean()), float(d.mean()), 0.0 if d.mean() != 0 else 1.0
+    half = float(stats.t.ppf((1 + level) / 2, n - 1)) * sd / np.sqrt(n)
+    t = float(d.mean()) / (sd / np.sqrt(n))
+    return float(d.mean()) - half, float(d.mean()) + half, float(2 * stats.t.sf(abs(t), n - 1))
+
+
+def sign_flip_p(differences: list[float], exact_up_to: int = 18, draws: int = 2**18) -> float:
+    """Two-sided p of the sign-flip (permutation) test: the share of sign assignments whose
+    mean is at least as far from 0 as the observed one. Exact, over all 2^n, up to n = 18;
+    beyond, from `draws` random assignments (seeded). Its smallest value is 2 / 2^n."""
+    d = np.asarray(differences, dtype=float)
+    if len(d) <= exact_up_to:
+        signs = np.array(list(itertools.product((1.0, -1.0), repeat=len(d))))
+    else:
+        signs = np.random.default_rng(0).choice((1.0, -1.0), size=(draws, len(d)))
+    means = np.abs(signs @ d) / len(d)
+    return float(np.mean(means >= abs(d.mean()) - 1e-12))
+
+
+def t_power(n: int, effect: float, sd: float, alpha: float = ALPHA) -> float:
+    """Power of the two-sided paired t test with n seeds against a true mean difference."""
+    df, nc = n - 1, abs(effect) / (sd / np.sqrt(n))
+    critical = stats.t.ppf(1 - alpha / 2, df)
+    power = float(stats.nct.sf(critical, df, nc) + stats.nct.cdf(-critical, df, nc))
+    return 1.0 if np.isnan(power) else power  # scipy's nct fails far in the tail, where ~1
+
+
+def detectable_effect(n: int, sd: float, power: float = POWER, alpha: float = ALPHA) -> float:
+    """The smallest mean difference the paired t test finds with `power` at n seeds and sd."""
+    high = sd / np.sqrt(n)  # one standard error; doubled until the power is reached
+    while t_power(n, high, sd, alpha) < power:
+        high *= 2
+    return float(optimize.brentq(lambda e: t_power(n, e, sd, alpha) - power, 0.0, high))
+
+
+def seeds_for(effect: float, sd: float, power: float = POWER, alpha: float = ALPHA) -> int:
+    """The fewest paired seeds that find `effect` with `power` (paired t, two-sided)."""
+    n = 2
+    while t_power(n, effect, sd, alpha) < power:
+        n += 1
+    return n
+
+
+@dataclass(frozen=True)
+class Paired:
+    """An arm against the baseline over paired seeds: everything the verdict rests on."""
+
+    n: int
+    mean: float
+    sd: float | None  # sample sd of the per-seed differences; None at n = 1
+    t_low: float | None
+    t_high: float | None
+    t_p: float | None
+    sign_flip_p: float
+    bootstrap: Interval
+    detectable: float | None  # the effect found with 80 % power at this n and sd
+
+
+def compare_paired(differences: list[float]) -> Paired | None:
+    if not differences:
+        return None
+    bootstrap = paired_bootstrap(differences)
+    assert bootstrap is not None
+    n = len(differences)
+    if n < 2:
+        return Paired(n, differences[0], None, None, None, None, 1.0, bootstrap, None)
+    low, high, p = paired_t(differences)
+    sd = statistics.stdev(differences)
+    detectable = detectable_effect(n, sd) if sd > 0 else None
+    return Paired(
+        n,
+        statistics.fmean(differences),
+        sd,
+        low,
+        high,
+        p,
+        sign_flip_p(differences),
+        bootstrap,
+        detectable,
+    )
+
+
 def first_reach(run: Run, phase: str, threshold: float) -> tuple[int | None, float | None]:
     """(env steps, wall seconds) at the first epoch whose success is >= threshold."""
     seconds = 0.0
@@ -112,7 +213,8 @@ def _mean(values: list[float]) -> float | None:
 
 
 def _std(values: list[float]) -> float | None:
-    return statistics.pstdev(values) if len(values) > 1 else (0.0 if values else None)
+    """The sample sd (n - 1); None for fewer than two values."""
+    return statistics.stdev(values) if len(values) > 1 else None
 
 
 @dataclass
@@ -132,7 +234,7 @@ class Evaluation:
     mean: float | None
     std: float | None
     n_seeds: int
-    versus_baseline: Interval | None
+    versus_baseline: Paired | None
 
 
 @dataclass
@@ -150,7 +252,11 @@ class WeightTrace:
       grows with the signal (w^2 = l, s = ln l, eta = l / tau), so the designed sign is
       positive for all of them;
     - signal_repeatability: r, over the train tasks drawn more than once, between a task's
-      first signal and the mean of its later ones: how much of the signal is the task's.
+      first signal and the mean of its later ones: how much of the signal is the task's;
+    - design_corr: the mean over epochs of r(applied p, the optimum at the estimates the run
+      had before the epoch), as logged (1 where only the design is applied);
+    - hindsight_corr: the mean over epochs of r(applied p, the optimum at each entry's mean
+      signal over the whole run, centred per epoch): the weights that were right after all.
     """
 
     arm: str
@@ -163,6 +269,8 @@ class WeightTrace:
     moves: float | None
     learned_corr: float | None
     signal_repeatability: float | None
+    design_corr: float | None
+    hindsight_corr: float | None
 
 
 def _pearson(x: list[float], y: list[float]) -> float | None:
@@ -198,6 +306,36 @@ def signals_by_entry(rows: list[dict[str, Any]], by_task: bool) -> dict[int, lis
     return out
 
 
+def hindsight_corr(run: Run) -> float | None:
+    """Mean over the epochs whose weights vary of r(applied p, the optimum at hindsight's
+    estimates): each entry's mean over the run of its signal less its batch's mean, put
+    back on the epoch's level (the batch's mean)."""
+    if run.weighting is None:
+        return None
+    centred = [
+        {**row, "weight_signal": [v - statistics.fmean(signal) for v in signal]}
+        for row in run.rows
+        if (signal := row.get("weight_signal"))
+    ]
+    mean_of = {
+        e: statistics.fmean(v) for e, v in signals_by_entry(centred, run.weights_by_task).items()
+    }
+    corrs = []
+    for row in run.rows:
+        applied, signal = row.get("relative_weights"), row.get("weight_signal")
+        if not applied or not signal or len(set(applied)) < 2:
+            continue
+        entries = row["train_tasks"] if run.weights_by_task else range(len(signal))
+        estimate = statistics.fmean(signal) + torch.tensor(
+            [mean_of[e] for e in entries], dtype=torch.float64
+        )
+        best = weighting.relative_weights(run.weighting, weighting.optimum(run.weighting, estimate))
+        r = correlation(torch.tensor(applied, dtype=torch.float64), best)
+        if r is not None:
+            corrs.append(r)
+    return _mean(corrs)
+
+
 def weight_trace(run: Run) -> WeightTrace | None:
     """None for a run without weights (maml)."""
     weights = [w for row in run.rows if (w := row.get("relative_weights"))]
@@ -209,6 +347,7 @@ def weight_trace(run: Run) -> WeightTrace | None:
     fed = signals_by_entry(update_rows(run), run.weights_by_task)
     entries = sorted(e for e in fed if e < xs.shape[-1])
     drawn_again = [v for v in signals_by_entry(run.rows, True).values() if len(v) > 1]
+    designed = [c for row in run.rows if (c := row.get("weight_design_corr")) is not None]
     return WeightTrace(
         run.arm,
         run.task,
@@ -220,6 +359,8 @@ def weight_trace(run: Run) -> WeightTrace | None:
         moves,
         _pearson([xs[-1, e] for e in entries], [statistics.fmean(fed[e]) for e in entries]),
         _pearson([v[0] for v in drawn_again], [statistics.fmean(v[1:]) for v in drawn_again]),
+        _mean(designed),
+        hindsight_corr(run),
     )
 
 
@@ -258,7 +399,7 @@ def evaluate(finished: list[Run], task: str, arms: list[str], baseline: str) -> 
                 _mean(values),
                 _std(values),
                 len(values),
-                None if arm == baseline else paired_bootstrap(paired),
+                None if arm == baseline else compare_paired(paired),
             )
     return out
 
@@ -344,19 +485,24 @@ def table_rows(report: Report, phase: str) -> list[list[str]]:
     return rows
 
 
-def _interval(interval: Interval | None) -> str:
-    if interval is None:
+def _interval(paired: Paired | None) -> str:
+    if paired is None:
         return "-"
-    if interval.n < 2:  # one pair: a difference, not an interval
-        return f"{interval.mean:+.3f} (n=1, no interval)"
-    return f"{interval.mean:+.3f} [{interval.low:+.3f}, {interval.high:+.3f}] (n={interval.n})"
+    if paired.n < 2:  # one pair: a difference, not an interval
+        return f"{paired.mean:+.3f} (n=1, no interval)"
+    b = paired.bootstrap
+    return (
+        f"{paired.mean:+.3f} [{_fmt(paired.t_low, '{:+.3f}')}, {_fmt(paired.t_high, '{:+.3f}')}]"
+        f" (n={paired.n}) p={_fmt(paired.t_p, '{:.3f}')}, sign-flip p={paired.sign_flip_p:.3f};"
+        f" bootstrap [{b.low:+.3f}, {b.high:+.3f}]; detectable {_fmt(paired.detectable)}"
+    )
 
 
 def evaluation_rows(report: Report, task: str) -> list[list[str]]:
     """Meta-test statistics of one task as text cells, the header first."""
     header = ["arm"]
     for label, _ in EVALUATION_STATISTICS.values():
-        header += [label, f"minus {report.baseline}, 95 % CI"]
+        header += [label, f"minus {report.baseline}: mean [95 % t CI], tests"]
     rows = [header]
     for arm in report.arms:
         row = [arm]
@@ -379,6 +525,8 @@ def weight_rows(report: Report) -> list[list[str]]:
         "moves per entry",
         "r(final x, signal)",
         "signal repeatability",
+        "r(p, optimum at estimates)",
+        "r(p, optimum in hindsight)",
     ]
     return [header] + [
         [
@@ -391,6 +539,8 @@ def weight_rows(report: Report) -> list[list[str]]:
             _fmt(t.moves, "{:.1f}"),
             _fmt(t.learned_corr, "{:+.2f}"),
             _fmt(t.signal_repeatability, "{:+.2f}"),
+            _fmt(t.design_corr, "{:+.2f}"),
+            _fmt(t.hindsight_corr, "{:+.2f}"),
         ]
         for t in report.weights
     ]
@@ -404,17 +554,22 @@ WEIGHTS_CAPTION = (
     "after the last epoch and the mean signal each was fed (designed sign: positive for "
     "every weighting; the permuted control learns x like tilted and applies it shuffled); "
     "r over the train tasks drawn twice or more between a task's first signal and the mean "
-    "of its later ones"
+    "of its later ones; the mean over epochs of r between p and the weights of the optimum "
+    "at the estimates before the epoch (1: only the design applied; docs/ALGORITHM.md), and "
+    "at each entry's mean signal over the whole run (hindsight: the weights that were right)"
 )
 
 
 def report_caption(report: Report) -> str:
-    return f"Maximum success rate, mean ± std over seeds (threshold {report.threshold})"
+    return f"Maximum success rate, mean ± sample sd over seeds (threshold {report.threshold})"
 
 
 EVALUATION_CAPTION = (
-    "Meta-test success per run, mean ± std over seeds, and the mean paired difference to "
-    "the baseline with its 95 % bootstrap interval (10,000 resamples of the seeds)"
+    "Meta-test success per run, mean ± sample sd over seeds; the mean paired difference to "
+    "the baseline with the paired t test's 95 % interval and two-sided p, the exact "
+    "sign-flip p, the percentile bootstrap interval (10,000 resamples of the seeds; too "
+    "narrow at small n) and the smallest difference these seeds find with 80 % power at "
+    "the differences' sample sd (paired t, alpha 0.05)"
 )
 
 

@@ -26,7 +26,7 @@ from core.advantages import Scaling
 from core.fast_env import FAST_TASKS
 from core.policy import PolicyConfig, Reduction
 from core.spsa import Schedule, SpsaConfig
-from core.weighting import Kind, Signal, WeightingConfig, WeightsBy
+from core.weighting import Kind, Signal, Update, WeightingConfig, WeightsBy
 
 ML1_TASKS: tuple[str, ...] = tuple(sorted(ALL_V3_ENVIRONMENTS))
 ALGORITHMS: tuple[str, ...] = ("maml", "maml-spsa-delta", "maml-spsa-track")
@@ -265,6 +265,21 @@ class ExperimentSpec(BaseModel):
         1e-2, gt=0.0, lt=1.0, description="w^2 floor of the uncertainty weights (s >= ln floor)"
     )
 
+    weight_update: Update = Field(
+        "spsa",
+        description="how the weights move: spsa (the paper's random perturbations), gradient "
+        "(the exact gradient of the same measurement M), or direct: each task's running, "
+        "shrunk estimate of its signal, and the weighting's optimum at it applied as it is "
+        "(uncertainty and tilted only; docs/ALGORITHM.md, 'The direct update')",
+    )
+    weight_prior_looks: Float = Field(
+        1.0,
+        ge=0.0,
+        le=100.0,
+        description="direct: k, how many looks at the average task each task's estimate "
+        "starts with (its pull toward the mean while a task has few looks)",
+    )
+
     @model_validator(mode="before")
     @classmethod
     def _fill_from_preset(cls, data: Any) -> Any:
@@ -310,6 +325,24 @@ class ExperimentSpec(BaseModel):
             )
         return value
 
+    @field_validator("weight_update")
+    @classmethod
+    def _update_needs_a_closed_form(cls, value: str, info: ValidationInfo) -> str:
+        if value == "spsa":
+            return value
+        if info.data.get("weighting") == "paper":
+            raise ValueError(
+                f"weight_update {value!r} is written for the uncertainty and tilted weightings "
+                "(the paper's optimum w^2 = l needs a positive signal); use weighting "
+                "'uncertainty' or 'tilted'"
+            )
+        if info.data.get("algorithm") == "maml-spsa-track":
+            raise ValueError(
+                f"weight_update {value!r} takes no SPSA comparison, so Delta and Track are "
+                "the same; use maml-spsa-delta"
+            )
+        return value
+
     @property
     def uses_spsa(self) -> bool:
         return self.algorithm != "maml"
@@ -324,6 +357,7 @@ class ExperimentSpec(BaseModel):
             "by-task" if self.weights_by == "task" else "",
             self.weight_signal if self.weight_signal != "surrogate" else "",
             "permuted" if self.weight_permutation else "",
+            self.weight_update if self.weight_update != "spsa" else "",
         ]
         options = [o for o in options if o]
         return self.algorithm + (f"[{','.join(options)}]" if options else "")
@@ -357,6 +391,8 @@ class ExperimentSpec(BaseModel):
             temperature=self.tilt_temperature,
             tilt_clip=self.tilt_clip,
             floor=self.uncertainty_floor,
+            update=self.weight_update,
+            prior_looks=self.weight_prior_looks,
         )
 
     @property

@@ -16,7 +16,22 @@ and the measurement M(x_B; l) of a per-task signal l that SPSA minimises:
 
 SPSA, each epoch after the warm-up, on the batch's entries only:
     x_B <- clip(x_B - a_n D (M(x_B + c_n D; l+) - M(x_B - c_n D; l_n)) / (2 c_n))
-with l+ = l_n (Delta) or l_{n-1} (Track, slot weights only).
+with l+ = l_n (Delta) or l_{n-1} (Track, slot weights only). Two other updates
+(`weight_update`, uncertainty and tilted only):
+
+    gradient   x_B <- clip(x_B - a grad_x M(x_B; l_n))     M is closed-form: no perturbation
+    direct     x_B  = clip(argmin_x M(x; lhat_B))          the weighting's optimum, applied
+               lhat_i = m + z_i,  z_i = sum of task i's looks (l_i - mean_B l) / (n_i + k)
+
+The direct update applies nothing but its design: each epoch's signal, centred on its batch's
+mean (the level drifts as the policy learns; a task's difficulty is its place among the tasks
+drawn with it), is added to its task's running sum; z_i is the running mean shrunk toward the
+average task (0) as if it had k more looks at 0, and m is the last batch's mean signal (the
+level uncertainty's 1/l needs; tilted's softmax ignores it). Every look counts, the warm-up's
+too, and the weights of epoch n use the looks of epochs before n only.
+
+Every weighting keeps that estimate, whatever its update, so that a run can report how far
+the weights it applied were from the optimum at it (`design_corr`).
 
 Why the new two: TRPO normalises its step to the trust region, so scaling J by a common
 factor changes nothing. The paper's J with uniform w is (1/w^2) mean(L) plus a constant,
@@ -43,6 +58,7 @@ MAX_STEP_REWARD = 10.0  # Meta-World's rewards lie in [0, 10] per step
 Kind = Literal["paper", "uncertainty", "tilted"]
 WeightsBy = Literal["slot", "task"]
 Signal = Literal["surrogate", "return-gap", "failure-rate"]
+Update = Literal["spsa", "gradient", "direct"]
 
 
 @dataclass(frozen=True)
@@ -57,19 +73,85 @@ class WeightingConfig:
     temperature: float  # tau, tilted
     tilt_clip: float
     floor: float  # w^2 floor, uncertainty
+    update: Update
+    prior_looks: float  # k: the direct estimate's pull toward the average task
+
+
+@dataclass(frozen=True)
+class SignalEstimate:
+    """Per entry, the running sum of its centred looks and their number; m, the level."""
+
+    sums: torch.Tensor  # [entries] float64
+    looks: torch.Tensor  # [entries] float64
+    level: float | None  # the mean signal of the last batch; None before the first
 
 
 @dataclass
 class WeightState:
-    values: torch.Tensor  # [slots or tasks] float64: w, s or eta
+    values: torch.Tensor  # [slots or tasks] float64: w, s or eta; direct: lhat, every entry
+    estimate: SignalEstimate
     previous_signal: torch.Tensor | None = None  # l_{n-1}, Track only
+
+    @classmethod
+    def unobserved(cls, values: torch.Tensor) -> WeightState:
+        """x as given, before any look."""
+        zeros = torch.zeros(len(values), dtype=torch.float64)
+        return cls(values, SignalEstimate(zeros, zeros, None))
 
 
 def initial_state(config: WeightingConfig, n_slots: int, n_tasks: int) -> WeightState:
-    """w = 1/T (the paper), s = 0 or eta = 0 (uniform softmax)."""
+    """w = 1/T (the paper), s = 0 or eta = 0 (uniform softmax); no looks yet."""
     size = n_tasks if config.by == "task" else n_slots
     start = 1.0 / n_slots if config.kind == "paper" else 0.0
-    return WeightState(torch.full((size,), start, dtype=torch.float64))
+    return WeightState.unobserved(torch.full((size,), start, dtype=torch.float64))
+
+
+def observe(
+    config: WeightingConfig, estimate: SignalEstimate, index: torch.Tensor, signal: torch.Tensor
+) -> SignalEstimate:
+    """Add one epoch's looks, each relative to the level m of the average task now.
+
+    m = mean_B l - mean_B z: the batch's mean, less the mean difficulty of the tasks that
+    happened to be drawn into it (so a batch of hard tasks does not make them look average).
+    """
+    signal = signal.double()
+    level = signal.mean() - centred_estimate(config, estimate)[index].mean()
+    return SignalEstimate(
+        estimate.sums.index_add(0, index, signal - level),
+        estimate.looks.index_add(0, index, torch.ones_like(signal)),
+        float(level),
+    )
+
+
+def centred_estimate(config: WeightingConfig, estimate: SignalEstimate) -> torch.Tensor:
+    """z = sums / (looks + k); 0, the average task, for an entry never looked at."""
+    looks = estimate.looks + config.prior_looks
+    return torch.where(looks > 0, estimate.sums / looks.clamp(min=1e-300), 0.0)
+
+
+def estimated_signal(config: WeightingConfig, estimate: SignalEstimate) -> torch.Tensor:
+    """lhat = m + z: every entry's signal as the estimate has it."""
+    return centred_estimate(config, estimate) + (estimate.level or 0.0)
+
+
+def optimum(config: WeightingConfig, signal: torch.Tensor) -> torch.Tensor:
+    """argmin_x M(x; l) within the clip: w = sqrt(l), s = ln l, eta = (l - mean l) / tau.
+
+    Tilted's softmax is the same for any shift of eta; centring keeps its clip on the
+    spread of the batch's signal, not on its level.
+    """
+    if config.kind == "paper":
+        return clip(config, signal.clamp(min=0.0).sqrt())
+    if config.kind == "uncertainty":
+        return clip(config, signal.clamp(min=config.floor).log())
+    return clip(config, (signal - signal.mean()) / config.temperature)
+
+
+def designed_weights(
+    config: WeightingConfig, estimate: SignalEstimate, index: torch.Tensor
+) -> torch.Tensor:
+    """The relative weights of the optimum at the estimates of the batch's entries."""
+    return relative_weights(config, optimum(config, estimated_signal(config, estimate)[index]))
 
 
 def is_active(config: WeightingConfig, epoch: int) -> bool:
@@ -84,8 +166,12 @@ def entries(config: WeightingConfig, slots: int, task_indices: list[int]) -> tor
 def applied_values(
     config: WeightingConfig, state: WeightState, index: torch.Tensor, seed: int, epoch: int
 ) -> torch.Tensor:
-    """x_B as the objective uses it: permuted each epoch under the control."""
-    values = state.values[index]
+    """x_B as the objective uses it (direct: the optimum at the estimates), permuted each
+    epoch under the control."""
+    if config.update == "direct":
+        values = optimum(config, estimated_signal(config, state.estimate)[index])
+    else:
+        values = state.values[index]
     if config.permute:
         order = streams.weight_permutation(seed, epoch).permutation(len(values))
         values = values[torch.from_numpy(order)]
@@ -119,6 +205,15 @@ def measure(config: WeightingConfig, values: torch.Tensor, signal: torch.Tensor)
     if config.kind == "uncertainty":
         return (signal * torch.exp(-values) + values).mean()
     return (config.temperature * values**2 / 2 - values * signal).mean()
+
+
+def measure_gradient(
+    config: WeightingConfig, values: torch.Tensor, signal: torch.Tensor
+) -> torch.Tensor:
+    """grad_x M(x; l), exact: (1 - l e^-s) / B (uncertainty), (tau eta - l) / B (tilted)."""
+    if config.kind == "uncertainty":
+        return (1.0 - signal * torch.exp(-values)) / len(values)
+    return (config.temperature * values - signal) / len(values)
 
 
 def gains(config: WeightingConfig, n: int) -> tuple[float, float]:
@@ -159,13 +254,22 @@ def update(
     epoch: int,
     seed: int,
 ) -> WeightState:
-    """One SPSA step on the entries x_B of the epoch's tasks; a no-op during the warm-up."""
-    if not is_active(config, epoch):
-        return state
+    """The epoch's looks into the estimate, then one step on the entries x_B of the epoch's
+    tasks (SPSA's or the gradient's; none during the warm-up)."""
     signal = signal.detach().double()
+    estimate = observe(config, state.estimate, index, signal)
+    if config.update == "direct":
+        return WeightState(estimated_signal(config, estimate), estimate)
+    if not is_active(config, epoch):
+        return WeightState(state.values, estimate, state.previous_signal)
+    if config.update == "gradient":
+        values = state.values.clone()
+        x = values[index]
+        values[index] = clip(config, x - config.gain * measure_gradient(config, x, signal))
+        return WeightState(values, estimate)
     track = config.spsa.variant == "track"
     if track and state.previous_signal is None:
-        return WeightState(state.values, signal)  # Track's first call only stores l_n
+        return WeightState(state.values, estimate, signal)  # Track's first call stores l_n
     n = epoch + 1  # 1-based counter so that n^decay is defined at the first epoch
     a_n, c_n = gains(config, n)
     delta = perturbation(seed, epoch, len(index))
@@ -179,7 +283,7 @@ def update(
     every = config.spsa.normalize_every
     if config.kind == "paper" and every and n % every == 0:
         values = values / values.norm()
-    return WeightState(values, signal if track else None)
+    return WeightState(values, estimate, signal if track else None)
 
 
 def correlation(x: torch.Tensor, y: torch.Tensor) -> float | None:

@@ -146,10 +146,29 @@ def settings_from(args: argparse.Namespace, **extra: Any):
     return Settings(**given, **{k: v for k, v in extra.items() if v is not None})
 
 
+def is_loopback(host: str) -> bool:
+    """Whether `host` names this machine only: localhost, 127.0.0.0/8 or ::1."""
+    import ipaddress
+
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False  # a host name: it may resolve to any address
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     from service.server import serve
 
-    serve(settings_from(args, run_workers=False if args.no_workers else None))
+    settings = settings_from(args, run_workers=False if args.no_workers else None)
+    if not is_loopback(settings.host) and not settings.api_token and not args.insecure:
+        raise ValueError(
+            f"refusing to listen on {settings.host} with authentication off: anyone who "
+            "reaches the port could submit and cancel experiments. Set METARL_API_TOKEN, or "
+            "pass --insecure if the network is yours alone"
+        )
+    serve(settings)
     return 0
 
 
@@ -425,6 +444,11 @@ def make_parser() -> argparse.ArgumentParser:
     serve.add_argument("--ray-address", default=None, help="default $RAY_ADDRESS, else local")
     serve.add_argument(
         "--no-workers", action="store_true", help="API only; run `metarl worker` elsewhere"
+    )
+    serve.add_argument(
+        "--insecure",
+        action="store_true",
+        help="listen on a non-loopback address without METARL_API_TOKEN",
     )
     serve.set_defaults(func=cmd_serve)
 

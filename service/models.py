@@ -8,6 +8,7 @@ from typing import Any, ClassVar
 
 from sqlalchemy import (
     JSON,
+    CheckConstraint,
     DateTime,
     Float,
     ForeignKey,
@@ -79,7 +80,13 @@ class Sweep(Base):
 
 class Experiment(Base):
     __tablename__ = "experiments"
-    __table_args__ = (Index("ix_experiments_status_id", "status", "id"),)
+    __table_args__ = (
+        Index("ix_experiments_status_id", "status", "id"),
+        CheckConstraint(
+            "status IN (" + ", ".join(f"'{s.value}'" for s in Status) + ")",
+            name="ck_experiments_status",
+        ),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     sweep_id: Mapped[int | None] = mapped_column(ForeignKey("sweeps.id"), index=True)
@@ -116,6 +123,8 @@ class StatusEvent(Base):
     status: Mapped[str] = mapped_column(String(16))
     reason: Mapped[str] = mapped_column(Text)
     worker_id: Mapped[str | None] = mapped_column(String(100))
+    # A claim's: the code and packages of the pool that ran this attempt (`provenance()`).
+    provenance: Mapped[dict[str, Any] | None] = mapped_column(JSON(none_as_null=True))
 
     experiment: Mapped[Experiment] = relationship(back_populates="events")
 
@@ -151,6 +160,7 @@ class MetricRow(Base):
     train_tasks: Mapped[list[int] | None] = mapped_column(Vector)
     final_test_success: Mapped[float | None] = mapped_column(Float)
     final_test_return: Mapped[float | None] = mapped_column(Float)
+    weight_design_corr: Mapped[float | None] = mapped_column(Float)
     recorded_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 

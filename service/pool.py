@@ -19,7 +19,7 @@ from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.spec import ExperimentSpec
-from service import store
+from service import provenance, store
 from service.models import Status
 from service.settings import Settings
 
@@ -45,6 +45,7 @@ class WorkerPool:
         self._lock = threading.Lock()
         self._ray_lock = threading.Lock()
         self._threads: list[threading.Thread] = []
+        self.provenance = provenance.provenance()  # the code this process loaded
 
     # -- lifecycle -------------------------------------------------------------------------
 
@@ -112,7 +113,10 @@ class WorkerPool:
                 if reservation is not None and reservation.wait(self.settings.poll_seconds):
                     with self.sessions() as session:
                         experiment = store.claim_next(
-                            session, self.worker_id, self.settings.lease_seconds
+                            session,
+                            self.worker_id,
+                            self.settings.lease_seconds,
+                            provenance.of_claim(self.provenance),
                         )
                     if experiment is None:  # another pool was faster
                         reservation = self._released(reservation)

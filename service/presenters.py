@@ -11,6 +11,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, selectinload
 
 from core.metrics import CSV_COLUMNS, write_csv
+from service import store
 from service.models import Experiment, MetricRow, Status, Sweep
 from service.schemas import ExperimentOut, StatusEventOut, SweepOut, SweepSummary
 
@@ -59,6 +60,7 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
                 error=e.error,
                 priority=e.priority,
                 attempts=e.attempts,
+                claims=sum(ev.reason == store.CLAIMED for ev in e.events),
                 cancel_requested=e.cancel_requested,
                 history=[StatusEventOut.model_validate(ev) for ev in e.events],
                 links=experiment_links(e.id),

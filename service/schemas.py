@@ -18,6 +18,11 @@ class StatusEventOut(BaseModel):
     status: Status
     reason: str
     worker_id: str | None
+    provenance: dict[str, Any] | None = Field(
+        None,
+        description="claims only: the commit, whether the tree was dirty, and the package "
+        "versions of the pool that ran this attempt",
+    )
 
 
 class ExperimentOut(BaseModel):
@@ -37,7 +42,14 @@ class ExperimentOut(BaseModel):
     eta_seconds: float | None
     error: str | None
     priority: int
-    attempts: int
+    attempts: int = Field(
+        description="claims since the last retry, less those a pool handed back on shutdown: "
+        "what METARL_MAX_ATTEMPTS counts"
+    )
+    claims: int = Field(
+        description="every start or resume of the experiment by a pool (history's 'claimed' "
+        "events, each with its provenance)"
+    )
     cancel_requested: bool
     history: list[StatusEventOut]
     links: dict[str, str]

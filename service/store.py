@@ -45,11 +45,25 @@ class LeaseLostError(Exception):
     """This pool no longer owns the experiment (lease expired, or it was cancelled/finished)."""
 
 
+CLAIMED = "claimed"  # the reason of a claim's event: one per start or resume
+
+
 def add_event(
-    session: Session, experiment_id: int, status: str, reason: str, worker_id: str | None = None
+    session: Session,
+    experiment_id: int,
+    status: str,
+    reason: str,
+    worker_id: str | None = None,
+    provenance: dict[str, Any] | None = None,
 ) -> None:
     session.add(
-        StatusEvent(experiment_id=experiment_id, status=status, reason=reason, worker_id=worker_id)
+        StatusEvent(
+            experiment_id=experiment_id,
+            status=status,
+            reason=reason,
+            worker_id=worker_id,
+            provenance=provenance,
+        )
     )
 
 
@@ -146,7 +160,14 @@ def count_queued(session: Session) -> int:
     return session.scalar(select(func.count()).where(Experiment.status == Status.QUEUED)) or 0
 
 
-def claim_next(session: Session, worker_id: str, lease_seconds: float) -> Experiment | None:
+def claim_next(
+    session: Session,
+    worker_id: str,
+    lease_seconds: float,
+    provenance: dict[str, Any] | None = None,
+) -> Experiment | None:
+    """The first queued experiment, now running under `worker_id`; the claim event records
+    `provenance`, what code and packages run this attempt."""
     first = (
         select(Experiment.id)
         .where(Experiment.status == Status.QUEUED)
@@ -170,7 +191,7 @@ def claim_next(session: Session, worker_id: str, lease_seconds: float) -> Experi
     if claimed is None:
         session.rollback()
         return None
-    add_event(session, claimed, Status.RUNNING, "claimed", worker_id)
+    add_event(session, claimed, Status.RUNNING, CLAIMED, worker_id, provenance)
     session.commit()
     return session.get(Experiment, claimed)
 

@@ -144,6 +144,23 @@ BAD_BODIES = [
     ({"task": "reach-v3", "tilt_clip": -1}, "tilt_clip", "greater than"),
     ({"task": "reach-v3", "final_test_tasks": 51}, "final_test_tasks", "less than"),
     ({"task": "reach-v3", "advantage_scaling": "mad"}, "advantage_scaling", "Input should be"),
+    ({"task": "reach-v3", "weight_update": "guess"}, "weight_update", "Input should be"),
+    (
+        {"task": "reach-v3", "algorithm": "maml-spsa-delta", "weight_update": "direct"},
+        "weight_update",
+        "uncertainty and tilted",
+    ),
+    (
+        {
+            "task": "reach-v3",
+            "algorithm": "maml-spsa-track",
+            "weighting": "tilted",
+            "weight_update": "gradient",
+        },
+        "weight_update",
+        "use maml-spsa-delta",
+    ),
+    ({"task": "reach-v3", "weight_prior_looks": -1}, "weight_prior_looks", "greater than"),
 ]
 
 

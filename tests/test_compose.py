@@ -45,8 +45,10 @@ def test_every_command_in_compose_exists():
 
 
 def compose_defaults(environment: dict[str, str]) -> dict[str, str]:
-    """The environment as compose sets it when the host sets none of the `${VAR:-default}`s."""
-    return {k: re.sub(r"\$\{\w+:-([^}]*)\}", r"\1", str(v)) for k, v in environment.items()}
+    """The environment as compose sets it when the host sets none of the `${VAR:-default}`s
+    and only the required `${VAR:?message}`s (to "required-value")."""
+    filled = {k: re.sub(r"\$\{\w+:-([^}]*)\}", r"\1", str(v)) for k, v in environment.items()}
+    return {k: re.sub(r"\$\{\w+:\?[^}]*\}", "required-value", v) for k, v in filled.items()}
 
 
 def test_the_compose_environment_gives_valid_settings_when_the_host_sets_nothing(monkeypatch):
@@ -59,6 +61,27 @@ def test_the_compose_environment_gives_valid_settings_when_the_host_sets_nothing
                 monkeypatch.delenv(variable)
         for variable, value in compose_defaults(services[name]["environment"]).items():
             monkeypatch.setenv(variable, value)
-        settings = Settings()  # empty strings are unset: no token demanded, SQLite on /data
-        assert settings.api_token is None and settings.database_url is None, name
+        settings = Settings()  # empty strings are unset: SQLite on /data
+        assert settings.database_url is None, name
+        # The published API needs its token; the pool, which publishes nothing, does not.
+        assert settings.api_token == ("required-value" if name == "api" else None), name
     assert settings.max_running == "auto" and settings.rollout_workers is None
+
+
+def test_serve_refuses_an_open_door_unless_told_it_is_one(tmp_path):
+    from service.cli import is_loopback
+    from tests.conftest import metarl
+
+    assert all(map(is_loopback, ["127.0.0.1", "127.8.0.1", "localhost", "::1", "[::1]"]))
+    assert not any(map(is_loopback, ["0.0.0.0", "10.0.0.5", "::", "example.org"]))
+    # The image's command, with no token: a message and exit 2, no traceback, nothing bound.
+    refused = metarl(
+        "serve", "--host", "0.0.0.0", "--data-dir", str(tmp_path), env={"METARL_API_TOKEN": ""}
+    )
+    assert refused.returncode == 2, refused.stderr
+    assert "refusing to listen on 0.0.0.0" in refused.stderr and "--insecure" in refused.stderr
+    assert "Traceback" not in refused.stderr and not list(tmp_path.iterdir())
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    assert compose["services"]["api"]["environment"]["METARL_API_TOKEN"].startswith(
+        "${METARL_API_TOKEN:?"
+    )  # compose refuses to start the published API without one

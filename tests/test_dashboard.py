@@ -150,6 +150,18 @@ def test_newest_experiments_come_first_and_older_ones_page_in_with_filters(serve
 
     wait_for(lambda: shown(ids[-1]), timeout=60, what="the newest experiment on the first page")
     assert not shown(ids[0]) and "newest first" in info()
+    # The sweep's status in words beside its bar, not the counts' JSON; and a curve shown
+    # (a running experiment's, or the newest's): never an image without a source.
+    words = browser.execute_script(
+        "return [...document.querySelectorAll('#sweeps .sweep-status')].map(e => e.textContent)"
+    )
+    assert words and all("{" not in w and w.split()[0].isdigit() for w in words), words
+    assert any(w.endswith(("queued", "running", "succeeded")) for w in words), words
+    wait_for(
+        lambda: "plot.svg" in browser.execute_script("return document.getElementById('curve').src"),
+        what="a curve with nothing picked",
+    )
+    assert browser.execute_script("return document.getElementById('no-curve').hidden")
     for _ in range(10):  # 50 a page: the oldest of the sweep is a few pages down
         if shown(ids[0]):
             break

@@ -70,3 +70,27 @@ def test_upgrading_a_0001_database_keeps_every_metric_row_and_converts_the_weigh
     with make_engine(url).connect() as connection:
         kept = connection.execute(text("SELECT spsa_weights FROM metrics ORDER BY epoch")).all()
     assert [k[0] for k in kept] == ["0.1;0.100012", None]
+
+
+def test_the_status_column_takes_only_the_five_statuses(database_url):
+    import pytest
+    from sqlalchemy import text
+    from sqlalchemy.exc import IntegrityError
+
+    from service.models import Status
+
+    upgrade_to_head(database_url)
+    insert = text(
+        "INSERT INTO experiments (task, algorithm, seed, spec, epochs, status,"
+        " cancel_requested, attempts, created_at) VALUES ('reach-v3', 'maml', 0, '{}', 2,"
+        " :status, false, 0, '2026-12-01 00:00:00')"
+    )
+    engine = make_engine(database_url)
+    for status in Status:
+        with engine.begin() as connection:
+            connection.execute(insert, {"status": status.value})
+    with pytest.raises(IntegrityError), engine.begin() as connection:
+        connection.execute(insert, {"status": "sleeping"})
+    with engine.connect() as connection:
+        count = connection.execute(text("SELECT count(*) FROM experiments")).scalar()
+    assert count == len(Status)

@@ -4,15 +4,22 @@ import pytest
 from core.report import (
     Run,
     build_report,
+    detectable_effect,
     ema,
     final_score,
     first_reach,
+    hindsight_corr,
     last_mean,
     paired_bootstrap,
+    paired_t,
+    seeds_for,
+    sign_flip_p,
+    t_power,
     to_html,
     to_markdown,
     weight_trace,
 )
+from core.spec import ExperimentSpec
 
 
 def rows(train, test, steps=100, seconds=2.0):
@@ -44,7 +51,7 @@ def test_report_matches_a_hand_computed_table():
     train, test = report.table["train"], report.table["test"]
     # max over epochs, then mean over seeds: reach maml (0.4, 0.6) -> 0.5, spsa (0.7, 0.9) -> 0.8
     assert train["maml"]["reach-v3"].mean == pytest.approx(0.5)
-    assert train["maml"]["reach-v3"].std == pytest.approx(0.1)
+    assert train["maml"]["reach-v3"].std == pytest.approx(0.2 / 2**0.5)  # the sample sd
     assert train["maml-spsa-delta"]["reach-v3"].mean == pytest.approx(0.8)
     # push: the unfinished run 7 is left out: spsa = 0.4, maml = 0.2
     assert train["maml-spsa-delta"]["push-v3"].mean == pytest.approx(0.4)
@@ -114,12 +121,34 @@ def test_last_mean_final_score_and_the_evaluation_section():
     # paired over seeds 0 and 1 only: final 0.40-0.45 and 0.50-0.30 -> mean +0.075
     final = evaluation["final"]["tilted"].versus_baseline
     assert final.n == 2 and final.mean == pytest.approx(0.075)
-    assert (final.low, final.high) == pytest.approx((-0.05, 0.2))
+    b = final.bootstrap
+    assert (b.low, b.high) == pytest.approx((-0.05, 0.2))
+    # d = (-0.05, +0.2): sd = 0.25 / sqrt(2), so the t interval is 0.075 +- 12.706 * 0.125
+    assert final.sd == pytest.approx(0.25 / 2**0.5)
+    assert (final.t_low, final.t_high) == pytest.approx((0.075 - 1.588, 0.075 + 1.588), abs=1e-3)
+    assert final.sign_flip_p == 1.0  # (+-0.05, +-0.2): |mean| >= 0.075 for all 4 sign pairs
     # last3: tilted (0.2, 0.2) against maml (0.5, 0.3): -0.3, -0.1
     assert evaluation["last3"]["tilted"].versus_baseline.mean == pytest.approx(-0.2)
     assert evaluation["final"]["maml"].versus_baseline is None
     markdown, page = to_markdown(report), to_html(report, "study")
-    assert "+0.075 [-0.050, +0.200] (n=2)" in markdown and page.count("<table>") == 3
+    assert "+0.075 [-1.513, +1.663] (n=2) p=0.656, sign-flip p=1.000" in markdown
+    assert "bootstrap [-0.050, +0.200]" in markdown and page.count("<table>") == 3
+
+
+def test_the_paired_tests_and_the_power_by_hand():
+    # Five seeds all better: the sign-flip test's smallest p, 2 / 2^5, cannot reach 0.05.
+    assert sign_flip_p([0.01, 0.02, 0.03, 0.04, 0.05]) == pytest.approx(2 / 32)
+    assert sign_flip_p([0.1, -0.1, 0.0]) == 1.0
+    low, high, p = paired_t([0.1, 0.2, 0.3])  # mean 0.2, sd 0.1, t = 0.2 / (0.1 / sqrt 3)
+    assert (low, high) == pytest.approx(
+        (0.2 - 4.303 * 0.1 / 3**0.5, 0.2 + 4.303 * 0.1 / 3**0.5), abs=1e-4
+    )
+    assert p == pytest.approx(0.0742, abs=1e-4)  # t = 3.464 on 2 degrees of freedom
+    # The reach-v3-2e6 inert arms' pooled sd of the final score's differences, 0.040: five
+    # seeds find 0.067 at 80 % power, +0.03 needs 16 seeds and +0.05 eight.
+    assert detectable_effect(5, 0.040) == pytest.approx(0.067, abs=0.001)
+    assert seeds_for(0.03, 0.040) == 16 and seeds_for(0.05, 0.040) == 8
+    assert t_power(16, 0.03, 0.040) == pytest.approx(0.80, abs=0.01)
 
 
 def weighted(seed, weights, corrs, arm="tilted", finished=True):
@@ -161,7 +190,10 @@ def test_the_weights_section_says_what_the_weights_learned_from_the_epochs_that_
     for row, (tasks, signal, x) in zip(run_rows, epochs, strict=True):
         row.update(train_tasks=tasks, weight_signal=signal, spsa_weights=x)
         row.update(relative_weights=[1.0, 1.0], weight_signal_corr=None)
-    trace = weight_trace(Run(0, "reach-v3", "tilted", 0, True, run_rows, weights_by_task=True))
+    tilted = ExperimentSpec(
+        task="reach-v3", algorithm="maml-spsa-delta", weighting="tilted", weights_by="task"
+    )
+    trace = weight_trace(Run(0, "reach-v3", "tilted", 0, True, run_rows, tilted.weighting_config()))
     assert trace.moves == 1.0  # 5 moves of 4 entries would be 1.25: task 1 was clipped once
     # Fed means, tasks 0-3: 0.1, (0.2 + 0.4) / 2, (0.2 + 0.2) / 2, 0.4 against x 0.1-0.4:
     # deviations (-1.5, -0.5, 0.5, 1.5) and (-1.5, 0.5, -0.5, 1.5), r = 4 / 5.
@@ -172,5 +204,28 @@ def test_the_weights_section_says_what_the_weights_learned_from_the_epochs_that_
     # by slot: 2 entries, too few for an r
     by_slot = weight_trace(Run(0, "reach-v3", "paper", 0, True, run_rows))
     assert by_slot.learned_corr is None and by_slot.moves == 1.0
-    markdown = to_markdown(build_report([Run(0, "reach-v3", "tilted", 0, True, run_rows, True)]))
-    assert "| 1.0 | +0.80 | -0.83 |" in markdown
+    by_task = Run(0, "reach-v3", "tilted", 0, True, run_rows, tilted.weighting_config())
+    markdown = to_markdown(build_report([by_task]))
+    assert "| 1.0 | +0.80 | -0.83 | - | - |" in markdown  # uniform p: no r with any optimum
+
+
+def test_hindsight_compares_the_applied_weights_with_each_tasks_whole_run_signal():
+    # Tasks 0-2 drawn together twice; task 2 is the hardest and task 0 the easiest on average.
+    run_rows = rows([0.0] * 2, [None] * 2)
+    signals = ([0.2, 0.5, 0.8], [0.4, 0.3, 0.6])
+    tilted = ExperimentSpec(
+        task="reach-v3", algorithm="maml-spsa-delta", weighting="tilted", weights_by="task"
+    ).weighting_config()
+
+    def hindsight(applied: list[float]) -> float | None:
+        for row, signal in zip(run_rows, signals, strict=True):
+            row.update(train_tasks=[0, 1, 2], weight_signal=list(signal), relative_weights=applied)
+        return hindsight_corr(Run(0, "reach-v3", "tilted", 0, True, run_rows, tilted))
+
+    # The optimum in hindsight: p ~ exp(each task's mean of its centred signals / tau).
+    centred = np.array(signals) - np.array(signals).mean(axis=1, keepdims=True)
+    best = np.exp(centred.mean(axis=0) / 0.25)
+    best = list(3 * best / best.sum())
+    assert hindsight(best) == pytest.approx(1.0)
+    assert hindsight(best[::-1]) == pytest.approx(np.corrcoef(best, best[::-1])[0, 1])
+    assert hindsight([1.0, 1.0, 1.0]) is None

@@ -4,6 +4,7 @@ import csv
 import io
 import json
 import sqlite3
+import subprocess
 from concurrent.futures import ThreadPoolExecutor
 from xml.etree import ElementTree
 
@@ -12,7 +13,7 @@ import pytest
 from PIL import Image
 
 from core.metrics import CSV_COLUMNS, csv_value
-from tests.conftest import TINY_FIELDS, Server, metarl, tiny_flags, wait_for
+from tests.conftest import ROOT, TINY_FIELDS, Server, metarl, tiny_flags, wait_for
 
 pytestmark = [pytest.mark.subprocess, pytest.mark.ray]
 
@@ -65,6 +66,11 @@ def test_an_experiment_runs_to_success_and_its_csv_equals_its_json(api):
     assert done["status"] == "succeeded", done
     assert done["epochs_done"] == 2 and done["env_steps"] == 2 * 2 * 2 * 30
     assert [e["status"] for e in done["history"]] == ["queued", "running", "succeeded"]
+    # The claim records the code that ran it: this checkout's commit and its packages.
+    head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT)
+    claim = done["history"][1]["provenance"]
+    assert done["claims"] == 1 and claim["commit"] == head.stdout.strip()
+    assert isinstance(claim["dirty"], bool) and claim["packages"]["torch"].startswith("2.")
     assert_valid_plots(api, body["id"])
 
     rows = api.get(f"/experiments/{body['id']}/metrics").json()

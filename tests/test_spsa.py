@@ -42,6 +42,8 @@ def spsa_update(state: WeightState, losses, epoch: int, seed: int, config: SpsaC
         temperature=0.25,
         tilt_clip=4.0,
         floor=0.01,
+        update="spsa",
+        prior_looks=1.0,
     )
     return update(paper, state, torch.arange(len(losses)), losses, epoch, seed)
 
@@ -97,11 +99,12 @@ def test_perturbation_is_plus_minus_one_and_reproducible():
 
 
 def test_update_waits_for_warmup_and_track_first_only_stores():
-    state = WeightState(torch.full((4,), 0.25, dtype=torch.float64))
+    state = WeightState.unobserved(torch.full((4,), 0.25, dtype=torch.float64))
     losses = torch.tensor([0.1, 0.2, 0.3, 0.4])
     for variant in ("delta", "track"):
         same = spsa_update(state, losses, epoch=9, seed=0, config=config(variant, warmup_epochs=10))
-        assert same is state
+        assert torch.equal(same.values, state.values) and same.previous_signal is None
+        assert same.estimate.looks.tolist() == [1.0] * 4  # the warm-up's looks still count
     first = spsa_update(state, losses, epoch=10, seed=0, config=config("track", warmup_epochs=10))
     assert torch.equal(first.values, state.values)
     assert torch.equal(first.previous_signal, losses.double())
@@ -113,7 +116,7 @@ def test_update_waits_for_warmup_and_track_first_only_stores():
 
 
 def test_update_equals_one_delta_step_then_clips():
-    state = WeightState(torch.tensor([0.5, 0.12, 0.9], dtype=torch.float64))
+    state = WeightState.unobserved(torch.tensor([0.5, 0.12, 0.9], dtype=torch.float64))
     losses = torch.tensor([0.4, 0.01, 2.0], dtype=torch.float64)
     c = config(min_weight=0.1, alpha=0.05, beta=0.05)
     new = spsa_update(state, losses, epoch=0, seed=7, config=c)
@@ -123,7 +126,7 @@ def test_update_equals_one_delta_step_then_clips():
 
 
 def test_normalisation_happens_only_when_due():
-    state = WeightState(torch.tensor([0.5, 0.6, 0.7], dtype=torch.float64))
+    state = WeightState.unobserved(torch.tensor([0.5, 0.6, 0.7], dtype=torch.float64))
     losses = torch.tensor([0.2, 0.3, 0.4], dtype=torch.float64)
     c = config(normalize_every=5, alpha=0.01, beta=0.01)
     not_due = spsa_update(state, losses, epoch=3, seed=0, config=c)  # n = 4
@@ -137,7 +140,7 @@ def test_weights_move_towards_the_stationary_point_w2_equals_L():
     losses = torch.tensor([0.25, 1.0, 0.49], dtype=torch.float64)
     target = losses.sqrt()
     c = config(alpha=0.02, beta=0.01, schedule="constant", min_weight=0.01)
-    state = WeightState(torch.tensor([1.5, 0.3, 1.2], dtype=torch.float64))
+    state = WeightState.unobserved(torch.tensor([1.5, 0.3, 1.2], dtype=torch.float64))
     start_error = float((state.values - target).abs().max())
     for epoch in range(3000):
         state = spsa_update(state, losses, epoch, seed=0, config=c)

@@ -1,6 +1,7 @@
 """benchmarks/study.py through a real service: results written per run, a rerun skips them."""
 
 import csv
+import os
 import subprocess
 import sys
 
@@ -14,15 +15,37 @@ pytestmark = [pytest.mark.subprocess, pytest.mark.ray]
 def study(tmp_path, *extra: str) -> subprocess.CompletedProcess:
     command = [sys.executable, "benchmarks/study.py", "--study", "smoke", "--poll", "0.5"]
     command += ["--results", str(tmp_path / "results"), "--data", str(tmp_path / "data"), *extra]
-    return subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    # An identity for --commit's commits, whatever the machine's git configuration.
+    who = {
+        f"GIT_{role}_{field}": "t"
+        for role in ("AUTHOR", "COMMITTER")
+        for field in ("NAME", "EMAIL")
+    }
+    env = {**os.environ, **who}
+    return subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
 
 
 def test_the_study_script_records_each_run_and_resumes_by_skipping_them(tmp_path):
-    first = study(tmp_path, "--seeds", "0")
+    results = tmp_path / "results"
+    results.mkdir()
+    subprocess.run(["git", "init", "-q"], cwd=results, check=True)
+    (results / "elsewhere.txt").write_text("staged, not the study's")
+    subprocess.run(["git", "add", "elsewhere.txt"], cwd=results, check=True)
+    first = study(tmp_path, "--seeds", "0", "--commit")
     assert first.returncode == 0, first.stderr
-    out = tmp_path / "results" / "smoke"
+    out = results / "smoke"
     assert sorted(p.name for p in (out / "runs").glob("*.csv")) == ["maml-s0.csv", "tilted-s0.csv"]
     assert "UNFINISHED" not in (out / "STUDY.md").read_text()
+    # Each recorded run was committed at once, with the study's files and nothing else.
+    log = subprocess.run(["git", "log", "--format=%s"], cwd=results, capture_output=True, text=True)
+    assert log.stdout.split("\n")[:2] == [
+        "study smoke: tilted-s0 recorded",
+        "study smoke: maml-s0 recorded",
+    ]
+    status = subprocess.run(
+        ["git", "status", "--porcelain"], cwd=results, capture_output=True, text=True
+    )
+    assert status.stdout.strip() == "A  elsewhere.txt"
 
     # The next session: a service on the same data (here one started by the test, shared by
     # the two invocations below, instead of one each).
@@ -70,3 +93,18 @@ def test_a_run_stored_before_a_spec_field_existed_is_adopted():
     leftover = {"id": 3, "status": "failed", "spec": stored}
     latest = {"id": 9, "status": "failed", "spec": stored}
     assert adopt([leftover, latest], spec) is latest  # the newest of equal status
+
+
+def test_a_pre_registered_study_runs_only_from_its_plans_commit():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from study import STUDIES, Study, check_frozen, git, plan_commit
+
+    unplanned = Study("no-such-plan", {}, {}, (0,), pre_registered=True)
+    assert "PLAN.md is not committed" in check_frozen(unplanned)
+    planned = STUDIES["reach-v3-direct-2e6"]
+    frozen = plan_commit(planned)
+    assert frozen, "the study's PLAN.md is committed"
+    # PLAN.md's commit holds the study's code: a later checkout is refused and told where to go.
+    if git("rev-parse", "HEAD") != frozen:
+        refusal = check_frozen(planned)
+        assert refusal is not None and f"git worktree add ../frozen {frozen[:12]}" in refusal

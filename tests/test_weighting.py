@@ -33,7 +33,32 @@ ARMS = [
         weight_permutation=True,
     ),
 ]
-WEIGHT_COLUMNS = {"spsa_weights", "relative_weights", "weight_signal", "weight_signal_corr"}
+# The exact-gradient and direct updates; the direct one applies no x of its own, so the
+# tests that set x by hand leave it out.
+DIRECT_ARMS = [
+    dict(
+        algorithm="maml-spsa-delta",
+        weighting="uncertainty",
+        weights_by="task",
+        weight_signal="return-gap",
+        weight_update="direct",
+    ),
+    dict(
+        algorithm="maml-spsa-delta",
+        weighting="tilted",
+        weight_signal="return-gap",
+        weight_permutation=True,
+        weight_update="direct",
+    ),
+]
+ARMS.append(dict(algorithm="maml-spsa-delta", weighting="tilted", weight_update="gradient"))
+WEIGHT_COLUMNS = {
+    "spsa_weights",
+    "relative_weights",
+    "weight_signal",
+    "weight_signal_corr",
+    "weight_design_corr",
+}
 
 
 def config(**fields) -> weighting.WeightingConfig:
@@ -103,7 +128,7 @@ def test_only_the_sampled_tasks_move_and_clips_hold():
 
 def test_the_permutation_control_shuffles_what_is_applied_not_what_is_learned():
     cfg = config(weighting="tilted", weight_permutation=True)
-    state = weighting.WeightState(torch.arange(10, dtype=torch.float64))
+    state = weighting.WeightState.unobserved(torch.arange(10, dtype=torch.float64))
     index = torch.arange(10)
     applied = [weighting.applied_values(cfg, state, index, 0, epoch) for epoch in range(5)]
     assert all(sorted(a.tolist()) == list(range(10)) for a in applied)
@@ -134,7 +159,7 @@ def without(rows, columns):
 def test_every_arm_is_bit_identical_to_maml_before_its_warmup_ends():
     fields = dict(epochs=2, spsa_warmup_epochs=2, final_test_tasks=2)
     maml = without(list(run_in_process(tiny_spec(**fields))), TIMING_COLUMNS | WEIGHT_COLUMNS)
-    for arm in ARMS:
+    for arm in ARMS + DIRECT_ARMS:
         rows = list(run_in_process(tiny_spec(**fields, **arm)))
         assert without(rows, TIMING_COLUMNS | WEIGHT_COLUMNS) == maml, arm
         assert all(r.relative_weights is not None for r in rows)
@@ -151,7 +176,7 @@ def one_batch(spec: ExperimentSpec) -> tuple[list[EpisodeBatch], list[EpisodeBat
 def update_step(spec: ExperimentSpec, batch, weights: torch.Tensor | None = None) -> torch.Tensor:
     learner = MetaLearner(spec)
     if weights is not None:
-        learner.weights = weighting.WeightState(weights)
+        learner.weights = weighting.WeightState.unobserved(weights)
     before = flatten(learner.theta)
     pre, post, tasks = batch
     learner.meta_update(post, 0, tasks, pre=pre)
@@ -194,7 +219,7 @@ def test_the_paper_preset_moves_theta_by_a_millionth_of_the_trust_region():
     assert all(kl > 1e-4 for kl in standard), standard
 
 
-@pytest.mark.parametrize("arm", ARMS)
+@pytest.mark.parametrize("arm", ARMS + DIRECT_ARMS)
 def test_resuming_from_a_checkpoint_is_bit_exact_for_every_arm(arm):
     spec = tiny_spec(epochs=4, meta_batch_size=3, spsa_warmup_epochs=1, final_test_tasks=2, **arm)
     straight = list(run_in_process(spec))

@@ -36,9 +36,10 @@ def load_runs(session: SessionDep, experiments: list[Experiment]) -> list[Run]:
     runs = []
     for e in experiments:
         spec = ExperimentSpec.model_validate(e.spec)
-        finished, by_task = e.status == Status.SUCCEEDED, spec.weights_by == "task"
+        finished = e.status == Status.SUCCEEDED
+        weights = spec.weighting_config() if spec.uses_spsa else None
         runs.append(
-            Run(e.id, e.task, spec.arm, e.seed, finished, metric_dicts(rows[e.id]), by_task)
+            Run(e.id, e.task, spec.arm, e.seed, finished, metric_dicts(rows[e.id]), weights)
         )
     return runs
 
