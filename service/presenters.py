@@ -79,6 +79,7 @@ def experiment_links(experiment_id: int) -> dict[str, str]:
         "policy": f"{base}/policy",
         "cancel": f"{base}/cancel",
         "retry": f"{base}/retry",
+        "page": f"/ui{base}",
     }
 
 

@@ -175,3 +175,58 @@ def test_newest_experiments_come_first_and_older_ones_page_in_with_filters(serve
     )
     wait_for(lambda: info().endswith("of 231, newest first"), timeout=20, what="the sweep filter")
     wait_for(lambda: shown(ids[-1]), timeout=20, what="the sweep's newest first")
+
+
+def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(server, browser):
+    api = httpx.Client(base_url=server.url, timeout=30)
+    weighted = {
+        "task": "reach-v3",
+        **TINY_FIELDS,
+        "epochs": 3,
+        "algorithm": "maml-spsa-delta",
+        "weighting": "tilted",
+        "spsa_warmup_epochs": 1,
+    }
+    created = api.post("/experiments", json=weighted).json()
+    done = wait_for(
+        lambda: (
+            (e := api.get(f"/experiments/{created['id']}").json())["status"] == "succeeded" and e
+        ),
+        timeout=300,
+        what="the experiment to finish",
+    )
+    browser.get(server.url + done["links"]["page"])
+
+    def script(code: str):
+        return browser.execute_script(code)
+
+    wait_for(
+        lambda: script("return document.getElementById('status').textContent") == "succeeded",
+        what="the page to load",
+    )
+    wait_for(
+        lambda: script("return document.querySelectorAll('#metrics tbody tr').length") == 3,
+        what="the metric table",
+    )
+    spec = script(
+        "return Object.fromEntries([...document.querySelectorAll('#spec tr')]"
+        ".map(r => [r.cells[0].textContent, r.cells[1].textContent]))"
+    )
+    assert spec["task"] == '"reach-v3"' and spec["weighting"] == '"tilted"'
+    assert spec.keys() == done["spec"].keys()  # the whole resolved spec
+    labels = script(
+        "return [...document.querySelectorAll('#chart-success polyline')].map(p => p.dataset.label)"
+    )
+    assert labels == ["train pre", "train post", "meta-test"]
+    assert not script("return document.getElementById('weights-figure').hidden")
+    # One kept policy per meta-tested epoch (every epoch here), each a real download.
+    kept = script("return [...document.querySelectorAll('a.kept')].map(a => a.href)")
+    assert len(kept) == 3 and api.get(kept[-1]).status_code == 200
+    history = script("return [...document.querySelectorAll('#history tr')].map(r => r.textContent)")
+    assert any("claimed" in h for h in history)
+    ARTIFACTS.mkdir(exist_ok=True)
+    browser.save_screenshot(str(ARTIFACTS / "experiment.png"))
+
+    for bad in ("999999", "abc", "9" * 40):
+        missing = api.get(f"/ui/experiments/{bad}")
+        assert missing.status_code == 404 and f"No experiment {bad}" in missing.text
