@@ -122,7 +122,7 @@ def policy_file(config: PolicyConfig, params: NumpyParams, metadata: dict) -> by
 
     {"state_dict": {name: tensor}, "policy": the architecture (hidden sizes, output tanh,
     log-prob reduction, obs/action dims, tanh hidden units, state-independent log std),
-    **metadata}. The README shows a ten-line loader.
+    **metadata}. docs/API.md shows a ten-line loader.
     """
     import io
 

@@ -361,7 +361,7 @@ def epoch_zero():
 
 
 def load_policy(path):
-    """The README's loader, verbatim: plain torch, nothing of this project."""
+    """docs/API.md's loader, verbatim: plain torch, nothing of this project."""
     import torch
 
     blob = torch.load(path, weights_only=True)
