@@ -11,6 +11,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, selectinload
 
 from core.metrics import CSV_COLUMNS, write_csv
+from core.spec import ExperimentSpec
 from service import store
 from service.models import Experiment, MetricRow, Status, Sweep
 from service.schemas import ExperimentOut, StatusEventOut, SweepOut, SweepSummary
@@ -47,6 +48,7 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
                 status=e.status,
                 task=e.task,
                 algorithm=e.algorithm,
+                arm=ExperimentSpec.model_validate(e.spec).arm,
                 seed=e.seed,
                 sweep_id=e.sweep_id,
                 spec=e.spec,
@@ -90,6 +92,7 @@ def sweep_links(sweep_id: int) -> dict[str, str]:
         "csv": f"{base}/metrics.csv",
         "plot": f"{base}/plot.svg",
         "report": f"{base}/report?format=html",
+        "compare": f"/ui/compare?sweep={sweep_id}",
     }
 
 

@@ -30,6 +30,10 @@ class ExperimentOut(BaseModel):
     status: Status
     task: str
     algorithm: str
+    arm: str = Field(
+        description="the algorithm with its non-default weighting options, e.g. "
+        "maml-spsa-delta[tilted,by-task,return-gap]: how reports and comparisons group runs"
+    )
     seed: int
     sweep_id: int | None
     spec: dict[str, Any] = Field(description="the fully resolved spec")
@@ -66,6 +70,7 @@ DISTINCT: dict[str, Any] = {"uniqueItems": True}
 
 
 PRIORITY_RANGE = (-1000, 1000)
+MAX_COMPARED = 200  # experiments in one comparison: its page and GET /reports
 PRIORITY_HELP = "the queue runs higher first, equal ones in submission order"
 
 

@@ -532,3 +532,17 @@ def queue_with_priorities(api: TestClient, database_url: str) -> None:
     assert api.patch("/experiments/999", json={"priority": 1}).status_code == 404
 
     assert claim_order(database_url) == [ids[2], urgent["id"], ids[0], ids[1], late]
+
+
+def test_a_report_of_any_experiments_and_its_refusals(api):
+    ids = [api.post("/experiments", json={**SPEC, "seed": s}).json()["id"] for s in (0, 1)]
+    report = api.get(f"/reports?ids={ids[0]},{ids[1]}")
+    assert report.status_code == 200 and report.json()["arms"] == ["maml"]
+    assert report.json()["unfinished"] == ids  # queued runs are listed, not averaged in
+    assert "Table I" in api.get(f"/reports?ids={ids[0]}&format=md").text
+    missing = api.get(f"/reports?ids={ids[0]},999999")
+    assert missing.status_code == 404 and "999999" in missing.json()["detail"]
+    assert api.get("/reports?ids=1,x").status_code == 422
+    assert api.get("/reports?ids=" + ",".join(map(str, range(1, 202)))).status_code == 422
+    listed = api.get("/experiments").json()["items"]
+    assert {e["arm"] for e in listed} == {"maml"}

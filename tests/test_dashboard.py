@@ -230,3 +230,67 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
     for bad in ("999999", "abc", "9" * 40):
         missing = api.get(f"/ui/experiments/{bad}")
         assert missing.status_code == 404 and f"No experiment {bad}" in missing.text
+
+
+def test_a_comparison_page_puts_arms_side_by_side(server, browser):
+    api = httpx.Client(base_url=server.url, timeout=30)
+    sweep = api.post(
+        "/sweeps",
+        json={
+            "tasks": ["reach-v3"],
+            "algorithms": ["maml", "maml-spsa-delta"],
+            "seeds": [0, 1],
+            "settings": {**TINY_FIELDS, "spsa_warmup_epochs": 1},
+        },
+    ).json()
+    wait_for(
+        lambda: api.get(f"/sweeps/{sweep['id']}").json()["counts"] == {"succeeded": 4},
+        timeout=300,
+        what="the sweep to finish",
+    )
+    browser.get(server.url + sweep["links"]["compare"])
+
+    def script(code: str):
+        return browser.execute_script(code)
+
+    wait_for(
+        lambda: "Evaluation" in script("return document.getElementById('report').textContent"),
+        what="the report",
+    )
+    legend = script(
+        "return [...document.querySelectorAll('#curves .legend')].map(t => t.textContent)"
+    )
+    assert legend == ["maml (n=2)", "maml-spsa-delta (n=2)"]
+    assert script("return document.querySelectorAll('#curves polygon.band').length") == 2
+    # Only the fields that differ between the four runs.
+    differing = script(
+        "return [...document.querySelectorAll('#spec-diff th')].map(t => t.textContent)"
+    )
+    assert differing == ["experiment", "algorithm", "seed"]
+    # Any metric at a chosen epoch: epoch 0's meta-test of each arm, mean over its 2 seeds.
+    script(
+        "const e = document.getElementById('epoch');"
+        "e.value = 0; e.dispatchEvent(new Event('input'))"
+    )
+    rows = api.get(f"/sweeps/{sweep['id']}").json()["experiments"]
+    maml = [e["id"] for e in rows if e["algorithm"] == "maml"]
+    first = [api.get(f"/experiments/{i}/metrics").json()[0]["test_success"] for i in maml]
+    shown = script(
+        "return document.querySelector('#at-epoch tr[data-arm=\"maml\"] .mean').textContent"
+    )
+    assert shown == f"{sum(first) / 2:.3f}"
+    assert "(n=2)" in script("return document.getElementById('report').textContent")
+    ARTIFACTS.mkdir(exist_ok=True)
+    browser.save_screenshot(str(ARTIFACTS / "compare.png"))
+
+    ids = ",".join(str(e["id"]) for e in rows)
+    assert api.get(f"/ui/compare?ids={ids}").status_code == 200
+    for query, message in (
+        ("ids=999999", "No experiments 999999"),
+        (f"ids={ids},999998", "No experiments 999998"),
+        ("ids=a,b", "No experiments"),
+        ("sweep=abc", "No sweep abc"),
+        ("", "No experiments"),
+    ):
+        missing = api.get(f"/ui/compare?{query}")
+        assert missing.status_code == 404 and message in missing.text, (query, missing.text)

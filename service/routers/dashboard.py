@@ -11,15 +11,18 @@ from pathlib import Path
 
 from fastapi import APIRouter
 from fastapi.responses import HTMLResponse
+from sqlalchemy import select
 
 from core.spec import ALGORITHMS, ML1_TASKS
 from service.deps import SessionDep
-from service.models import FINAL_STATUSES, Experiment, Status
+from service.models import FINAL_STATUSES, Experiment, Status, Sweep
+from service.schemas import MAX_COMPARED
 
 router = APIRouter(include_in_schema=False)
 STATIC = Path(__file__).resolve().parents[1] / "static"
 PAGE = (STATIC / "dashboard.html").read_text()
 EXPERIMENT_PAGE = (STATIC / "experiment.html").read_text()
+COMPARE_PAGE = (STATIC / "compare.html").read_text()
 
 
 def options(values: Iterable[str], selected: str | None = None) -> str:
@@ -55,14 +58,43 @@ def dashboard() -> str:
 def experiment_page(experiment_id: str, session: SessionDep) -> HTMLResponse:
     """Status and history, the resolved spec, curves, the metric table and downloads; live
     while the experiment runs. An id that names no experiment gets a page that says so."""
-    valid = experiment_id.isdigit() and len(experiment_id) < 19  # an SQL integer
-    found = session.get(Experiment, int(experiment_id)) if valid else None
+    found = session.get(Experiment, int(experiment_id)) if is_id(experiment_id) else None
     if found is None:
-        return HTMLResponse(
-            "<!doctype html><meta charset='utf-8'><title>not found</title>"
-            f"<h1>No experiment {html.escape(experiment_id)}</h1>"
-            "<p><a href='/'>all experiments</a></p>",
-            status_code=404,
-        )
+        return not_found(f"No experiment {experiment_id}")
     values = {"{{ID}}": str(found.id), "{{FINAL_STATUSES}}": json.dumps(sorted(FINAL_STATUSES))}
     return HTMLResponse(filled(EXPERIMENT_PAGE, values))
+
+
+def is_id(text: str) -> bool:
+    return text.isdigit() and len(text) < 19  # within SQL integers
+
+
+def not_found(message: str) -> HTMLResponse:
+    return HTMLResponse(
+        "<!doctype html><meta charset='utf-8'><title>not found</title>"
+        f"<h1>{html.escape(message)}</h1><p><a href='/'>all experiments</a></p>",
+        status_code=404,
+    )
+
+
+@router.get("/ui/compare", response_class=HTMLResponse)
+def compare_page(session: SessionDep, ids: str = "", sweep: str = "") -> HTMLResponse:
+    """Experiments side by side (`?ids=1,2,3`, or every run of `?sweep=ID`): curves by arm
+    with the mean and a band over seeds, any metric at a chosen epoch, the fields of the
+    spec that differ, and Table I with the paired evaluation where seeds pair."""
+    if sweep:
+        found_sweep = session.get(Sweep, int(sweep)) if is_id(sweep) else None
+        if found_sweep is None:
+            return not_found(f"No sweep {sweep}")
+        wanted = sorted(e.id for e in found_sweep.experiments)
+    else:
+        parts = [p for p in ids.split(",") if p]
+        if not parts or not all(map(is_id, parts)):
+            return not_found(f"No experiments {ids!r}: give ?ids=1,2,3 or ?sweep=ID")
+        wanted = sorted({int(p) for p in parts})
+    if not wanted or len(wanted) > MAX_COMPARED:
+        return not_found(f"Compare 1 to {MAX_COMPARED} experiments, not {len(wanted)}")
+    known = set(session.scalars(select(Experiment.id).where(Experiment.id.in_(wanted))))
+    if missing := [i for i in wanted if i not in known]:
+        return not_found(f"No experiments {', '.join(map(str, missing))}")
+    return HTMLResponse(filled(COMPARE_PAGE, {"{{IDS}}": json.dumps(wanted)}))

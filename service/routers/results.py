@@ -17,7 +17,7 @@ from service.deps import ExperimentDep, SessionDep, SweepDep
 from service.models import Experiment, MetricRow, Status
 from service.plots import render
 from service.presenters import metric_dicts, sweep_links
-from service.schemas import error_responses
+from service.schemas import MAX_COMPARED, error_responses
 
 router = APIRouter(tags=["results"], responses=error_responses(400, 404, 413))
 MEDIA = {"svg": "image/svg+xml", "png": "image/png"}
@@ -105,6 +105,21 @@ def experiment_policy(
     )
 
 
+ReportFormat = Annotated[Literal["json", "md", "html"], Query()]
+Threshold = Annotated[float, Query(ge=0.0, le=1.0)]
+
+
+def report_response(
+    runs: list[Run], title: str, curves: str | None, format: str, threshold: float
+) -> Response:
+    report = build_report(runs, threshold)
+    if format == "md":
+        return PlainTextResponse(to_markdown(report), media_type="text/markdown")
+    if format == "html":
+        return HTMLResponse(to_html(report, title, curves=curves))
+    return JSONResponse(asdict(report))
+
+
 @router.get(
     "/sweeps/{sweep_id}/report",
     response_class=Response,
@@ -113,13 +128,41 @@ def experiment_policy(
 def sweep_report(
     sweep: SweepDep,
     session: SessionDep,
-    format: Annotated[Literal["json", "md", "html"], Query()] = "json",
-    threshold: Annotated[float, Query(ge=0.0, le=1.0)] = 0.5,
+    format: ReportFormat = "json",
+    threshold: Threshold = 0.5,
 ) -> Response:
-    report = build_report(load_runs(session, list(sweep.experiments)), threshold)
-    if format == "md":
-        return PlainTextResponse(to_markdown(report), media_type="text/markdown")
-    if format == "html":
-        page = to_html(report, f"sweep {sweep.id}", curves=sweep_links(sweep.id)["plot"])
-        return HTMLResponse(page)
-    return JSONResponse(asdict(report))
+    runs = load_runs(session, list(sweep.experiments))
+    return report_response(
+        runs, f"sweep {sweep.id}", sweep_links(sweep.id)["plot"], format, threshold
+    )
+
+
+@router.get(
+    "/reports",
+    response_class=Response,
+    responses={200: {"content": {"application/json": {}, "text/markdown": {}, "text/html": {}}}},
+)
+def experiments_report(
+    session: SessionDep,
+    ids: Annotated[
+        str,
+        Query(
+            pattern=r"^\d{1,18}(,\d{1,18})*$",
+            max_length=4000,
+            description=f"experiment ids, comma-separated (at most {MAX_COMPARED}); runs of "
+            "one arm are grouped, seeds pair across arms",
+        ),
+    ],
+    format: ReportFormat = "json",
+    threshold: Threshold = 0.5,
+) -> Response:
+    """The sweep report's sections (Table I, the paired evaluation, the weights) for any
+    set of experiments: how the comparison page puts arms side by side."""
+    wanted = sorted({int(i) for i in ids.split(",")})
+    if len(wanted) > MAX_COMPARED:  # the comparison page's limit too
+        raise HTTPException(422, f"ids: at most {MAX_COMPARED} experiments, got {len(wanted)}")
+    found = list(session.scalars(select(Experiment).where(Experiment.id.in_(wanted))))
+    missing = sorted(set(wanted) - {e.id for e in found})
+    if missing:
+        raise HTTPException(404, f"no experiments {', '.join(map(str, missing))}")
+    return report_response(load_runs(session, found), "comparison", None, format, threshold)
