@@ -270,7 +270,7 @@ class ExperimentSpec(BaseModel):
         description="how the weights move: spsa (the paper's random perturbations), gradient "
         "(the exact gradient of the same measurement M), or direct: each task's running, "
         "shrunk estimate of its signal, and the weighting's optimum at it applied as it is "
-        "(uncertainty and tilted only; docs/ALGORITHM.md, 'The direct update')",
+        "(maml-spsa-delta; docs/ALGORITHM.md, 'The direct and gradient updates')",
     )
     weight_prior_looks: Float = Field(
         1.0,
@@ -327,16 +327,8 @@ class ExperimentSpec(BaseModel):
 
     @field_validator("weight_update")
     @classmethod
-    def _update_needs_a_closed_form(cls, value: str, info: ValidationInfo) -> str:
-        if value == "spsa":
-            return value
-        if info.data.get("weighting") == "paper":
-            raise ValueError(
-                f"weight_update {value!r} is written for the uncertainty and tilted weightings "
-                "(the paper's optimum w^2 = l needs a positive signal); use weighting "
-                "'uncertainty' or 'tilted'"
-            )
-        if info.data.get("algorithm") == "maml-spsa-track":
+    def _update_without_comparison_is_delta(cls, value: str, info: ValidationInfo) -> str:
+        if value != "spsa" and info.data.get("algorithm") == "maml-spsa-track":
             raise ValueError(
                 f"weight_update {value!r} takes no SPSA comparison, so Delta and Track are "
                 "the same; use maml-spsa-delta"

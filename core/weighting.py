@@ -17,7 +17,7 @@ and the measurement M(x_B; l) of a per-task signal l that SPSA minimises:
 SPSA, each epoch after the warm-up, on the batch's entries only:
     x_B <- clip(x_B - a_n D (M(x_B + c_n D; l+) - M(x_B - c_n D; l_n)) / (2 c_n))
 with l+ = l_n (Delta) or l_{n-1} (Track, slot weights only). Two other updates
-(`weight_update`, uncertainty and tilted only):
+(`weight_update`, with Delta):
 
     gradient   x_B <- clip(x_B - a grad_x M(x_B; l_n))     M is closed-form: no perturbation
     direct     x_B  = clip(argmin_x M(x; lhat_B))          the weighting's optimum, applied
@@ -210,7 +210,10 @@ def measure(config: WeightingConfig, values: torch.Tensor, signal: torch.Tensor)
 def measure_gradient(
     config: WeightingConfig, values: torch.Tensor, signal: torch.Tensor
 ) -> torch.Tensor:
-    """grad_x M(x; l), exact: (1 - l e^-s) / B (uncertainty), (tau eta - l) / B (tilted)."""
+    """grad_x M(x; l), exact: (2 / w - 2 l / w^3) / B (the paper's F), (1 - l e^-s) / B
+    (uncertainty), (tau eta - l) / B (tilted)."""
+    if config.kind == "paper":
+        return (2.0 / values - 2.0 * signal / values**3) / len(values)
     if config.kind == "uncertainty":
         return (1.0 - signal * torch.exp(-values)) / len(values)
     return (config.temperature * values - signal) / len(values)

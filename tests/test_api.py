@@ -146,11 +146,6 @@ BAD_BODIES = [
     ({"task": "reach-v3", "advantage_scaling": "mad"}, "advantage_scaling", "Input should be"),
     ({"task": "reach-v3", "weight_update": "guess"}, "weight_update", "Input should be"),
     (
-        {"task": "reach-v3", "algorithm": "maml-spsa-delta", "weight_update": "direct"},
-        "weight_update",
-        "uncertainty and tilted",
-    ),
-    (
         {
             "task": "reach-v3",
             "algorithm": "maml-spsa-track",

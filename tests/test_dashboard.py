@@ -152,10 +152,13 @@ def test_newest_experiments_come_first_and_older_ones_page_in_with_filters(serve
     assert not shown(ids[0]) and "newest first" in info()
     # The sweep's status in words beside its bar, not the counts' JSON; and a curve shown
     # (a running experiment's, or the newest's): never an image without a source.
-    words = browser.execute_script(
-        "return [...document.querySelectorAll('#sweeps .sweep-status')].map(e => e.textContent)"
+    words = wait_for(  # the sweeps table is fetched after the experiments table is drawn
+        lambda: browser.execute_script(
+            "return [...document.querySelectorAll('#sweeps .sweep-status')].map(e => e.textContent)"
+        ),
+        what="the sweeps table",
     )
-    assert words and all("{" not in w and w.split()[0].isdigit() for w in words), words
+    assert all("{" not in w and w.split()[0].isdigit() for w in words), words
     assert any(w.endswith(("queued", "running", "succeeded")) for w in words), words
     wait_for(
         lambda: "plot.svg" in browser.execute_script("return document.getElementById('curve').src"),

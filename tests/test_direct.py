@@ -126,6 +126,8 @@ def test_the_gradient_update_steps_along_ms_exact_gradient():
         ("tilted", [0.05, 0.1]),
         # uncertainty: grad = (1 - l e^-s) / B at s = 0, so s = -a (1 - l) / B, then s <= 0
         ("uncertainty", [-0.2, -0.15]),
+        # the paper's F at w = 1/2 (1 / slots): grad = (2 / w - 2 l / w^3) / B = 0.4, -1.2
+        ("paper", [0.3, 1.1]),
     ):
         spec = ExperimentSpec(
             task="reach-v3",
@@ -139,4 +141,6 @@ def test_the_gradient_update_steps_along_ms_exact_gradient():
         state = weighting.initial_state(config, 2, 3)
         signal = torch.tensor([0.2, 0.4], dtype=torch.float64)
         state = weighting.update(config, state, torch.tensor([0, 2]), signal, 0, 0)
-        assert torch.allclose(state.values, torch.tensor([expected[0], 0.0, expected[1]]).double())
+        untouched = 0.5 if kind == "paper" else 0.0
+        expected = torch.tensor([expected[0], untouched, expected[1]]).double()
+        assert torch.allclose(state.values, expected)
