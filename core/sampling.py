@@ -96,6 +96,10 @@ class Sampler(Protocol):
         ...
 
 
+Watch = Callable[[int, object, bool], None]
+"""(step t, the first env after step t, its episode's success so far): e.g. render a frame."""
+
+
 def collect_episodes(
     envs: list,
     task: object,
@@ -103,8 +107,12 @@ def collect_episodes(
     params: NumpyParams,
     seed: SeedKey,
     max_episode_steps: int,
+    watch: Watch | None = None,
 ) -> EpisodeBatch:
-    """Run len(envs) episodes of `task` in lock-step with one batched policy forward a step."""
+    """Run len(envs) episodes of `task` in lock-step with one batched policy forward a step.
+
+    `watch` sees the first episode after every step; it must only read the env (rendering
+    does), so the episodes are the same with or without it."""
     k = len(envs)
     torch_params = from_numpy(params)
     std = log_std(torch_params).exp().numpy()
@@ -135,6 +143,8 @@ def collect_episodes(
                 rewards[e, t] = reward
                 successes[e] |= bool(info["success"])
                 obs[e] = next_obs
+            if watch is not None:
+                watch(t, envs[0], bool(successes[0]))
     return EpisodeBatch(observations, actions, rewards, successes)
 
 

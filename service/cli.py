@@ -314,6 +314,12 @@ def cmd_policy(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_video(args: argparse.Namespace) -> int:
+    Path(args.out).write_bytes(client(args).video(args.id, args.epoch, args.goal))
+    print(f"wrote {args.out}: goal {args.goal}, before and after adaptation")
+    return 0
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import json
 
@@ -515,6 +521,16 @@ def make_parser() -> argparse.ArgumentParser:
     policy.add_argument("--epoch", type=int, default=None, help=EPOCH_HELP)
     add_client_flags(policy)
     policy.set_defaults(func=cmd_policy)
+
+    video = sub.add_parser(
+        "video", help="a GIF of the policy before and after adaptation on a held-out goal"
+    )
+    video.add_argument("id", type=int)
+    video.add_argument("--out", required=True)
+    video.add_argument("--epoch", type=int, default=None, help=EPOCH_HELP)
+    video.add_argument("--goal", type=int, default=0, help="ML1 test goal, 0-49 (default 0)")
+    add_client_flags(video)
+    video.set_defaults(func=cmd_video)
 
     evaluate = sub.add_parser(
         "evaluate",

@@ -87,6 +87,10 @@ class ApiClient:
         params = {} if epoch is None else {"epoch": epoch}
         return self._call("GET", f"/experiments/{experiment_id}/policy", params=params).content
 
+    def video(self, experiment_id: int, epoch: int | None = None, goal: int = 0) -> bytes:
+        params = {"goal": goal, **({} if epoch is None else {"epoch": epoch})}
+        return self._call("GET", f"/experiments/{experiment_id}/video", params=params).content
+
     def cancel(self, experiment_id: int) -> dict[str, Any]:
         return self._call("POST", f"/experiments/{experiment_id}/cancel").json()
 

@@ -79,6 +79,7 @@ def experiment_links(experiment_id: int) -> dict[str, str]:
         "csv": f"{base}/metrics.csv",
         "plot": f"{base}/plot.svg",
         "policy": f"{base}/policy",
+        "video": f"{base}/video",
         "cancel": f"{base}/cancel",
         "retry": f"{base}/retry",
         "page": f"/ui{base}",

@@ -541,3 +541,25 @@ def test_a_report_of_any_experiments_and_its_refusals(api):
     assert api.get("/reports?ids=" + ",".join(map(str, range(1, 202)))).status_code == 422
     listed = api.get("/experiments").json()["items"]
     assert {e["arm"] for e in listed} == {"maml"}
+
+
+def test_a_video_needs_a_kept_policy_then_renders_once_and_is_cached(api, data_dir):
+    from core.learner import MetaLearner
+    from service import store
+    from service.db import make_engine, make_sessionmaker
+
+    created = api.post("/experiments", json=SPEC).json()
+    refused = api.get(created["links"]["video"])
+    assert refused.status_code == 404 and "no checkpoint yet" in refused.json()["detail"]
+    sessions = make_sessionmaker(make_engine(f"sqlite:///{data_dir / 'metarl.sqlite'}"))
+    with sessions() as session:
+        assert store.claim_next(session, "w", 60).id == created["id"]
+        learner = MetaLearner(ExperimentSpec(**SPEC))
+        store.record_epoch(session, created["id"], "w", epoch_zero(), 60, learner.state_dict())
+    assert api.get(created["links"]["video"], params={"goal": 50}).status_code == 422
+    assert api.get(created["links"]["video"], params={"epoch": 7}).status_code == 404
+    video = api.get(created["links"]["video"], params={"goal": 2})
+    assert video.status_code == 200 and video.headers["content-type"] == "image/gif"
+    cached = data_dir / "videos" / f"experiment-{created['id']}-epoch-0-goal-2.gif"
+    assert cached.read_bytes() == video.content  # rendered once, served from disk after
+    assert api.get(created["links"]["video"], params={"goal": 2}).content == video.content

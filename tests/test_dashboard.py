@@ -227,6 +227,15 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
     assert len(kept) == 3 and api.get(kept[-1]).status_code == 200
     history = script("return [...document.querySelectorAll('#history tr')].map(r => r.textContent)")
     assert any("claimed" in h for h in history)
+    # The video of the latest policy on goal 0, rendered on request, shown as an image.
+    script("document.getElementById('render').click()")
+    wait_for(
+        lambda: script(
+            "const v = document.getElementById('video'); return !v.hidden && v.naturalWidth"
+        ),
+        timeout=180,
+        what="the video",
+    )
     ARTIFACTS.mkdir(exist_ok=True)
     browser.save_screenshot(str(ARTIFACTS / "experiment.png"))
 

@@ -2,18 +2,22 @@
 
 from __future__ import annotations
 
+import os
+import threading
 from dataclasses import asdict
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, Path, Query, Response
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 from sqlalchemy import select
 
+from core.envs import N_ML1_TASKS
 from core.policy import policy_file
 from core.report import Run, build_report, to_html, to_markdown
 from core.spec import ExperimentSpec
+from core.video import record, to_gif
 from service import store
-from service.deps import ExperimentDep, SessionDep, SweepDep
+from service.deps import ExperimentDep, SessionDep, SettingsDep, SweepDep
 from service.models import Experiment, MetricRow, Status
 from service.plots import render
 from service.presenters import metric_dicts, sweep_links
@@ -64,6 +68,26 @@ def sweep_plot(sweep: SweepDep, fmt: Format, session: SessionDep) -> Response:
     return Response(render(runs, fmt, f"sweep {sweep.id}"), media_type=MEDIA[fmt])
 
 
+EpochQuery = Annotated[
+    int | None,
+    Query(ge=0, le=10**9, description="default: latest; else a meta-tested epoch"),
+]
+
+
+def kept_policy(session: SessionDep, experiment: Experiment, epoch: int | None) -> tuple[int, Any]:
+    """(epoch, theta) of the latest checkpoint or of a kept epoch; a 404 that says which are
+    kept."""
+    found = store.policy_at(session, experiment.id, epoch)
+    if found is None:
+        kept = store.kept_policy_epochs(session, experiment.id)
+        if not kept:
+            raise HTTPException(404, f"experiment {experiment.id} has no checkpoint yet")
+        raise HTTPException(
+            404, f"no policy kept after epoch {epoch}; kept: {', '.join(map(str, kept))}"
+        )
+    return found
+
+
 @router.get(
     "/experiments/{experiment_id}/policy",
     response_class=Response,
@@ -73,24 +97,11 @@ def sweep_plot(sweep: SweepDep, fmt: Format, session: SessionDep) -> Response:
     },
 )
 def experiment_policy(
-    experiment: ExperimentDep,
-    session: SessionDep,
-    epoch: Annotated[
-        int | None,
-        Query(ge=0, le=10**9, description="default: latest; else a meta-tested epoch"),
-    ] = None,
+    experiment: ExperimentDep, session: SessionDep, epoch: EpochQuery = None
 ) -> Response:
     """The trained policy as a torch file (see the README's loader): of the latest
     checkpoint, or of `epoch` (the policy is kept after every meta-tested epoch)."""
-    found = store.policy_at(session, experiment.id, epoch)
-    if found is None:
-        kept = store.kept_policy_epochs(session, experiment.id)
-        if not kept:
-            raise HTTPException(404, f"experiment {experiment.id} has no checkpoint yet")
-        raise HTTPException(
-            404, f"no policy kept after epoch {epoch}; kept: {', '.join(map(str, kept))}"
-        )
-    kept_epoch, theta = found
+    kept_epoch, theta = kept_policy(session, experiment, epoch)
     spec = ExperimentSpec.model_validate(experiment.spec)
     metadata = {
         "experiment_id": experiment.id,
@@ -102,6 +113,41 @@ def experiment_policy(
         policy_file(spec.policy_config(), theta, metadata),
         media_type="application/octet-stream",
         headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
+
+
+@router.get(
+    "/experiments/{experiment_id}/video",
+    response_class=Response,
+    responses={
+        200: {"content": {"image/gif": {}}},
+        404: {"description": "no checkpoint yet, or not of that epoch"},
+    },
+)
+def experiment_video(
+    experiment: ExperimentDep,
+    session: SessionDep,
+    settings: SettingsDep,
+    epoch: EpochQuery = None,
+    goal: Annotated[int, Query(ge=0, le=N_ML1_TASKS - 1, description="ML1 test goal")] = 0,
+) -> Response:
+    """The policy (latest, or of a kept `epoch`) on held-out goal `goal`: its first episode
+    before adaptation, then after, each with its success so far on the frame, as an animated
+    GIF (core/video.py). Rendered on the first request (seconds to a minute), then served
+    from data_dir/videos/."""
+    kept_epoch, theta = kept_policy(session, experiment, epoch)
+    name = f"experiment-{experiment.id}-epoch-{kept_epoch}-goal-{goal}.gif"
+    path = settings.data_dir / "videos" / name
+    if not path.exists():
+        spec = ExperimentSpec.model_validate(experiment.spec)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.part")
+        partial.write_bytes(to_gif(record(spec, theta, goal)))
+        partial.replace(path)  # atomic: a reader never sees half a file
+    return Response(
+        path.read_bytes(),
+        media_type="image/gif",
+        headers={"Content-Disposition": f'inline; filename="{name}"'},
     )
 
 

@@ -1,0 +1,39 @@
+"""Videos of a policy: the per-goal count's own episodes, rendered offscreen by MuJoCo."""
+
+import io
+from itertools import pairwise
+
+import numpy as np
+from PIL import Image
+
+from core.envs import N_ML1_TASKS, TaskRef
+from core.evaluation import trained_learner
+from core.experiment import adapt_and_sample, local_sampler
+from core.policy import init_params, to_numpy
+from core.sampling import Phase
+from core.video import frame_indices, record, to_gif
+from tests.conftest import tiny_spec
+
+
+def test_a_video_shows_the_per_goal_counts_episodes_frame_by_frame():
+    spec = tiny_spec(episodes_per_task=2, max_episode_steps=40)
+    theta = to_numpy(init_params(spec.policy_config(), 3))
+    before, after = record(spec, theta, goal=3, every=10, size=96)
+    assert frame_indices(40, 10) == [0, 10, 20, 30, 39]
+    for episode in (before, after):
+        assert len(episode.frames) == 5 and episode.frames[0].shape == (96, 96, 3)
+        moved = [np.abs(a.astype(int) - b).mean() for a, b in pairwise(episode.frames)]
+        assert all(m > 0 for m in moved), moved  # the arm moves: every frame differs
+    # The same episodes as the per-goal count's for goal 3: same returns, same success flags.
+    learner = trained_learner(spec, theta)
+    goals = [TaskRef("test", i) for i in range(N_ML1_TASKS)]
+    phases = (Phase.EVALUATE_PRE, Phase.EVALUATE_POST)
+    pre, post = adapt_and_sample(spec, local_sampler(spec), learner, goals, 0, phases)
+    assert before.episode_return == float(pre[3].rewards[0].sum())
+    assert after.episode_return == float(post[3].rewards[0].sum())
+    assert (before.success, after.success) == (
+        bool(pre[3].successes[0]),
+        bool(post[3].successes[0]),
+    )
+    gif = Image.open(io.BytesIO(to_gif([before, after])))
+    assert gif.n_frames == 10
