@@ -190,7 +190,8 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
         "weighting": "tilted",
         "spsa_warmup_epochs": 1,
     }
-    created = api.post("/experiments", json=weighted).json()
+    # Ahead of the queue: the paging test's sweep of 231 may still be waiting there.
+    created = api.post("/experiments", params={"priority": 10}, json=weighted).json()
     done = wait_for(
         lambda: (
             (e := api.get(f"/experiments/{created['id']}").json())["status"] == "succeeded" and e
@@ -253,6 +254,7 @@ def test_a_comparison_page_puts_arms_side_by_side(server, browser):
             "algorithms": ["maml", "maml-spsa-delta"],
             "seeds": [0, 1],
             "settings": {**TINY_FIELDS, "spsa_warmup_epochs": 1},
+            "priority": 10,  # ahead of the paging test's sweep
         },
     ).json()
     wait_for(
