@@ -54,7 +54,7 @@ def test_the_direct_weights_reach_the_optimum_at_the_true_difficulties_in_a_doze
     Uncertainty's 1/l magnifies the errors of the easiest tasks' estimates, so it gets less
     near its optimum from the same estimate (docs/ALGORITHM.md, 'The direct update')."""
     floor = {"tilted": (0.9, 0.85), "uncertainty": (0.8, 0.6)}  # mean over seeds, each seed
-    for kind, fields in (("tilted", dict(tilt_temperature=0.1)), ("uncertainty", {})):
+    for kind, fields in (("tilted", dict(tilt_temperature=0.25)), ("uncertainty", {})):
         config = direct(weighting=kind, **fields)
         rs = []
         for seed in range(5):
@@ -75,7 +75,7 @@ def test_the_permuted_control_applies_the_same_weights_with_no_task_in_them():
     difficulty = TASK_SD * torch.from_numpy(np.random.default_rng(7).standard_normal(50))
     by_arm = {}
     for permute in (False, True):
-        config = direct(weighting="tilted", tilt_temperature=0.1, weight_permutation=permute)
+        config = direct(weighting="tilted", tilt_temperature=0.25, weight_permutation=permute)
         _, epochs = simulate(config, difficulty, 7)
         late = epochs[EPOCHS // 2 :]  # each task has had ~5 looks
         rs = [weighting.correlation(applied, truth) for applied, truth in late]
