@@ -201,37 +201,44 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
     )
     browser.get(server.url + done["links"]["page"])
 
-    def script(code: str):
-        return browser.execute_script(code)
-
     wait_for(
-        lambda: script("return document.getElementById('status').textContent") == "succeeded",
+        lambda: (
+            browser.execute_script("return document.getElementById('status').textContent")
+            == "succeeded"
+        ),
         what="the page to load",
     )
     wait_for(
-        lambda: script("return document.querySelectorAll('#metrics tbody tr').length") == 3,
+        lambda: (
+            browser.execute_script("return document.querySelectorAll('#metrics tbody tr').length")
+            == 3
+        ),
         what="the metric table",
     )
-    spec = script(
+    spec = browser.execute_script(
         "return Object.fromEntries([...document.querySelectorAll('#spec tr')]"
         ".map(r => [r.cells[0].textContent, r.cells[1].textContent]))"
     )
     assert spec["task"] == '"reach-v3"' and spec["weighting"] == '"tilted"'
     assert spec.keys() == done["spec"].keys()  # the whole resolved spec
-    labels = script(
+    labels = browser.execute_script(
         "return [...document.querySelectorAll('#chart-success polyline')].map(p => p.dataset.label)"
     )
     assert labels == ["train pre", "train post", "meta-test"]
-    assert not script("return document.getElementById('weights-figure').hidden")
+    assert not browser.execute_script("return document.getElementById('weights-figure').hidden")
     # One kept policy per meta-tested epoch (every epoch here), each a real download.
-    kept = script("return [...document.querySelectorAll('a.kept')].map(a => a.href)")
+    kept = browser.execute_script(
+        "return [...document.querySelectorAll('a.kept')].map(a => a.href)"
+    )
     assert len(kept) == 3 and api.get(kept[-1]).status_code == 200
-    history = script("return [...document.querySelectorAll('#history tr')].map(r => r.textContent)")
+    history = browser.execute_script(
+        "return [...document.querySelectorAll('#history tr')].map(r => r.textContent)"
+    )
     assert any("claimed" in h for h in history)
     # The video of the latest policy on goal 0, rendered on request, shown as an image.
-    script("document.getElementById('render').click()")
+    browser.execute_script("document.getElementById('render').click()")
     wait_for(
-        lambda: script(
+        lambda: browser.execute_script(
             "const v = document.getElementById('video'); return !v.hidden && v.naturalWidth"
         ),
         timeout=180,
@@ -264,36 +271,39 @@ def test_a_comparison_page_puts_arms_side_by_side(server, browser):
     )
     browser.get(server.url + sweep["links"]["compare"])
 
-    def script(code: str):
-        return browser.execute_script(code)
-
     wait_for(
-        lambda: "Evaluation" in script("return document.getElementById('report').textContent"),
+        lambda: (
+            "Evaluation"
+            in browser.execute_script("return document.getElementById('report').textContent")
+        ),
         what="the report",
     )
-    legend = script(
+    legend = browser.execute_script(
         "return [...document.querySelectorAll('#curves .legend')].map(t => t.textContent)"
     )
     assert legend == ["maml (n=2)", "maml-spsa-delta (n=2)"]
-    assert script("return document.querySelectorAll('#curves polygon.band').length") == 2
+    assert (
+        browser.execute_script("return document.querySelectorAll('#curves polygon.band').length")
+        == 2
+    )
     # Only the fields that differ between the four runs.
-    differing = script(
+    differing = browser.execute_script(
         "return [...document.querySelectorAll('#spec-diff th')].map(t => t.textContent)"
     )
     assert differing == ["experiment", "algorithm", "seed"]
     # Any metric at a chosen epoch: epoch 0's meta-test of each arm, mean over its 2 seeds.
-    script(
+    browser.execute_script(
         "const e = document.getElementById('epoch');"
         "e.value = 0; e.dispatchEvent(new Event('input'))"
     )
     rows = api.get(f"/sweeps/{sweep['id']}").json()["experiments"]
     maml = [e["id"] for e in rows if e["algorithm"] == "maml"]
     first = [api.get(f"/experiments/{i}/metrics").json()[0]["test_success"] for i in maml]
-    shown = script(
+    shown = browser.execute_script(
         "return document.querySelector('#at-epoch tr[data-arm=\"maml\"] .mean').textContent"
     )
     assert shown == f"{sum(first) / 2:.3f}"
-    assert "(n=2)" in script("return document.getElementById('report').textContent")
+    assert "(n=2)" in browser.execute_script("return document.getElementById('report').textContent")
     ARTIFACTS.mkdir(exist_ok=True)
     browser.save_screenshot(str(ARTIFACTS / "compare.png"))
 
