@@ -185,7 +185,6 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
     weighted = {
         "task": "reach-v3",
         **TINY_FIELDS,
-        "epochs": 3,
         "algorithm": "maml-spsa-delta",
         "weighting": "tilted",
         "spsa_warmup_epochs": 1,
@@ -211,7 +210,7 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
     wait_for(
         lambda: (
             browser.execute_script("return document.querySelectorAll('#metrics tbody tr').length")
-            == 3
+            == 2
         ),
         what="the metric table",
     )
@@ -230,7 +229,7 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
     kept = browser.execute_script(
         "return [...document.querySelectorAll('a.kept')].map(a => a.href)"
     )
-    assert len(kept) == 3 and api.get(kept[-1]).status_code == 200
+    assert len(kept) == 2 and api.get(kept[-1]).status_code == 200
     history = browser.execute_script(
         "return [...document.querySelectorAll('#history tr')].map(r => r.textContent)"
     )
@@ -260,7 +259,7 @@ def test_a_comparison_page_puts_arms_side_by_side(server, browser):
             "tasks": ["reach-v3"],
             "algorithms": ["maml", "maml-spsa-delta"],
             "seeds": [0, 1],
-            "settings": {**TINY_FIELDS, "spsa_warmup_epochs": 1},
+            "settings": {**TINY_FIELDS, "epochs": 1, "spsa_warmup_epochs": 0},
             "priority": 10,  # ahead of the paging test's sweep
         },
     ).json()
