@@ -21,14 +21,16 @@ with l+ = l_n (Delta) or l_{n-1} (Track, slot weights only). Two other updates
 
     gradient   x_B <- clip(x_B - a grad_x M(x_B; l_n))     M is closed-form: no perturbation
     direct     x_B  = clip(argmin_x M(x; lhat_B))          the weighting's optimum, applied
-               lhat_i = m + z_i,  z_i = sum of task i's looks (l_i - mean_B l) / (n_i + k)
+               lhat_i = m + z_i,  z_i = sum of task i's looks (l_i - m) / (n_i + k)
+               m = mean_B l - mean_B z                     the level of the average task
 
-The direct update applies nothing but its design: each epoch's signal, centred on its batch's
-mean (the level drifts as the policy learns; a task's difficulty is its place among the tasks
-drawn with it), is added to its task's running sum; z_i is the running mean shrunk toward the
-average task (0) as if it had k more looks at 0, and m is the last batch's mean signal (the
-level uncertainty's 1/l needs; tilted's softmax ignores it). Every look counts, the warm-up's
-too, and the weights of epoch n use the looks of epochs before n only.
+The direct update applies nothing but its design: each epoch's signal, taken relative to the
+level of the average task at that epoch (the level drifts as the policy learns; a task's
+difficulty is its place among the tasks drawn with it, less how hard those were), is added
+to its task's running sum; z_i is the running mean shrunk toward the average task (0) as if
+it had k more looks at 0, and m, the last level, is what uncertainty's 1/l needs (tilted's
+softmax ignores it). Every look counts, the warm-up's too, and the weights of epoch n use the
+looks of epochs before n only.
 
 Every weighting keeps that estimate, whatever its update, so that a run can report how far
 the weights it applied were from the optimum at it (`design_corr`).
@@ -68,7 +70,7 @@ class WeightingConfig:
     signal: Signal
     permute: bool
     spsa: SpsaConfig  # Delta or Track, warm-up, and the paper's schedule, clip and norm
-    gain: float  # a, uncertainty and tilted
+    gain: float  # a: SPSA's (uncertainty and tilted) and the gradient update's
     perturbation: float  # c, uncertainty and tilted
     temperature: float  # tau, tilted
     tilt_clip: float
