@@ -213,8 +213,9 @@ class MetaLearner:
             torch.tensor([b.success_rate for b in post]),
             s.max_episode_steps,
         )
-        # Before this epoch's looks: the estimate the applied weights could have used.
-        designed = weighting.designed_weights(config, state.estimate, index)
+        # Before this epoch's looks: the estimate the applied weights could have used (the
+        # warm-up applies uniform weights, which have no r with anything).
+        designed = weighting.designed_weights(config, state.estimate, index) if weighted else None
         # The paper's signal is measured at the accepted theta: no step, no measurement.
         # A difficulty signal does not depend on the step, so it always counts.
         if config.signal != "surrogate" or result.step >= 0:
@@ -227,7 +228,9 @@ class MetaLearner:
             relative_weights=tuple(relative.tolist()),
             weight_signal=tuple(signal.tolist()),
             weight_signal_corr=weighting.correlation(relative, signal),
-            weight_design_corr=weighting.correlation(relative, designed) if weighted else None,
+            weight_design_corr=None
+            if designed is None
+            else weighting.correlation(relative, designed),
         )
 
     # -- checkpointing ---------------------------------------------------------------------
