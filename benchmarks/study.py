@@ -30,14 +30,12 @@ import csv
 import io
 import json
 import os
-import platform
 import shlex
 import signal
 import subprocess
 import sys
 import time
 from dataclasses import dataclass
-from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +50,7 @@ from core.report import Run, build_report, to_html, to_markdown  # noqa: E402
 from core.spec import ExperimentSpec  # noqa: E402
 from service.client import ApiClient  # noqa: E402
 from service.local import LocalService  # noqa: E402
-from service.provenance import PACKAGES  # noqa: E402
+from workers.versions import bit_deciding_versions  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -241,7 +239,9 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
 
     done = {(r.arm, r.seed) for r in runs if r.finished}
     missing = [run_name(a, s) for s in study.seeds for a in study.arms if (a, s) not in done]
-    versions = ", ".join(f"{p} {version(p)}" for p in PACKAGES)
+    installed = bit_deciding_versions()
+    python = installed.pop("python")
+    versions = ", ".join(f"{p} {v}" for p, v in installed.items())
     state = "finished" if not missing else f"UNFINISHED: {len(missing)} runs missing"
     code = (
         f"every run from the plan's commit {plan_commit(study)}"
@@ -255,7 +255,7 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
         f"Command: `{command}`",
         "",
         f"Code: {code}; each run's claims record theirs in runs/*.json. This summary was "
-        f"written with {versions}; Python {platform.python_version()}",
+        f"written with {versions}; Python {python}",
         "",
         "Runs whose claims did not all run one clean commit: "
         + (

@@ -16,7 +16,7 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service import store
+from service import provenance, store
 from service.db import make_engine, make_sessionmaker, upgrade_to_head
 from service.routers import dashboard, experiments, health, results, sweeps
 from service.settings import Settings
@@ -123,7 +123,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app = FastAPI(
         title="metarl",
-        version="0.1.0",
+        version=provenance.release(),
         lifespan=lifespan,
         description="Meta-RL experiments (MAML-TRPO, MAML SPSA-Delta, MAML SPSA-Track) "
         "on Meta-World ML1, queued and run on Ray.",

@@ -16,6 +16,7 @@ from core.spec import ALGORITHMS, ExperimentSpec, parse_overrides
 from service.client import ApiError
 from service.models import Status
 from service.schemas import PRIORITY_HELP
+from workers.versions import VersionMismatchError
 
 
 def format_validation_error(error: ValidationError) -> str:
@@ -194,6 +195,50 @@ def cmd_backup(args: argparse.Namespace) -> int:
         print(f"backup failed: {error}", file=sys.stderr)
         return 2
     print(f"wrote {args.file}")
+    return 0
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    """Will numbers made here match the recorded ones? The packages against the lock, then
+    (unless skipped) the golden run. Exit 1 if either says no."""
+    from service import environment, provenance
+    from workers.versions import bit_deciding_versions
+
+    print(f"metarl {provenance.release()}")
+    print(", ".join(f"{name} {v}" for name, v in bit_deciding_versions().items()))
+    lock = Path(args.lock) if args.lock else environment.lock_file()
+    state, found = environment.lock_state(lock)
+    failures = [d for d in found if not d.extra]
+    if state == "no lock file":
+        print(f"FAIL: no lock file at {lock}")
+        return 1
+    locked = len(environment.locked_versions(lock))
+    print(f"{lock}: {locked - len(failures)} of {locked} locked packages installed as locked")
+    for d in found:
+        print(f"  {'warning' if d.extra else 'FAIL'}: {d.describe()}")
+    golden_ok = True
+    if not args.skip_golden:
+        import time
+
+        from core.golden import first_difference
+
+        for algorithm in ALGORITHMS:
+            started = time.perf_counter()
+            difference = first_difference(algorithm)
+            seconds = time.perf_counter() - started
+            verdict = "reproduces" if difference is None else f"FAIL: {difference}"
+            print(f"golden run {algorithm}: {verdict} ({seconds:.0f} s)")
+            golden_ok = golden_ok and difference is None
+    if failures or not golden_ok:
+        print(
+            "FAILED: numbers made here may differ from the recorded ones; install the lock "
+            "(./dev, or pip install --require-hashes -r requirements.lock)"
+        )
+        return 1
+    print(
+        "ok: this machine has the locked packages"
+        + ("" if args.skip_golden else " and reproduces the golden run bit for bit")
+    )
     return 0
 
 
@@ -417,7 +462,10 @@ def make_parser() -> argparse.ArgumentParser:
     from service.settings import Settings
 
     max_running_help = Settings.model_fields["max_running"].description
+    from service.provenance import release
+
     parser = argparse.ArgumentParser(prog="metarl", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"metarl {release()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run one experiment in this process")
@@ -474,6 +522,15 @@ def make_parser() -> argparse.ArgumentParser:
     backup.add_argument("file", help="the copy to write (must not exist)")
     backup.add_argument("--data-dir", default=None, help="default $METARL_DATA_DIR or ./data")
     backup.set_defaults(func=cmd_backup)
+
+    doctor = sub.add_parser(
+        "doctor", help="will numbers made here match? packages against the lock, the golden run"
+    )
+    doctor.add_argument("--lock", default=None, help="default $METARL_LOCK_FILE or the checkout's")
+    doctor.add_argument(
+        "--skip-golden", action="store_true", help="only the packages (the golden run takes ~10 s)"
+    )
+    doctor.set_defaults(func=cmd_doctor)
 
     submit = sub.add_parser("submit", help="queue one experiment")
     add_spec_flags(submit)
@@ -584,6 +641,9 @@ def main(argv: list[str] | None = None) -> int:
         print(error.describe(), file=sys.stderr)
         return 1
     except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except VersionMismatchError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

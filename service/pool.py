@@ -139,12 +139,14 @@ class WorkerPool:
         self._released(reservation)
 
     def _reserve_if_queued(self) -> Reservation | None:
-        """Ask the cluster for one experiment's rollout CPUs, if the queue holds work."""
-        from workers.cluster import Reservation, rollout_actor_count
+        """Ask the cluster for one experiment's rollout CPUs, if the queue holds work. A node
+        that joined since with other versions stops all claims until it leaves."""
+        from workers.cluster import Reservation, check_node_versions, rollout_actor_count
 
         with self.sessions() as session:
             if store.count_queued(session) == 0:
                 return None
+        check_node_versions()
         return Reservation(rollout_actor_count(self.settings.rollout_workers))
 
     @staticmethod

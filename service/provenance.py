@@ -4,14 +4,14 @@ run resumed on other code says so."""
 
 from __future__ import annotations
 
-import platform
 import subprocess
-from importlib.metadata import PackageNotFoundError, version
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
+from workers.versions import bit_deciding_versions
+
 CHECKOUT = Path(__file__).resolve().parents[1]
-PACKAGES = ("torch", "metaworld", "mujoco", "ray", "numpy")
 
 
 def _git(checkout: Path, *args: str) -> str | None:
@@ -24,23 +24,17 @@ def _git(checkout: Path, *args: str) -> str | None:
     return done.stdout.strip() if done.returncode == 0 else None
 
 
-def _version(package: str) -> str | None:
-    try:
-        return version(package)
-    except PackageNotFoundError:
-        return None
-
-
 def provenance(checkout: Path = CHECKOUT) -> dict[str, Any]:
     """{commit, dirty, python, packages}; commit and dirty are None outside a git checkout
     (an image built without .git)."""
     commit = _git(checkout, "rev-parse", "HEAD")
     status = _git(checkout, "status", "--porcelain") if commit else None
+    packages = bit_deciding_versions()
     return {
         "commit": commit,
         "dirty": None if status is None else status != "",
-        "python": platform.python_version(),
-        "packages": {p: _version(p) for p in PACKAGES},
+        "python": packages.pop("python"),
+        "packages": packages,
     }
 
 
@@ -51,3 +45,13 @@ def of_claim(at_start: dict[str, Any], checkout: Path = CHECKOUT) -> dict[str, A
     if (now["commit"], now["dirty"]) != (at_start["commit"], at_start["dirty"]):
         now["pool_started_on"] = {"commit": at_start["commit"], "dirty": at_start["dirty"]}
     return now
+
+
+def release(checkout: Path = CHECKOUT) -> str:
+    """`0.2.0 (commit 1a2b3c4d5e6f)`: the release, and the code that holds it where that is
+    a git checkout (`, dirty` when its tree has uncommitted changes)."""
+    found = provenance(checkout)
+    if found["commit"] is None:
+        return version("metarl")
+    dirty = ", dirty" if found["dirty"] else ""
+    return f"{version('metarl')} (commit {found['commit'][:12]}{dirty})"

@@ -138,6 +138,14 @@ class Health(BaseModel):
     )
     queued: int
     running: int
+    version: str = Field(description="the release, and the commit where the service runs one")
+    versions: dict[str, str | None] = Field(
+        description="Python and the packages that decide a run's bits, as installed here"
+    )
+    lock: str = Field(
+        description="matches, or differs (N packages), or no lock file: the installed "
+        "packages against requirements.lock (`metarl doctor` lists them)"
+    )
 
 
 ERRORS = {

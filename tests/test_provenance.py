@@ -5,6 +5,7 @@ import subprocess
 from service import provenance, store
 from service.db import make_engine, make_sessionmaker
 from tests.test_api import SPEC, client_for
+from workers.versions import BIT_DECIDING
 
 
 def git(checkout, *args: str) -> str:
@@ -26,7 +27,7 @@ def test_a_run_resumed_on_another_commit_records_both_and_a_dirty_tree(tmp_path)
     first = commit_all(checkout, "first")
     started = provenance.provenance(checkout)
     assert started["commit"] == first and started["dirty"] is False
-    assert set(started["packages"]) == set(provenance.PACKAGES)
+    assert set(started["packages"]) == set(BIT_DECIDING)
 
     data = tmp_path / "data"
     data.mkdir()

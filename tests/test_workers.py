@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -135,8 +136,8 @@ def test_a_killed_learner_is_rebuilt_from_the_last_epoch(local_ray, in_process_r
         assert values(rows) == in_process_reference
 
 
-def ray_node(*args: str) -> subprocess.Popen:
-    env = {**os.environ, "RAY_worker_niceness": "0"}
+def ray_node(*args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
+    env = {**os.environ, "RAY_worker_niceness": "0", **(env or {})}
     env.pop("RAY_ADDRESS", None)
     return subprocess.Popen(
         [
@@ -219,6 +220,40 @@ def test_two_node_cluster_on_loopback_through_ray_address(two_node_cluster, tmp_
     result = metarl("run", *tiny_flags(), "--rollout-workers", "2", "--out", str(out), env=env)
     assert result.returncode == 0, result.stderr[-3000:]
     assert len((out / "metrics.csv").read_text().strip().splitlines()) == 3
+
+
+def test_a_pool_refuses_a_cluster_whose_node_runs_another_mujoco(tmp_path):
+    """The node's workers see a mujoco 0.0.1 distribution first on their path: the version
+    check reads what that node would import, and `metarl worker` refuses to join."""
+    shadow = tmp_path / "shadow"
+    (shadow / "mujoco-0.0.1.dist-info").mkdir(parents=True)
+    (shadow / "mujoco-0.0.1.dist-info" / "METADATA").write_text(
+        "Metadata-Version: 2.1\nName: mujoco\nVersion: 0.0.1\n"
+    )
+    port = free_port()
+    head = ray_node(
+        "--head",
+        f"--port={port}",
+        "--node-ip-address=127.0.0.1",
+        "--include-dashboard=false",
+        env={"PYTHONPATH": f"{shadow}{os.pathsep}{ROOT}"},
+    )
+    try:
+        time.sleep(5)
+        joined = metarl(
+            "worker",
+            "--ray-address",
+            f"127.0.0.1:{port}",
+            "--data-dir",
+            str(tmp_path / "data"),
+            timeout=180,
+        )
+    finally:
+        kill_tree(head)
+    assert joined.returncode == 2, joined.stderr[-3000:]
+    message = joined.stderr.strip().splitlines()[-1]
+    assert re.match(r"error: node \S+ differs from this pool", message), message
+    assert "mujoco 0.0.1 there" in message and "Traceback" not in joined.stderr
 
 
 def most_at_once(intervals: list[tuple[datetime, datetime]]) -> int:

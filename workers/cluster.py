@@ -10,13 +10,20 @@ from typing import Any
 
 import ray
 from ray.util.placement_group import placement_group, remove_placement_group
-from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+from ray.util.scheduling_strategies import (
+    NodeAffinitySchedulingStrategy,
+    PlacementGroupSchedulingStrategy,
+)
+
+from workers.versions import VersionMismatchError, bit_deciding_versions, version_differences
 
 log = logging.getLogger(__name__)
 
 
 def connect_ray(address: str | None = None, num_cpus: int | None = None) -> None:
-    """Idempotent. Nodes of a joined cluster must have this package installed (same image)."""
+    """Idempotent. Nodes of a joined cluster must have this package installed at the same
+    versions (same image); a cluster with a node that differs is refused
+    (VersionMismatchError), and left again."""
     if ray.is_initialized():
         return
     address = address or os.environ.get("RAY_ADDRESS") or None
@@ -26,6 +33,11 @@ def connect_ray(address: str | None = None, num_cpus: int | None = None) -> None
     sigterm = signal.getsignal(signal.SIGTERM) if main_thread else None
     if address:
         ray.init(address=address, log_to_driver=False)
+        try:
+            check_node_versions()
+        except VersionMismatchError:
+            ray.shutdown()
+            raise
     else:
         # Ray starts its workers at nice 15, which starves rollouts on a machine that also
         # runs the API and the driver; experiments are this machine's main work.
@@ -39,6 +51,37 @@ def connect_ray(address: str | None = None, num_cpus: int | None = None) -> None
 @ray.remote(num_cpus=0)
 def _ping() -> bool:
     return True
+
+
+@ray.remote(num_cpus=0)
+def _node_versions() -> dict[str, str | None]:
+    return bit_deciding_versions()
+
+
+_checked_nodes: set[str] = set()
+
+
+def check_node_versions(timeout: float = 120.0) -> None:
+    """Raise VersionMismatchError if any alive node not yet checked runs other versions of
+    Python or of the packages that decide the bits than this driver. (A task pinned to each
+    node reports what that node's workers import.)"""
+    ours = bit_deciding_versions()
+    for node in ray.nodes():
+        if not node["Alive"] or node["NodeID"] in _checked_nodes:
+            continue
+        pinned = NodeAffinitySchedulingStrategy(node["NodeID"], soft=False)
+        theirs = ray.get(
+            _node_versions.options(scheduling_strategy=pinned).remote(), timeout=timeout
+        )
+        differences = version_differences(ours, theirs)
+        if differences:
+            listed = "; ".join(f"{n} {t} there, {o} here" for n, (o, t) in differences.items())
+            raise VersionMismatchError(
+                f"node {node['NodeManagerAddress']} differs from this pool in the versions "
+                f"that decide a run's bits: {listed}. Every node must run the same image "
+                "(`metarl doctor` on each node compares it with requirements.lock)"
+            )
+        _checked_nodes.add(node["NodeID"])
 
 
 def ray_alive(timeout: float = 30.0) -> bool:

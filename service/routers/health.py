@@ -1,13 +1,15 @@
-"""/health: the database answers and the worker pool is alive."""
+"""/health: the database answers, the worker pool is alive, and the packages are the locked ones."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter, Request
 from sqlalchemy import func, select
 
+from service import environment
 from service.deps import SessionDep
 from service.models import Experiment, Status
 from service.schemas import Health, error_responses
+from workers.versions import bit_deciding_versions
 
 router = APIRouter(tags=["health"], responses=error_responses(400, 413))
 
@@ -18,6 +20,7 @@ def health(request: Request, session: SessionDep) -> Health:
         session.execute(select(Experiment.status, func.count()).group_by(Experiment.status)).all()
     )
     pool = getattr(request.app.state, "pool", None)
+    lock, differing = environment.checked_at_start()
     return Health(
         status="ok",
         database="ok",
@@ -25,4 +28,7 @@ def health(request: Request, session: SessionDep) -> Health:
         ray=None if pool is None else ("up" if pool.up else "recovering"),
         queued=counts.get(Status.QUEUED, 0),
         running=counts.get(Status.RUNNING, 0),
+        version=request.app.version,
+        versions=bit_deciding_versions(),
+        lock=f"differs ({differing} packages)" if differing else lock,
     )
