@@ -9,6 +9,7 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
+import anyio.to_thread
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
@@ -18,7 +19,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service import provenance, store
 from service.db import make_engine, make_sessionmaker, upgrade_to_head
-from service.routers import dashboard, experiments, health, results, sweeps
+from service.routers import audit, dashboard, experiments, health, results, sweeps
 from service.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -64,6 +65,49 @@ class BodySizeLimit:
         await response(scope, receive, send)
 
 
+class AuditLog:
+    """Every write request (POST, PUT, PATCH, DELETE) lands in the audit log once answered,
+    allowed or refused: who (the key's user, set by service.deps.get_caller), what, the
+    answer's status, and the client's address."""
+
+    WRITES = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] not in self.WRITES:
+            await self.app(scope, receive, send)
+            return
+        answered: list[int] = []
+
+        async def send_and_note(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                answered.append(message["status"])
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_and_note)
+        finally:
+            query = scope.get("query_string", b"").decode("latin-1")
+            entry = dict(
+                actor=scope.get("state", {}).get("actor"),
+                method=scope["method"],
+                path=scope["path"] + (f"?{query}" if query else ""),
+                status_code=answered[0] if answered else 500,
+                address=(scope.get("client") or (None,))[0],
+            )
+            await anyio.to_thread.run_sync(self._record, scope["app"], entry)
+
+    @staticmethod
+    def _record(app: FastAPI, entry: dict[str, Any]) -> None:
+        try:
+            with app.state.sessions() as session:
+                store.record_write(session, **entry)
+        except Exception:  # the answer is sent; a failing database must not turn it into a 500
+            log.exception("could not write the audit entry %s", entry)
+
+
 def json_safe(value: Any) -> Any:
     """Echoed inputs may hold Infinity or NaN (Python's JSON reads them); JSON cannot."""
     if isinstance(value, float) and not math.isfinite(value):
@@ -90,11 +134,15 @@ async def method_not_allowed(request: Request, error: Exception) -> JSONResponse
     return JSONResponse({"detail": "Method Not Allowed"}, status_code=405, headers=headers)
 
 
-def refusal(status_code: int):
+def refusal(status_code: int, headers: dict[str, str] | None = None):
     async def handler(request: Request, error: Exception) -> JSONResponse:
-        return JSONResponse({"detail": str(error)}, status_code=status_code)
+        return JSONResponse({"detail": str(error)}, status_code=status_code, headers=headers)
 
     return handler
+
+
+# A user's quota frees up as their experiments finish: minutes, not seconds.
+QUOTA_RETRY_AFTER_SECONDS = 60
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -132,16 +180,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(RequestValidationError, validation_error)
     app.add_exception_handler(405, method_not_allowed)
     app.add_exception_handler(store.QueueFullError, refusal(429))
+    retry_later = {"Retry-After": str(QUOTA_RETRY_AFTER_SECONDS)}
+    app.add_exception_handler(store.QuotaExceededError, refusal(429, retry_later))
     app.add_exception_handler(store.IdempotencyConflictError, refusal(409))
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
-    for module in (experiments, sweeps, results, health, dashboard):
+    app.add_middleware(AuditLog)  # outermost: refusals by the size limit are logged too
+    for module in (experiments, sweeps, results, audit, health, dashboard):
         app.include_router(module.router)
     publish_optional_token(app)
     return app
 
 
 def publish_optional_token(app: FastAPI) -> None:
-    """The bearer token is required only when METARL_API_TOKEN is set: say so in OpenAPI."""
+    """A bearer key is required only while authentication is on: say so in OpenAPI."""
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:

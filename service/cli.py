@@ -16,7 +16,7 @@ from core.spec import ALGORITHMS, ExperimentSpec, parse_overrides
 from service.client import ApiError
 from service.models import Status
 from service.schemas import PRIORITY_HELP
-from workers.versions import VersionMismatchError
+from workers.versions import ClusterRefusedError
 
 
 def format_validation_error(error: ValidationError) -> str:
@@ -31,6 +31,17 @@ def format_validation_error(error: ValidationError) -> str:
 
 
 EPOCH_HELP = "the policy after this epoch (default: the latest; kept after each meta-test)"
+
+
+def user_name(text: str) -> str:
+    """1-64 characters of letters, digits, '.', '_', '-' (it appears in URLs and the CSV)."""
+    import re
+
+    if not re.fullmatch(r"[A-Za-z0-9._-]{1,64}", text):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: a user name is 1-64 letters, digits, '.', '_' or '-'"
+        )
+    return text
 
 
 def positive_int(text: str) -> int:
@@ -159,17 +170,78 @@ def is_loopback(host: str) -> bool:
         return False  # a host name: it may resolve to any address
 
 
+def open_database(settings: Any):
+    """A session factory on the service's database, migrated to the newest schema."""
+    from service.db import make_engine, make_sessionmaker, upgrade_to_head
+
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    upgrade_to_head(settings.resolved_database_url)
+    return make_sessionmaker(make_engine(settings.resolved_database_url))
+
+
+def users_exist(settings: Any) -> bool:
+    """Is authentication on through users? Read without creating or migrating anything."""
+    from sqlalchemy import inspect, make_url
+
+    from service import store
+    from service.db import make_engine, make_sessionmaker
+
+    url = make_url(settings.resolved_database_url)
+    if url.get_backend_name() == "sqlite" and not Path(url.database or "").is_file():
+        return False
+    engine = make_engine(str(url))
+    try:
+        with engine.connect() as connection:
+            if not inspect(connection).has_table("users"):
+                return False
+        with make_sessionmaker(engine)() as session:
+            return store.has_users(session)
+    finally:
+        engine.dispose()
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     from service.server import serve
 
     settings = settings_from(args, run_workers=False if args.no_workers else None)
-    if not is_loopback(settings.host) and not settings.api_token and not args.insecure:
+    auth_on = settings.api_token is not None or users_exist(settings)
+    if not is_loopback(settings.host) and not auth_on and not args.insecure:
         raise ValueError(
             f"refusing to listen on {settings.host} with authentication off: anyone who "
-            "reaches the port could submit and cancel experiments. Set METARL_API_TOKEN, or "
-            "pass --insecure if the network is yours alone"
+            "reaches the port could submit and cancel experiments. Add a user (`metarl "
+            "users add NAME --role admin`) or set METARL_API_TOKEN, or pass --insecure if "
+            "the network is yours alone"
         )
     serve(settings)
+    return 0
+
+
+def cmd_users(args: argparse.Namespace) -> int:
+    """Users and their keys, written straight into the service's database (the first user
+    can only be made this way: it is what turns authentication on)."""
+    from service import store
+    from service.models import Role
+
+    with open_database(settings_from(args))() as session:
+        try:
+            if args.users_command == "add":
+                key = store.add_user(session, args.name, Role(args.role))
+                print(f"added {args.name} ({args.role}); its key, shown only this once:")
+                print(key)
+            elif args.users_command == "rotate":
+                key = store.rotate_key(session, args.name)
+                print(f"{args.name} has a new key; the old one no longer works:")
+                print(key)
+            elif args.users_command == "revoke":
+                store.revoke_user(session, args.name)
+                print(f"revoked {args.name}: its key no longer works (rotate gives a new one)")
+            else:
+                for user in store.list_users(session):
+                    state = f"revoked {user.revoked_at:%Y-%m-%d}" if user.revoked_at else "active"
+                    print(f"{user.name}\t{user.role}\t{state}\tsince {user.created_at:%Y-%m-%d}")
+        except store.UserError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
     return 0
 
 
@@ -251,9 +323,11 @@ def client(args: argparse.Namespace):
 def print_experiment(e: dict[str, Any]) -> None:
     eta = "" if e.get("eta_seconds") is None else f"  ETA {e['eta_seconds'] / 60:.1f} min"
     priority = f"  priority {e['priority']}" if e.get("priority") else ""
+    owner = f"  ({e['owner']})" if e.get("owner") else ""
     print(
         f"experiment {e['id']}: {e['status']}  {e['task']} {e['algorithm']} seed {e['seed']}  "
-        f"epoch {e['epochs_done']}/{e['epochs_total']}  steps {e['env_steps']:.2e}{eta}{priority}"
+        f"epoch {e['epochs_done']}/{e['epochs_total']}  steps {e['env_steps']:.2e}"
+        f"{eta}{priority}{owner}"
     )
     if e.get("error"):
         print(f"  error: {e['error']}")
@@ -324,6 +398,7 @@ def cmd_list(args: argparse.Namespace) -> int:
         task=args.task,
         algorithm=args.algorithm,
         sweep=args.sweep,
+        owner=args.owner,
         limit=args.limit,
     )
     for experiment in page["items"]:
@@ -422,7 +497,9 @@ def add_client_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--url", default=None, help="the service (default $METARL_URL or http://127.0.0.1:8000)"
     )
-    p.add_argument("--token", default=None, help="bearer token (default $METARL_API_TOKEN)")
+    p.add_argument(
+        "--token", default=None, help="your key, or the admin token (default $METARL_API_TOKEN)"
+    )
 
 
 def add_spec_flags(p: argparse.ArgumentParser, per_run: bool = True) -> None:
@@ -532,6 +609,20 @@ def make_parser() -> argparse.ArgumentParser:
     )
     doctor.set_defaults(func=cmd_doctor)
 
+    users = sub.add_parser("users", help="users and their keys (on the service's database)")
+    users.add_argument("--data-dir", default=None, help="default $METARL_DATA_DIR or ./data")
+    users_sub = users.add_subparsers(dest="users_command", required=True)
+    add = users_sub.add_parser("add", help="a new user; prints its key once, on the last line")
+    add.add_argument("name", type=user_name)
+    add.add_argument("--role", choices=["read", "submit", "admin"], required=True)
+    for command, help_text in (
+        ("revoke", "the user's key stops working; their experiments stay theirs"),
+        ("rotate", "a new key for the user (the old one stops working); printed once"),
+    ):
+        users_sub.add_parser(command, help=help_text).add_argument("name", type=user_name)
+    users_sub.add_parser("list", help="name, role, state (no keys: they are not stored)")
+    users.set_defaults(func=cmd_users)
+
     submit = sub.add_parser("submit", help="queue one experiment")
     add_spec_flags(submit)
     submit.add_argument("--idempotency-key", default=None)
@@ -560,6 +651,7 @@ def make_parser() -> argparse.ArgumentParser:
     listing.add_argument("--task", default=None)
     listing.add_argument("--algorithm", default=None)
     listing.add_argument("--sweep", type=int, default=None)
+    listing.add_argument("--owner", default=None, help="only this user's experiments")
     listing.add_argument("--limit", type=int, default=50)
     add_client_flags(listing)
     listing.set_defaults(func=cmd_list)
@@ -643,7 +735,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    except VersionMismatchError as error:
+    except ClusterRefusedError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,16 +1,24 @@
-"""FastAPI dependencies: settings, a database session per request, write access."""
+"""FastAPI dependencies: settings, a database session per request, who is calling and what
+they may do.
+
+Authentication is on as soon as one user exists or METARL_API_TOKEN is set (an admin key).
+Then every write needs a key (401 without), of a role that allows it and, for a change, the
+owner's or an admin's (403 otherwise); with METARL_READ_AUTH reads need a key too.
+"""
 
 from __future__ import annotations
 
 import secrets
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Path, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
-from service.models import Experiment, Sweep
+from service import store
+from service.models import Experiment, Role, Sweep
 from service.settings import Settings
 
 
@@ -50,21 +58,97 @@ SweepDep = Annotated[Sweep, Depends(get_sweep)]
 _bearer = HTTPBearer(auto_error=False)
 
 
-def require_token(
+@dataclass(frozen=True)
+class Caller:
+    """Who sent the request: a user's name and role, or nobody (no key, or auth off)."""
+
+    name: str | None
+    role: Role | None
+    auth_on: bool
+
+    def may(self, needed: Role) -> bool:
+        return not self.auth_on or (self.role is not None and self.role.allows(needed))
+
+    @property
+    def owner(self) -> str | None:
+        """The owner of what this caller submits."""
+        return self.name if self.auth_on else None
+
+
+def unauthorized(message: str) -> HTTPException:
+    return HTTPException(
+        status.HTTP_401_UNAUTHORIZED, message, headers={"WWW-Authenticate": "Bearer"}
+    )
+
+
+def get_caller(
+    request: Request,
+    session: SessionDep,
     settings: SettingsDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-) -> None:
-    """With METARL_API_TOKEN set, every write needs `Authorization: Bearer <token>`."""
-    if settings.api_token is None:
-        return
-    if credentials is None or not secrets.compare_digest(
-        credentials.credentials.encode(), settings.api_token.encode()
+) -> Caller:
+    """Resolve the key, if any; a key that is given but wrong is refused even for a read."""
+    auth_on = settings.api_token is not None or store.has_users(session)
+    if credentials is None or not auth_on:
+        return Caller(None, None, auth_on)
+    key = credentials.credentials
+    if settings.api_token is not None and secrets.compare_digest(
+        key.encode(), settings.api_token.encode()
     ):
+        caller = Caller(store.API_TOKEN_ACTOR, Role.ADMIN, True)
+    elif (user := store.user_by_key(session, key)) is not None:
+        caller = Caller(user.name, Role(user.role), True)
+    else:
+        raise unauthorized("this key is not valid (revoked, rotated or mistyped)")
+    request.state.actor = caller.name  # the audit log's `actor` (service/app.py)
+    return caller
+
+
+CallerDep = Annotated[Caller, Depends(get_caller)]
+
+
+def require(role: Role):
+    """A dependency: the caller's role must allow `role` (401 without a key, 403 with one
+    that does not)."""
+
+    def check(caller: CallerDep) -> Caller:
+        if caller.may(role):
+            return caller
+        if caller.role is None:
+            raise unauthorized("a valid bearer key is required")
         raise HTTPException(
-            status.HTTP_401_UNAUTHORIZED,
-            "a valid bearer token is required",
-            headers={"WWW-Authenticate": "Bearer"},
+            status.HTTP_403_FORBIDDEN, f"{caller.name} has role {caller.role}; this needs {role}"
         )
 
+    return check
 
-WriteAccess = Depends(require_token)
+
+def read_access(caller: CallerDep, settings: SettingsDep) -> None:
+    """With METARL_READ_AUTH (and authentication on), a read needs a key of any role."""
+    if settings.read_auth and caller.auth_on and caller.role is None:
+        raise unauthorized("a valid bearer key is required to read (METARL_READ_AUTH)")
+
+
+def may_change(caller: Caller, owner: str | None, what: str) -> None:
+    """403 unless the caller is an admin or a submitter who owns `what`."""
+    if not caller.auth_on or caller.role is Role.ADMIN:
+        return
+    if caller.role is Role.SUBMIT and owner is not None and owner == caller.name:
+        return
+    whose = f"belongs to {owner}" if owner else "has no owner"
+    raise HTTPException(
+        status.HTTP_403_FORBIDDEN, f"{what} {whose}; only its owner or an admin may change it"
+    )
+
+
+def changeable_experiment(
+    experiment: ExperimentDep, caller: Annotated[Caller, Depends(require(Role.SUBMIT))]
+) -> Experiment:
+    may_change(caller, experiment.owner, f"experiment {experiment.id}")
+    return experiment
+
+
+ReadAccess = Depends(read_access)
+Submitter = Annotated[Caller, Depends(require(Role.SUBMIT))]
+Admin = Annotated[Caller, Depends(require(Role.ADMIN))]
+ChangeableExperiment = Annotated[Experiment, Depends(changeable_experiment)]

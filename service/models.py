@@ -1,4 +1,5 @@
-"""Database tables: experiments, sweeps, their status history, metrics and checkpoints."""
+"""Database tables: experiments, sweeps, their status history, metrics and checkpoints; the
+users who own them and the audit log of every write."""
 
 from __future__ import annotations
 
@@ -44,6 +45,19 @@ class Status(StrEnum):
 FINAL_STATUSES = frozenset({Status.SUCCEEDED, Status.FAILED, Status.CANCELLED})
 
 
+class Role(StrEnum):
+    """What a user's key may do: read reads; submit also submits and changes its own
+    experiments and sweeps; admin changes anyone's and manages users."""
+
+    READ = "read"
+    SUBMIT = "submit"
+    ADMIN = "admin"
+
+    def allows(self, needed: Role) -> bool:
+        order = list(Role)
+        return order.index(self) >= order.index(needed)
+
+
 def utcnow() -> datetime:
     return datetime.now(UTC)
 
@@ -75,6 +89,8 @@ class Sweep(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     request: Mapped[dict[str, Any]] = mapped_column(JSON)
+    # The user who submitted it; None where no user existed (authentication off).
+    owner: Mapped[str | None] = mapped_column(String(64), index=True)
     experiments: Mapped[list[Experiment]] = relationship(back_populates="sweep")
 
 
@@ -94,6 +110,7 @@ class Experiment(Base):
     task: Mapped[str] = mapped_column(String(64), index=True)
     algorithm: Mapped[str] = mapped_column(String(32), index=True)
     seed: Mapped[int] = mapped_column(Integer)
+    owner: Mapped[str | None] = mapped_column(String(64), index=True)  # as the sweep's
     spec: Mapped[dict[str, Any]] = mapped_column(JSON)
     epochs: Mapped[int] = mapped_column(Integer)
     status: Mapped[str] = mapped_column(String(16), default=Status.QUEUED)
@@ -184,3 +201,37 @@ class PolicySnapshot(Base):
     experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id"), primary_key=True)
     epoch: Mapped[int] = mapped_column(Integer, primary_key=True)
     theta: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class User(Base):
+    """A person (or a program) with a key. Only the key's SHA-256 is stored: keys are 256
+    random bits, so a fast hash is as good as a slow one and a lookup by it needs no scan."""
+
+    __tablename__ = "users"
+    __table_args__ = (
+        CheckConstraint(
+            "role IN (" + ", ".join(f"'{r.value}'" for r in Role) + ")", name="ck_users_role"
+        ),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)
+    role: Mapped[str] = mapped_column(String(16))
+    key_hash: Mapped[str | None] = mapped_column(String(64), unique=True)  # None: revoked
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    key_created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    revoked_at: Mapped[datetime | None] = mapped_column()
+
+
+class AuditEntry(Base):
+    """One write request, allowed or refused: who, what, when, from where, and the answer."""
+
+    __tablename__ = "audit_log"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    at: Mapped[datetime] = mapped_column(default=utcnow, index=True)
+    actor: Mapped[str | None] = mapped_column(String(64), index=True)  # None: no valid key
+    method: Mapped[str] = mapped_column(String(8))
+    path: Mapped[str] = mapped_column(Text)
+    status_code: Mapped[int] = mapped_column(Integer)
+    address: Mapped[str | None] = mapped_column(String(64))

@@ -16,7 +16,7 @@ from service import store
 from service.models import Experiment, MetricRow, Status, Sweep
 from service.schemas import ExperimentOut, StatusEventOut, SweepOut, SweepSummary
 
-SWEEP_CSV_COLUMNS = ("experiment_id", "task", "algorithm", "seed", *CSV_COLUMNS)
+SWEEP_CSV_COLUMNS = ("experiment_id", "owner", "task", "algorithm", "seed", *CSV_COLUMNS)
 
 
 def present_experiments(session: Session, experiments: list[Experiment]) -> list[ExperimentOut]:
@@ -50,6 +50,7 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
                 algorithm=e.algorithm,
                 arm=ExperimentSpec.model_validate(e.spec).arm,
                 seed=e.seed,
+                owner=e.owner,
                 sweep_id=e.sweep_id,
                 spec=e.spec,
                 epochs_done=done,
@@ -107,7 +108,13 @@ def summarise_sweeps(session: Session, sweeps: list[Sweep]) -> list[SweepSummary
     ):
         counts[sweep_id][status] = n
     return [
-        SweepSummary(id=s.id, created_at=s.created_at, counts=counts[s.id], links=sweep_links(s.id))
+        SweepSummary(
+            id=s.id,
+            owner=s.owner,
+            created_at=s.created_at,
+            counts=counts[s.id],
+            links=sweep_links(s.id),
+        )
         for s in sweeps
     ]
 
@@ -123,6 +130,7 @@ def present_sweep(session: Session, sweep: Sweep) -> SweepOut:
     )
     return SweepOut(
         id=sweep.id,
+        owner=sweep.owner,
         created_at=sweep.created_at,
         counts=dict(Counter(e.status for e in experiments)),
         links=sweep_links(sweep.id),

@@ -36,6 +36,7 @@ class ExperimentOut(BaseModel):
     )
     seed: int
     sweep_id: int | None
+    owner: str | None = Field(description="the user who submitted it; null: no users then")
     spec: dict[str, Any] = Field(description="the fully resolved spec")
     epochs_done: int
     epochs_total: int
@@ -119,6 +120,7 @@ class SweepIn(BaseModel):
 
 class SweepSummary(BaseModel):
     id: int
+    owner: str | None
     created_at: datetime
     counts: dict[str, int]
     links: dict[str, str]
@@ -127,6 +129,25 @@ class SweepSummary(BaseModel):
 class SweepOut(SweepSummary):
     request: dict[str, Any]
     experiments: list[ExperimentOut]
+
+
+class AuditEntryOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    at: datetime
+    actor: str | None = Field(description="the key's user; null: no valid key")
+    method: str
+    path: str
+    status_code: int
+    address: str | None
+
+
+class AuditPage(BaseModel):
+    items: list[AuditEntryOut]
+    total: int
+    limit: int
+    offset: int
 
 
 class Health(BaseModel):
@@ -150,11 +171,14 @@ class Health(BaseModel):
 
 ERRORS = {
     400: "the body could not be parsed",
-    401: "a valid bearer token is required (the service has METARL_API_TOKEN set)",
+    401: "a valid bearer key is required (authentication is on: a user exists or "
+    "METARL_API_TOKEN is set)",
+    403: "the key's role does not allow this, or the experiment belongs to someone else",
     404: "no such experiment or sweep",
     409: "the request conflicts with the resource's state or an Idempotency-Key",
     413: "the body is over METARL_MAX_BODY_BYTES",
-    429: "the queue is full (METARL_MAX_QUEUED)",
+    429: "the queue is full (METARL_MAX_QUEUED), or the caller's quota of queued and running "
+    "experiments is (METARL_USER_QUOTA; with Retry-After)",
 }
 
 

@@ -59,7 +59,13 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(64 * 1024, ge=1024)
     max_sweep_size: int = Field(500, ge=1)
     max_queued: int = Field(10_000, ge=1)
-    api_token: str | None = Field(None, description="bearer token required for writes")
+    api_token: str | None = Field(
+        None, description="an admin key (with or without users): authentication is on"
+    )
+    read_auth: bool = Field(False, description="reads need a key too (while authentication is on)")
+    user_quota: int | None = Field(
+        None, ge=1, description="queued and running experiments per user at most (429 past it)"
+    )
 
     @property
     def runs_experiments(self) -> bool:

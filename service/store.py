@@ -9,7 +9,9 @@ lease (it stopped heartbeating and another pool took over) cannot write anything
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
+import secrets
 from datetime import timedelta
 from typing import Any
 
@@ -21,13 +23,16 @@ from sqlalchemy.orm import Session
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
 from service.models import (
+    AuditEntry,
     Checkpoint,
     Experiment,
     MetricRow,
     PolicySnapshot,
+    Role,
     Status,
     StatusEvent,
     Sweep,
+    User,
     utcnow,
 )
 
@@ -73,9 +78,11 @@ def new_experiment(
     sweep_id: int | None = None,
     idempotency_key: str | None = None,
     priority: int = 0,
+    owner: str | None = None,
 ) -> Experiment:
     """Add a queued experiment (flushed, not committed)."""
     experiment = Experiment(
+        owner=owner,
         priority=priority,
         task=spec.task,
         algorithm=spec.algorithm,
@@ -101,6 +108,7 @@ def submit(
     idempotency_key: str | None,
     key_ttl: timedelta,
     priority: int = 0,
+    owner: str | None = None,
 ) -> tuple[Experiment, bool]:
     """Store one experiment; a retry with a live key gets the experiment it made.
 
@@ -118,7 +126,7 @@ def submit(
             return _same_request(existing, spec, idempotency_key), False
     try:
         experiment = new_experiment(
-            session, spec, idempotency_key=idempotency_key, priority=priority
+            session, spec, idempotency_key=idempotency_key, priority=priority, owner=owner
         )
         session.commit()
     except IntegrityError:  # a concurrent request with the same key won the race
@@ -143,14 +151,18 @@ def _same_request(existing: Experiment, spec: ExperimentSpec, key: str) -> Exper
 
 
 def new_sweep(
-    session: Session, request: dict[str, Any], specs: list[ExperimentSpec], priority: int = 0
+    session: Session,
+    request: dict[str, Any],
+    specs: list[ExperimentSpec],
+    priority: int = 0,
+    owner: str | None = None,
 ) -> Sweep:
     """A sweep and all its queued experiments, in one transaction."""
-    sweep = Sweep(request=request)
+    sweep = Sweep(request=request, owner=owner)
     session.add(sweep)
     session.flush()
     for spec in specs:
-        new_experiment(session, spec, sweep_id=sweep.id, priority=priority)
+        new_experiment(session, spec, sweep_id=sweep.id, priority=priority, owner=owner)
     session.commit()
     session.refresh(sweep)
     return sweep
@@ -468,3 +480,111 @@ def decode_state(blob: bytes) -> dict[str, Any]:
                 node = node.setdefault(p, {})
             node[leaf] = data[key]
     return state
+
+
+# -- users, keys and the audit log -------------------------------------------------------
+
+KEY_PREFIX = "mrl_"
+# The name under which METARL_API_TOKEN acts (as an admin); no user may take it.
+API_TOKEN_ACTOR = "api-token"
+
+
+def new_key() -> str:
+    """256 random bits, URL-safe, recognisable in a leaked log by its prefix."""
+    return KEY_PREFIX + secrets.token_urlsafe(32)
+
+
+def key_hash(key: str) -> str:
+    return hashlib.sha256(key.encode()).hexdigest()
+
+
+class UserError(ValueError):
+    """A users command that cannot be done: a taken name, an unknown user."""
+
+
+def has_users(session: Session) -> bool:
+    """Authentication is on as soon as one user exists (revoked ones count: revoking the last
+    key must not open the service)."""
+    return session.scalar(select(User.id).limit(1)) is not None
+
+
+def add_user(session: Session, name: str, role: Role) -> str:
+    """Create a user; returns its key, which is stored nowhere but as its hash."""
+    if name == API_TOKEN_ACTOR:
+        raise UserError(f"{API_TOKEN_ACTOR!r} is reserved for METARL_API_TOKEN")
+    if session.scalar(select(User.id).where(User.name == name)) is not None:
+        raise UserError(f"a user {name!r} exists already")
+    key = new_key()
+    session.add(User(name=name, role=role, key_hash=key_hash(key)))
+    session.commit()
+    return key
+
+
+def _user(session: Session, name: str) -> User:
+    user = session.scalar(select(User).where(User.name == name))
+    if user is None:
+        raise UserError(f"no user {name!r}")
+    return user
+
+
+def rotate_key(session: Session, name: str) -> str:
+    """A new key for the user; the old one stops working at once (a revoked user is active
+    again with it)."""
+    user = _user(session, name)
+    key = new_key()
+    user.key_hash, user.key_created_at, user.revoked_at = key_hash(key), utcnow(), None
+    session.commit()
+    return key
+
+
+def revoke_user(session: Session, name: str) -> None:
+    user = _user(session, name)
+    user.key_hash, user.revoked_at = None, utcnow()
+    session.commit()
+
+
+def user_by_key(session: Session, key: str) -> User | None:
+    """The active user whose key this is. The lookup is by the key's hash, so its timing
+    says nothing about the key; the hash is compared again in constant time."""
+    digest = key_hash(key)
+    user = session.scalar(select(User).where(User.key_hash == digest))
+    if user is None or user.key_hash is None or not secrets.compare_digest(user.key_hash, digest):
+        return None
+    return user
+
+
+def list_users(session: Session) -> list[User]:
+    return list(session.scalars(select(User).order_by(User.id)).all())
+
+
+class QuotaExceededError(Exception):
+    """The user has as many queued and running experiments as their quota allows."""
+
+
+def ensure_user_room(session: Session, owner: str | None, quota: int | None, adding: int) -> None:
+    if owner is None or quota is None:
+        return
+    active = session.scalar(
+        select(func.count()).where(
+            Experiment.owner == owner, Experiment.status.in_([Status.QUEUED, Status.RUNNING])
+        )
+    )
+    if (active or 0) + adding > quota:
+        raise QuotaExceededError(
+            f"{owner} has {active} queued or running experiments; the quota is {quota} "
+            f"per user (this request adds {adding})"
+        )
+
+
+def record_write(
+    session: Session,
+    actor: str | None,
+    method: str,
+    path: str,
+    status_code: int,
+    address: str | None,
+) -> None:
+    session.add(
+        AuditEntry(actor=actor, method=method, path=path, status_code=status_code, address=address)
+    )
+    session.commit()

@@ -26,6 +26,17 @@ def test_compose_file_parses_and_wires_the_services():
     assert (ROOT / "Dockerfile").exists()
 
 
+def test_ray_runs_with_its_token_everywhere_and_publishes_nothing():
+    services = yaml.safe_load((ROOT / "docker-compose.yml").read_text())["services"]
+    for name in ("ray-head", "ray-worker", "worker"):
+        environment = services[name]["environment"]
+        assert environment["RAY_AUTH_MODE"] == "token", name
+        assert environment["RAY_AUTH_TOKEN"].startswith("${RAY_AUTH_TOKEN:?"), name
+    published = {name: s["ports"] for name, s in services.items() if "ports" in s}
+    assert published == {"api": ["8000:8000"]}  # neither Ray's GCS, dashboard nor job API
+    assert "--include-dashboard=false" in services["ray-head"]["command"]
+
+
 def test_every_command_in_compose_exists():
     compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
     parser = make_parser()

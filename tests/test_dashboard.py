@@ -8,7 +8,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.conftest import ROOT, TINY_FIELDS, Server, wait_for
+from tests.conftest import ROOT, TINY_FIELDS, Server, metarl, wait_for
 
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
 if not Path(CHROMEDRIVER).exists():
@@ -317,3 +317,71 @@ def test_a_comparison_page_puts_arms_side_by_side(server, browser):
     ):
         missing = api.get(f"/ui/compare?{query}")
         assert missing.status_code == 404 and message in missing.text, (query, missing.text)
+
+
+def test_with_read_auth_the_dashboard_asks_for_a_key_and_shows_the_owner(tmp_path, browser):
+    added = metarl("users", "--data-dir", str(tmp_path), "add", "alice", "--role", "submit")
+    key = added.stdout.strip().splitlines()[-1]
+    server = Server(tmp_path, {"METARL_READ_AUTH": "true"}, serve_args=("--no-workers",))
+    server.start()
+    try:
+        api = httpx.Client(
+            base_url=server.url, timeout=30, headers={"Authorization": f"Bearer {key}"}
+        )
+        made = api.post("/experiments", json={"task": "reach-v3", **TINY_FIELDS}).json()
+        browser.get(server.url + "/")
+
+        def fill_key(value: str) -> None:
+            wait_for(
+                lambda: browser.find_elements(By.ID, "key-input"), timeout=30, what="the key form"
+            )
+            browser.find_element(By.ID, "key-input").send_keys(value)
+            browser.find_element(By.CSS_SELECTOR, "#key-form button").click()
+
+        fill_key("mrl_not-a-key")
+        wait_for(
+            lambda: (
+                "refused"
+                in browser.execute_script(
+                    "const f = document.getElementById('key-form'); return f ? f.textContent : '';"
+                )
+            ),
+            timeout=30,
+            what="the refusal",
+        )
+        fill_key(key)
+        owner = f'tr[data-id="{made["id"]}"] .owner'
+        wait_for(
+            lambda: (
+                browser.execute_script(
+                    "const e = document.querySelector(arguments[0]); return e && e.textContent;",
+                    owner,
+                )
+                == "alice"
+            ),
+            timeout=30,
+            what="the owner in the table",
+        )
+        # The curve came with the key (an <img> cannot send one): a blob of the plot.
+        wait_for(
+            lambda: browser.execute_script(
+                "return document.getElementById('curve').src"
+            ).startswith("blob:"),
+            timeout=30,
+            what="the curve",
+        )
+        # One script call: the table is re-rendered every 2 s.
+        browser.execute_script(
+            "document.querySelector(arguments[0]).click()", f'tr[data-id="{made["id"]}"] .cancel'
+        )
+        wait_for(
+            lambda: api.get(f"/experiments/{made['id']}").json()["status"] == "cancelled",
+            timeout=30,
+            what="the cancel, sent with the key",
+        )
+        assert browser.execute_script("return sessionStorage.getItem('metarl-key')") == key
+        assert httpx.get(server.url + "/experiments").status_code == 401
+        ARTIFACTS.mkdir(exist_ok=True)
+        browser.save_screenshot(str(ARTIFACTS / "dashboard-key.png"))
+    finally:
+        server.stop()

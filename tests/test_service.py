@@ -116,7 +116,7 @@ def test_a_sweep_creates_every_combination_and_a_long_csv(api):
     status = api.get(f"/sweeps/{body['id']}").json()
     assert status["counts"] == {"succeeded": 4}
     rows = list(csv.DictReader(io.StringIO(api.get(f"/sweeps/{body['id']}/metrics.csv").text)))
-    assert list(rows[0])[:5] == ["experiment_id", "task", "algorithm", "seed", "epoch"]
+    assert list(rows[0])[:6] == ["experiment_id", "owner", "task", "algorithm", "seed", "epoch"]
     keys = [(int(r["experiment_id"]), int(r["epoch"])) for r in rows]
     assert sorted(keys) == sorted((i, e) for i in ids for e in (0, 1))
     assert {r["task"] for r in rows} == {"reach-v3", "push-v3"}

@@ -3,6 +3,7 @@
 import json
 import os
 import re
+import secrets
 import subprocess
 import sys
 import threading
@@ -170,17 +171,22 @@ with ExperimentRunner(tiny_spec(epochs=1), rollout_workers=2) as runner:
 
 @pytest.fixture(scope="module")
 def two_node_cluster():
-    """A loopback Ray cluster started with `ray start`: a head and a worker, 1 CPU each."""
+    """A loopback Ray cluster started with `ray start` and token authentication on: a head
+    and a worker, 1 CPU each. Yields the environment a driver needs to join it."""
     port = free_port()
-    address = f"127.0.0.1:{port}"
-    nodes = [
-        ray_node(
-            "--head", f"--port={port}", "--node-ip-address=127.0.0.1", "--include-dashboard=false"
-        )
-    ]
+    access = {
+        "RAY_ADDRESS": f"127.0.0.1:{port}",
+        "RAY_AUTH_MODE": "token",
+        "RAY_AUTH_TOKEN": secrets.token_hex(32),
+    }
+    token = {k: access[k] for k in ("RAY_AUTH_MODE", "RAY_AUTH_TOKEN")}
+    head = "--head", f"--port={port}", "--node-ip-address=127.0.0.1", "--include-dashboard=false"
+    nodes = [ray_node(*head, env=token)]
     try:
         time.sleep(5)
-        nodes.append(ray_node(f"--address={address}", "--node-ip-address=127.0.0.1"))
+        nodes.append(
+            ray_node(f"--address={access['RAY_ADDRESS']}", "--node-ip-address=127.0.0.1", env=token)
+        )
         check = [
             sys.executable,
             "-c",
@@ -190,20 +196,29 @@ def two_node_cluster():
         deadline = time.time() + 60
         while (
             subprocess.run(
-                check, env={**os.environ, "RAY_ADDRESS": address}, cwd=ROOT, capture_output=True
+                check, env={**os.environ, **access}, cwd=ROOT, capture_output=True
             ).returncode
             != 0
         ):
             assert time.time() < deadline, "the second node never joined"
             time.sleep(2)
-        yield address
+        yield access
     finally:
         for node in reversed(nodes):  # kill -9: a graceful `ray start` shutdown takes ~35 s
             kill_tree(node)
 
 
+def test_a_pool_without_the_clusters_token_is_refused(two_node_cluster, tmp_path):
+    wrong = {**two_node_cluster, "RAY_AUTH_TOKEN": secrets.token_hex(32)}
+    for env in (wrong, {"RAY_ADDRESS": two_node_cluster["RAY_ADDRESS"]}):
+        refused = metarl("worker", "--data-dir", str(tmp_path), env=env, timeout=120)
+        assert refused.returncode == 2, refused.stderr[-3000:]
+        message = refused.stderr.strip().splitlines()[-1]
+        assert "refused this pool" in message and "RAY_AUTH_TOKEN" in message, message
+
+
 def test_two_node_cluster_on_loopback_through_ray_address(two_node_cluster, tmp_path):
-    env = {"RAY_ADDRESS": two_node_cluster}
+    env = two_node_cluster
     placed = subprocess.run(
         [sys.executable, "-c", PLACEMENT_SCRIPT],
         env={**os.environ, **env},
@@ -271,7 +286,7 @@ def test_max_running_auto_runs_as_many_experiments_as_the_cluster_places(
 ):
     """2 nodes x 1 CPU, one rollout actor each: a sweep of 4 runs 2 at a time, never 3."""
     env = {
-        "RAY_ADDRESS": two_node_cluster,
+        **two_node_cluster,
         "METARL_MAX_RUNNING": "auto",
         "METARL_ROLLOUT_WORKERS": "1",
     }

@@ -15,7 +15,12 @@ from ray.util.scheduling_strategies import (
     PlacementGroupSchedulingStrategy,
 )
 
-from workers.versions import VersionMismatchError, bit_deciding_versions, version_differences
+from workers.versions import (
+    ClusterRefusedError,
+    VersionMismatchError,
+    bit_deciding_versions,
+    version_differences,
+)
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +37,13 @@ def connect_ray(address: str | None = None, num_cpus: int | None = None) -> None
     main_thread = threading.current_thread() is threading.main_thread()
     sigterm = signal.getsignal(signal.SIGTERM) if main_thread else None
     if address:
-        ray.init(address=address, log_to_driver=False)
+        try:
+            ray.init(address=address, log_to_driver=False)
+        except ray.exceptions.AuthenticationError as error:
+            raise ClusterRefusedError(
+                f"the Ray cluster at {address} refused this pool ({str(error).split('.')[0]}). "
+                "Give the pool the cluster's token in RAY_AUTH_TOKEN, with RAY_AUTH_MODE=token"
+            ) from None
         try:
             check_node_versions()
         except VersionMismatchError:

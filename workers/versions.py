@@ -37,5 +37,10 @@ def version_differences(
     }
 
 
-class VersionMismatchError(RuntimeError):
+class ClusterRefusedError(RuntimeError):
+    """Joining the Ray cluster failed for a reason the user must fix: a missing or wrong
+    RAY_AUTH_TOKEN, or a node with other versions."""
+
+
+class VersionMismatchError(ClusterRefusedError):
     """A node of the cluster runs other versions than this driver: its numbers would differ."""

@@ -10,7 +10,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from fastapi import APIRouter
-from fastapi.responses import HTMLResponse
+from fastapi.responses import HTMLResponse, Response
 from sqlalchemy import select
 
 from core.spec import ALGORITHMS, ML1_TASKS
@@ -23,6 +23,7 @@ STATIC = Path(__file__).resolve().parents[1] / "static"
 PAGE = (STATIC / "dashboard.html").read_text()
 EXPERIMENT_PAGE = (STATIC / "experiment.html").read_text()
 COMPARE_PAGE = (STATIC / "compare.html").read_text()
+KEY_SCRIPT = (STATIC / "key.js").read_text()
 
 
 def options(values: Iterable[str], selected: str | None = None) -> str:
@@ -52,6 +53,12 @@ def filled(template: str, values: dict[str, str]) -> str:
 @router.get("/", response_class=HTMLResponse)
 def dashboard() -> str:
     return page()
+
+
+@router.get("/ui/key.js")
+def key_script() -> Response:
+    """What every page loads first: asks for a key when the service wants one."""
+    return Response(KEY_SCRIPT, media_type="text/javascript")
 
 
 @router.get("/ui/experiments/{experiment_id}", response_class=HTMLResponse)

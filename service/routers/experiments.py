@@ -12,7 +12,14 @@ from sqlalchemy.orm import selectinload
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
 from service import store
-from service.deps import ExperimentDep, SessionDep, SettingsDep, WriteAccess
+from service.deps import (
+    ChangeableExperiment,
+    ExperimentDep,
+    ReadAccess,
+    SessionDep,
+    SettingsDep,
+    Submitter,
+)
 from service.models import Experiment, MetricRow, Status, StatusEvent
 from service.presenters import csv_response, metric_dicts, present_experiments
 from service.schemas import (
@@ -27,7 +34,8 @@ from service.schemas import (
 router = APIRouter(
     prefix="/experiments",
     tags=["experiments"],
-    responses=error_responses(400, 401, 404, 409, 413, 429),
+    dependencies=[ReadAccess],
+    responses=error_responses(400, 401, 403, 404, 409, 413, 429),
 )
 
 
@@ -35,7 +43,6 @@ router = APIRouter(
     "",
     status_code=status.HTTP_201_CREATED,
     response_model=ExperimentOut,
-    dependencies=[WriteAccess],
     responses={
         200: {"description": "an earlier submission with this Idempotency-Key"},
         409: {"description": "the Idempotency-Key was used for a different spec"},
@@ -45,6 +52,7 @@ def submit_experiment(
     spec: ExperimentSpec,
     session: SessionDep,
     settings: SettingsDep,
+    caller: Submitter,
     response: Response,
     idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
     priority: Annotated[
@@ -52,8 +60,11 @@ def submit_experiment(
     ] = 0,
 ) -> ExperimentOut:
     store.ensure_queue_room(session, settings.max_queued, 1)
+    store.ensure_user_room(session, caller.owner, settings.user_quota, 1)
     key_ttl = timedelta(hours=settings.idempotency_key_hours)
-    experiment, created = store.submit(session, spec, idempotency_key, key_ttl, priority)
+    experiment, created = store.submit(
+        session, spec, idempotency_key, key_ttl, priority, caller.owner
+    )
     if not created:
         response.status_code = status.HTTP_200_OK
     return present_experiments(session, [experiment])[0]
@@ -66,6 +77,7 @@ def list_experiments(
     task: Annotated[str | None, Query(max_length=64)] = None,
     algorithm: Annotated[str | None, Query(max_length=32)] = None,
     sweep: Annotated[int | None, Query(ge=1, le=2**62)] = None,
+    owner: Annotated[str | None, Query(max_length=64, description="the submitter")] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=2**62)] = 0,
     order: Annotated[
@@ -81,6 +93,8 @@ def list_experiments(
         conditions.append(Experiment.algorithm == algorithm)
     if sweep is not None:
         conditions.append(Experiment.sweep_id == sweep)
+    if owner is not None:
+        conditions.append(Experiment.owner == owner)
     total = session.scalar(select(func.count()).select_from(Experiment).where(*conditions)) or 0
     page = session.scalars(
         select(Experiment)
@@ -168,9 +182,9 @@ def read_metrics_csv(
     return response
 
 
-@router.patch("/{experiment_id}", response_model=ExperimentOut, dependencies=[WriteAccess])
+@router.patch("/{experiment_id}", response_model=ExperimentOut)
 def update_experiment(
-    experiment: ExperimentDep, changes: ExperimentPatch, session: SessionDep
+    experiment: ChangeableExperiment, changes: ExperimentPatch, session: SessionDep
 ) -> ExperimentOut:
     """Change the priority; a queued experiment moves in the queue at once."""
     store.set_priority(session, experiment, changes.priority)
@@ -178,8 +192,8 @@ def update_experiment(
     return present_experiments(session, [experiment])[0]
 
 
-@router.post("/{experiment_id}/cancel", response_model=ExperimentOut, dependencies=[WriteAccess])
-def cancel_experiment(experiment: ExperimentDep, session: SessionDep) -> ExperimentOut:
+@router.post("/{experiment_id}/cancel", response_model=ExperimentOut)
+def cancel_experiment(experiment: ChangeableExperiment, session: SessionDep) -> ExperimentOut:
     if Status(experiment.status).is_final:
         raise HTTPException(
             status.HTTP_409_CONFLICT, f"experiment {experiment.id} is already {experiment.status}"
@@ -192,10 +206,9 @@ def cancel_experiment(experiment: ExperimentDep, session: SessionDep) -> Experim
 @router.post(
     "/{experiment_id}/retry",
     response_model=ExperimentOut,
-    dependencies=[WriteAccess],
     responses={409: {"description": "the experiment is not failed or cancelled"}},
 )
-def retry_experiment(experiment: ExperimentDep, session: SessionDep) -> ExperimentOut:
+def retry_experiment(experiment: ChangeableExperiment, session: SessionDep) -> ExperimentOut:
     """Queue a failed or cancelled experiment again; it resumes from its last checkpoint."""
     if not store.retry(session, experiment):
         raise HTTPException(

@@ -17,13 +17,15 @@ from core.report import Run, build_report, to_html, to_markdown
 from core.spec import ExperimentSpec
 from core.video import record, to_gif
 from service import store
-from service.deps import ExperimentDep, SessionDep, SettingsDep, SweepDep
+from service.deps import ExperimentDep, ReadAccess, SessionDep, SettingsDep, SweepDep
 from service.models import Experiment, MetricRow, Status
 from service.plots import render
 from service.presenters import metric_dicts, sweep_links
 from service.schemas import MAX_COMPARED, error_responses
 
-router = APIRouter(tags=["results"], responses=error_responses(400, 404, 413))
+router = APIRouter(
+    tags=["results"], dependencies=[ReadAccess], responses=error_responses(400, 401, 404, 413)
+)
 MEDIA = {"svg": "image/svg+xml", "png": "image/png"}
 Format = Annotated[str, Path(pattern="^(svg|png)$")]
 

@@ -12,7 +12,7 @@ from sqlalchemy import select
 
 from core.spec import ExperimentSpec
 from service import store
-from service.deps import SessionDep, SettingsDep, SweepDep, WriteAccess
+from service.deps import ReadAccess, SessionDep, SettingsDep, Submitter, SweepDep
 from service.models import Experiment, MetricRow, Sweep
 from service.presenters import (
     SWEEP_CSV_COLUMNS,
@@ -24,7 +24,10 @@ from service.presenters import (
 from service.schemas import PER_RUN_FIELDS, SweepIn, SweepOut, SweepSummary, error_responses
 
 router = APIRouter(
-    prefix="/sweeps", tags=["sweeps"], responses=error_responses(400, 401, 404, 413, 429)
+    prefix="/sweeps",
+    tags=["sweeps"],
+    dependencies=[ReadAccess],
+    responses=error_responses(400, 401, 403, 404, 413, 429),
 )
 
 
@@ -74,13 +77,16 @@ def _sweep_loc(loc: tuple) -> tuple:
     return (plural[field],) if field in plural else ("settings", *loc)
 
 
-@router.post(
-    "", status_code=status.HTTP_201_CREATED, response_model=SweepOut, dependencies=[WriteAccess]
-)
-def create_sweep(body: SweepIn, session: SessionDep, settings: SettingsDep) -> SweepOut:
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=SweepOut)
+def create_sweep(
+    body: SweepIn, session: SessionDep, settings: SettingsDep, caller: Submitter
+) -> SweepOut:
     specs = expand(body, settings.max_sweep_size)
     store.ensure_queue_room(session, settings.max_queued, len(specs))
-    sweep = store.new_sweep(session, body.model_dump(mode="json"), specs, body.priority)
+    store.ensure_user_room(session, caller.owner, settings.user_quota, len(specs))
+    sweep = store.new_sweep(
+        session, body.model_dump(mode="json"), specs, body.priority, caller.owner
+    )
     return present_sweep(session, sweep)
 
 
@@ -106,7 +112,14 @@ def read_sweep(sweep: SweepDep, session: SessionDep) -> SweepOut:
 )
 def read_sweep_csv(sweep: SweepDep, session: SessionDep) -> Response:
     rows = session.execute(
-        select(Experiment.id, Experiment.task, Experiment.algorithm, Experiment.seed, MetricRow)
+        select(
+            Experiment.id,
+            Experiment.owner,
+            Experiment.task,
+            Experiment.algorithm,
+            Experiment.seed,
+            MetricRow,
+        )
         .join(MetricRow, MetricRow.experiment_id == Experiment.id)
         .where(Experiment.sweep_id == sweep.id)
         .order_by(Experiment.id, MetricRow.epoch)
@@ -114,11 +127,12 @@ def read_sweep_csv(sweep: SweepDep, session: SessionDep) -> Response:
     long = [
         {
             "experiment_id": eid,
+            "owner": owner,
             "task": task,
             "algorithm": algorithm,
             "seed": seed,
             **metric_dict(m),
         }
-        for eid, task, algorithm, seed, m in rows
+        for eid, owner, task, algorithm, seed, m in rows
     ]
     return csv_response(long, f"sweep-{sweep.id}.csv", SWEEP_CSV_COLUMNS)

@@ -1,0 +1,35 @@
+"""/audit: every write request, allowed or refused, newest first; admins only."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query
+from sqlalchemy import func, select
+
+from service.deps import Admin, SessionDep
+from service.models import AuditEntry
+from service.schemas import AuditEntryOut, AuditPage, error_responses
+
+router = APIRouter(prefix="/audit", tags=["audit"], responses=error_responses(400, 401, 403))
+
+
+@router.get("", response_model=AuditPage)
+def read_audit_log(
+    session: SessionDep,
+    caller: Admin,
+    actor: Annotated[str | None, Query(max_length=64, description="one user's writes")] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Annotated[int, Query(ge=0, le=2**62)] = 0,
+) -> AuditPage:
+    conditions: list[Any] = [] if actor is None else [AuditEntry.actor == actor]
+    total = session.scalar(select(func.count()).select_from(AuditEntry).where(*conditions)) or 0
+    entries = session.scalars(
+        select(AuditEntry)
+        .where(*conditions)
+        .order_by(AuditEntry.id.desc())
+        .limit(limit)
+        .offset(offset)
+    ).all()
+    items = [AuditEntryOut.model_validate(e) for e in entries]
+    return AuditPage(items=items, total=total, limit=limit, offset=offset)
