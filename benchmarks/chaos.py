@@ -32,7 +32,7 @@ import httpx
 from core.experiment import run_in_process
 from core.metrics import CSV_COLUMNS, TIMING_COLUMNS
 from core.spec import ExperimentSpec
-from service.local import LocalService
+from service.cli.local import LocalService
 
 KINDS = ("actor", "learner", "worker", "ray", "service", "freeze")
 LEASE = 6.0
@@ -71,7 +71,7 @@ def inject(kind: str, service: LocalService) -> tuple[bool, LocalService]:
         return True, service
     commands = service.descendants()
     targets = {
-        "actor": [pid for pid, cmd in commands if cmd.startswith("ray::RolloutWorker")],
+        "actor": [pid for pid, cmd in commands if cmd.startswith("ray::RolloutActor")],
         "learner": [pid for pid, cmd in commands if cmd.startswith("ray::LearnerActor")],
         "ray": service.ray_processes(),
     }.get(kind, [])
@@ -169,8 +169,8 @@ def main() -> int:
     lost = sum(args.epochs - distinct.get(i, 0) for i in ids)
     doubled = sum(counts.get(i, 0) - distinct.get(i, 0) for i in ids)
 
-    from service.db import make_engine, make_sessionmaker
-    from service.models import MetricRow
+    from service.storage.db import make_engine, make_sessionmaker
+    from service.storage.models import MetricRow
 
     sessions = make_sessionmaker(make_engine(f"sqlite:///{data_dir / 'metarl.sqlite'}"))
     equal = 0

@@ -48,8 +48,8 @@ sys.path.insert(0, str(ROOT))
 from core.metrics import CSV_COLUMNS, parse_csv_row, write_csv  # noqa: E402
 from core.report import Run, build_report, to_html, to_markdown  # noqa: E402
 from core.spec import ExperimentSpec  # noqa: E402
-from service.client import ApiClient  # noqa: E402
-from service.local import LocalService  # noqa: E402
+from service.cli.client import ApiClient  # noqa: E402
+from service.cli.local import LocalService  # noqa: E402
 from workers.versions import bit_deciding_versions  # noqa: E402
 
 
@@ -226,7 +226,7 @@ def mixed_code(out: Path) -> tuple[dict[str, list[str]], list[str]]:
 
 
 def write_outputs(study: Study, out: Path, command: str) -> None:
-    from service.plots import render
+    from service.api.plots import render
 
     runs = load_runs(study, out)
     long = [{"arm": r.arm, "seed": r.seed, **row} for r in runs for row in r.rows]

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from core.spec import ExperimentSpec
-from service.local import LocalService
+from service.cli.local import LocalService
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -13,7 +13,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from service.local import free_port
+from service.cli.local import free_port
 
 
 def binaries() -> Path | None:

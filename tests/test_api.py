@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from core.spec import ALGORITHMS, ML1_TASKS, ExperimentSpec
-from service.app import create_app
+from service.api.app import create_app
 from service.settings import Settings
 from tests.conftest import TINY_FIELDS
 
@@ -377,8 +377,8 @@ def test_the_trained_policy_downloads_and_acts_like_the_services(api, data_dir, 
 
     from core.learner import MetaLearner
     from core.policy import action_mean
-    from service import store
-    from service.db import make_engine, make_sessionmaker
+    from service.storage import store
+    from service.storage.db import make_engine, make_sessionmaker
 
     created = api.post("/experiments", json={**SPEC, "hidden_sizes": [8, 8]}).json()
     assert api.get(created["links"]["policy"]).status_code == 404  # no checkpoint yet
@@ -408,8 +408,8 @@ def test_the_policy_of_every_meta_tested_epoch_is_kept(api, data_dir, tmp_path):
     import torch
 
     from core.learner import MetaLearner
-    from service import store
-    from service.db import make_engine, make_sessionmaker
+    from service.storage import store
+    from service.storage.db import make_engine, make_sessionmaker
 
     created = api.post("/experiments", json=SPEC).json()
     learner = MetaLearner(ExperimentSpec(**SPEC))
@@ -445,8 +445,8 @@ def test_the_policy_of_every_meta_tested_epoch_is_kept(api, data_dir, tmp_path):
 
 
 def test_unchanged_resources_answer_304_to_their_etag(api, data_dir):
-    from service import store
-    from service.db import make_engine, make_sessionmaker
+    from service.storage import store
+    from service.storage.db import make_engine, make_sessionmaker
 
     created = api.post("/experiments", json=SPEC).json()
     paths = [created["links"]["self"], created["links"]["metrics"], created["links"]["csv"]]
@@ -491,8 +491,8 @@ def test_list_endpoints_make_the_same_number_of_queries_for_5_or_40_rows(tmp_pat
 
 def claim_order(database_url: str) -> list[int]:
     """What a worker pool would run, in order: the real claim, until the queue is empty."""
-    from service import store
-    from service.db import make_engine, make_sessionmaker
+    from service.storage import store
+    from service.storage.db import make_engine, make_sessionmaker
 
     sessions = make_sessionmaker(make_engine(database_url))
     order = []
@@ -545,8 +545,8 @@ def test_a_report_of_any_experiments_and_its_refusals(api):
 
 def test_a_video_needs_a_kept_policy_then_renders_once_and_is_cached(api, data_dir):
     from core.learner import MetaLearner
-    from service import store
-    from service.db import make_engine, make_sessionmaker
+    from service.storage import store
+    from service.storage.db import make_engine, make_sessionmaker
 
     created = api.post("/experiments", json=SPEC).json()
     refused = api.get(created["links"]["video"])

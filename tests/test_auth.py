@@ -8,9 +8,9 @@ import sqlite3
 
 import pytest
 
-from service import store
-from service.db import make_engine, make_sessionmaker
-from service.models import Role
+from service.storage import store
+from service.storage.db import make_engine, make_sessionmaker
+from service.storage.models import Role
 from tests.conftest import TINY_FIELDS, metarl
 from tests.test_api import SPEC, client_for
 

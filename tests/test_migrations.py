@@ -2,8 +2,8 @@ from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import inspect
 
-from service.db import make_engine, upgrade_to_head
-from service.models import Base
+from service.storage.db import make_engine, upgrade_to_head
+from service.storage.models import Base
 
 
 def test_migrations_run_from_empty_to_head_and_match_the_models(database_url):
@@ -32,7 +32,7 @@ def test_upgrading_a_0001_database_keeps_every_metric_row_and_converts_the_weigh
     from alembic import command
     from sqlalchemy import text
 
-    from service.db import alembic_config
+    from service.storage.db import alembic_config
 
     url = database_url
     command.upgrade(alembic_config(url), "0001")
@@ -59,7 +59,7 @@ def test_upgrading_a_0001_database_keeps_every_metric_row_and_converts_the_weigh
     upgrade_to_head(url)
     from sqlalchemy.orm import Session
 
-    from service.models import MetricRow
+    from service.storage.models import MetricRow
 
     with Session(make_engine(url)) as session:
         rows = session.query(MetricRow).order_by(MetricRow.epoch).all()
@@ -77,7 +77,7 @@ def test_the_status_column_takes_only_the_five_statuses(database_url):
     from sqlalchemy import text
     from sqlalchemy.exc import IntegrityError
 
-    from service.models import Status
+    from service.storage.models import Status
 
     upgrade_to_head(database_url)
     insert = text(

@@ -6,11 +6,11 @@ import pytest
 from sqlalchemy import func, select
 
 from core.spec import ExperimentSpec
-from service import store
-from service.db import make_engine, make_sessionmaker, upgrade_to_head
-from service.models import Experiment, MetricRow, StatusEvent
-from service.pool import WorkerPool
+from service.execution.pool import WorkerPool
 from service.settings import Settings
+from service.storage import store
+from service.storage.db import make_engine, make_sessionmaker, upgrade_to_head
+from service.storage.models import Experiment, MetricRow, StatusEvent
 from tests.conftest import TINY_FIELDS, wait_for
 
 pytestmark = [pytest.mark.ray]

@@ -13,7 +13,7 @@ import httpx
 import pytest
 from sqlalchemy import create_engine, text
 
-from service.local import kill_tree
+from service.cli.local import kill_tree
 from tests.conftest import FAST, ROOT, TINY_FIELDS, Server, wait_for
 from tests.postgres import new_database
 

@@ -2,8 +2,9 @@
 
 import subprocess
 
-from service import provenance, store
-from service.db import make_engine, make_sessionmaker
+from service import provenance
+from service.storage import store
+from service.storage.db import make_engine, make_sessionmaker
 from tests.test_api import SPEC, client_for
 from workers.versions import BIT_DECIDING
 

@@ -5,7 +5,7 @@ import typing
 from dataclasses import fields
 
 from core.metrics import CSV_COLUMNS, VECTOR_COLUMNS, EpochMetrics
-from service.models import MetricRow
+from service.storage.models import MetricRow
 
 STORAGE_ONLY = {"id", "experiment_id", "recorded_at"}
 
@@ -22,7 +22,7 @@ def test_the_metrics_table_has_exactly_the_dataclass_columns_with_matching_nulla
 
 
 def test_the_metrics_endpoint_declares_the_dataclass_as_its_response(tmp_path):
-    from service.app import create_app
+    from service.api.app import create_app
     from service.settings import Settings
 
     schema = create_app(Settings(data_dir=tmp_path, run_workers=False)).openapi()

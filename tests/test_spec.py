@@ -64,7 +64,7 @@ def test_parse_overrides_reads_json_values():
 
 
 def test_every_spec_field_is_described_in_the_schema_and_in_run_help():
-    from service.cli import make_parser
+    from service.cli.main import make_parser
 
     help_text = make_parser()._subparsers._group_actions[0].choices["run"].format_help()
     for name, field in ExperimentSpec.model_fields.items():

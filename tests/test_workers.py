@@ -16,8 +16,8 @@ import ray
 from core.experiment import run_in_process
 from core.metrics import TIMING_COLUMNS
 from core.sampling import Phase
-from service.client import ApiClient
-from service.local import free_port, kill_tree
+from service.cli.client import ApiClient
+from service.cli.local import free_port, kill_tree
 from tests.conftest import ROOT, TINY_FIELDS, Server, metarl, tiny_flags, tiny_spec, wait_for
 from workers.cluster import Reservation
 from workers.runner import ExperimentRunner

@@ -154,3 +154,31 @@ class Reservation:
             remove_placement_group(self.group)
         except Exception:  # the runtime is gone, and the group with it
             log.debug("could not remove placement group", exc_info=True)
+
+
+class Cluster:
+    """The worker pool's one door into Ray: join (or start) the runtime, check its nodes,
+    tell whether it still answers, recover it, count its CPUs, reserve an experiment's."""
+
+    def __init__(self, address: str | None, num_cpus: int | None, rollout_workers: int | None):
+        self.address = address
+        self.num_cpus = num_cpus
+        self.rollout_workers = rollout_workers
+
+    def connect(self) -> None:
+        connect_ray(self.address, self.num_cpus)
+
+    def alive(self) -> bool:
+        return ray_alive()
+
+    def recover(self) -> None:
+        reconnect_ray(self.address, self.num_cpus)
+
+    def experiments_that_fit(self) -> int:
+        """How many experiments of the configured size the cluster's CPUs hold at once."""
+        return max(1, cluster_cpus() // rollout_actor_count(self.rollout_workers))
+
+    def reserve(self) -> Reservation:
+        """One experiment's rollout CPUs, after checking any node that joined since."""
+        check_node_versions()
+        return Reservation(rollout_actor_count(self.rollout_workers))

@@ -27,7 +27,7 @@ from workers.cluster import Reservation
 log = logging.getLogger(__name__)
 
 
-class RolloutWorker:
+class RolloutActor:
     def __init__(self, spec: ExperimentSpec) -> None:
         torch.set_num_threads(1)  # one env loop per core; intra-op threads only contend
         self.benchmark = ML1Benchmark(spec.task, spec.seed, spec.env_backend)
@@ -53,7 +53,7 @@ class RolloutWorker:
         return ray.get_runtime_context().get_node_id()
 
 
-RemoteRolloutWorker = ray.remote(num_cpus=1)(RolloutWorker)
+RemoteRolloutActor = ray.remote(num_cpus=1)(RolloutActor)
 
 
 class RaySampler:
@@ -77,9 +77,9 @@ class RaySampler:
 
     def _start(self, index: int) -> ray.actor.ActorHandle:
         if self.reservation is None:
-            return RemoteRolloutWorker.remote(self.spec)
+            return RemoteRolloutActor.remote(self.spec)
         options = self.reservation.actor_options(index)
-        return RemoteRolloutWorker.options(**options).remote(self.spec)
+        return RemoteRolloutActor.options(**options).remote(self.spec)
 
     def _replace(self, index: int, error: Exception) -> None:
         if self.replacements_left <= 0:

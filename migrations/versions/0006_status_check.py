@@ -1,4 +1,4 @@
-"""experiments.status constrained to the five statuses of service.models.Status
+"""experiments.status constrained to the five statuses of service.storage.models.Status
 
 Revision ID: 0006
 Revises: 0005

@@ -22,7 +22,7 @@ from sqlalchemy.orm import Session
 
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
-from service.models import (
+from service.storage.models import (
     AuditEntry,
     Checkpoint,
     Experiment,

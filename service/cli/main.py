@@ -13,9 +13,9 @@ from pydantic import ValidationError
 
 from core.metrics import CsvWriter, EpochMetrics
 from core.spec import ALGORITHMS, ExperimentSpec, parse_overrides
-from service.client import ApiError
-from service.models import Status
-from service.schemas import PRIORITY_HELP
+from service.api.schemas import PRIORITY_HELP
+from service.cli.client import ApiError
+from service.storage.models import Status
 from workers.versions import ClusterRefusedError
 
 
@@ -172,7 +172,7 @@ def is_loopback(host: str) -> bool:
 
 def open_database(settings: Any):
     """A session factory on the service's database, migrated to the newest schema."""
-    from service.db import make_engine, make_sessionmaker, upgrade_to_head
+    from service.storage.db import make_engine, make_sessionmaker, upgrade_to_head
 
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     upgrade_to_head(settings.resolved_database_url)
@@ -183,8 +183,8 @@ def users_exist(settings: Any) -> bool:
     """Is authentication on through users? Read without creating or migrating anything."""
     from sqlalchemy import inspect, make_url
 
-    from service import store
-    from service.db import make_engine, make_sessionmaker
+    from service.storage import store
+    from service.storage.db import make_engine, make_sessionmaker
 
     url = make_url(settings.resolved_database_url)
     if url.get_backend_name() == "sqlite" and not Path(url.database or "").is_file():
@@ -201,7 +201,7 @@ def users_exist(settings: Any) -> bool:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    from service.server import serve
+    from service.api.server import serve
 
     settings = settings_from(args, run_workers=False if args.no_workers else None)
     auth_on = settings.api_token is not None or users_exist(settings)
@@ -219,8 +219,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
 def cmd_users(args: argparse.Namespace) -> int:
     """Users and their keys, written straight into the service's database (the first user
     can only be made this way: it is what turns authentication on)."""
-    from service import store
-    from service.models import Role
+    from service.storage import store
+    from service.storage.models import Role
 
     with open_database(settings_from(args))() as session:
         try:
@@ -248,7 +248,7 @@ def cmd_users(args: argparse.Namespace) -> int:
 def cmd_worker(args: argparse.Namespace) -> int:
     import logging
 
-    from service.worker import run_worker
+    from service.execution.process import run_worker
 
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
@@ -259,7 +259,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
 def cmd_backup(args: argparse.Namespace) -> int:
     import sqlite3
 
-    from service.db import backup_sqlite
+    from service.storage.db import backup_sqlite
 
     try:
         backup_sqlite(settings_from(args).resolved_database_url, Path(args.file))
@@ -315,7 +315,7 @@ def cmd_doctor(args: argparse.Namespace) -> int:
 
 
 def client(args: argparse.Namespace):
-    from service.client import ApiClient
+    from service.cli.client import ApiClient
 
     return ApiClient(args.url, args.token)
 

@@ -14,9 +14,9 @@ from fastapi.responses import HTMLResponse, Response
 from sqlalchemy import select
 
 from core.spec import ALGORITHMS, ML1_TASKS
-from service.deps import SessionDep
-from service.models import FINAL_STATUSES, Experiment, Status, Sweep
-from service.schemas import MAX_COMPARED
+from service.api.deps import SessionDep
+from service.api.schemas import MAX_COMPARED
+from service.storage.models import FINAL_STATUSES, Experiment, Status, Sweep
 
 router = APIRouter(include_in_schema=False)
 STATIC = Path(__file__).resolve().parents[1] / "static"

@@ -17,9 +17,9 @@ from fastapi import Depends, HTTPException, Path, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
-from service import store
-from service.models import Experiment, Role, Sweep
 from service.settings import Settings
+from service.storage import store
+from service.storage.models import Experiment, Role, Sweep
 
 
 def get_settings(request: Request) -> Settings:
@@ -100,7 +100,7 @@ def get_caller(
         caller = Caller(user.name, Role(user.role), True)
     else:
         raise unauthorized("this key is not valid (revoked, rotated or mistyped)")
-    request.state.actor = caller.name  # the audit log's `actor` (service/app.py)
+    request.state.actor = caller.name  # the audit log's `actor` (service/api/app.py)
     return caller
 
 

@@ -17,10 +17,11 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service import provenance, store
-from service.db import make_engine, make_sessionmaker, upgrade_to_head
-from service.routers import audit, dashboard, experiments, health, results, sweeps
+from service import provenance
+from service.api.routers import audit, dashboard, experiments, health, results, sweeps
 from service.settings import Settings
+from service.storage import store
+from service.storage.db import make_engine, make_sessionmaker, upgrade_to_head
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +68,7 @@ class BodySizeLimit:
 
 class AuditLog:
     """Every write request (POST, PUT, PATCH, DELETE) lands in the audit log once answered,
-    allowed or refused: who (the key's user, set by service.deps.get_caller), what, the
+    allowed or refused: who (the key's user, set by service.api.deps.get_caller), what, the
     answer's status, and the client's address."""
 
     WRITES = frozenset({"POST", "PUT", "PATCH", "DELETE"})
@@ -157,7 +158,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.sessions = make_sessionmaker(engine)
         app.state.pool = None
         if settings.runs_experiments:
-            from service.worker import WorkerSupervisor
+            from service.execution.process import WorkerSupervisor
 
             app.state.pool = WorkerSupervisor(settings, app.state.sessions)
             app.state.pool.start()

@@ -8,7 +8,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from core.spec import Algorithm, ExperimentSpec, Int, Seed, TaskName
-from service.models import Status
+from service.storage.models import Status
 
 
 class StatusEventOut(BaseModel):

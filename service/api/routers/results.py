@@ -16,12 +16,12 @@ from core.policy import policy_file
 from core.report import Run, build_report, to_html, to_markdown
 from core.spec import ExperimentSpec
 from core.video import record, to_gif
-from service import store
-from service.deps import ExperimentDep, ReadAccess, SessionDep, SettingsDep, SweepDep
-from service.models import Experiment, MetricRow, Status
-from service.plots import render
-from service.presenters import metric_dicts, sweep_links
-from service.schemas import MAX_COMPARED, error_responses
+from service.api.deps import ExperimentDep, ReadAccess, SessionDep, SettingsDep, SweepDep
+from service.api.plots import render
+from service.api.presenters import metric_dicts, sweep_links
+from service.api.schemas import MAX_COMPARED, error_responses
+from service.storage import store
+from service.storage.models import Experiment, MetricRow, Status
 
 router = APIRouter(
     tags=["results"], dependencies=[ReadAccess], responses=error_responses(400, 401, 404, 413)

@@ -11,17 +11,17 @@ from pydantic import ValidationError
 from sqlalchemy import select
 
 from core.spec import ExperimentSpec
-from service import store
-from service.deps import ReadAccess, SessionDep, SettingsDep, Submitter, SweepDep
-from service.models import Experiment, MetricRow, Sweep
-from service.presenters import (
+from service.api.deps import ReadAccess, SessionDep, SettingsDep, Submitter, SweepDep
+from service.api.presenters import (
     SWEEP_CSV_COLUMNS,
     csv_response,
     metric_dict,
     present_sweep,
     summarise_sweeps,
 )
-from service.schemas import PER_RUN_FIELDS, SweepIn, SweepOut, SweepSummary, error_responses
+from service.api.schemas import PER_RUN_FIELDS, SweepIn, SweepOut, SweepSummary, error_responses
+from service.storage import store
+from service.storage.models import Experiment, MetricRow, Sweep
 
 router = APIRouter(
     prefix="/sweeps",

@@ -7,9 +7,9 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Query
 from sqlalchemy import func, select
 
-from service.deps import Admin, SessionDep
-from service.models import AuditEntry
-from service.schemas import AuditEntryOut, AuditPage, error_responses
+from service.api.deps import Admin, SessionDep
+from service.api.schemas import AuditEntryOut, AuditPage, error_responses
+from service.storage.models import AuditEntry
 
 router = APIRouter(prefix="/audit", tags=["audit"], responses=error_responses(400, 401, 403))
 

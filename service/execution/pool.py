@@ -13,18 +13,18 @@ from __future__ import annotations
 import logging
 import threading
 import uuid
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.spec import ExperimentSpec
-from service import provenance, store
-from service.models import Status
+from service import provenance
 from service.settings import Settings
-
-if TYPE_CHECKING:
-    from workers.cluster import Reservation
+from service.storage import store
+from service.storage.models import Status
+from workers.cluster import Cluster, Reservation
+from workers.runner import ExperimentRunner
 
 log = logging.getLogger(__name__)
 
@@ -46,13 +46,14 @@ class WorkerPool:
         self._ray_lock = threading.Lock()
         self._threads: list[threading.Thread] = []
         self.provenance = provenance.provenance()  # the code this process loaded
+        self.cluster = Cluster(
+            settings.ray_address, settings.ray_num_cpus, settings.rollout_workers
+        )
 
     # -- lifecycle -------------------------------------------------------------------------
 
     def start(self) -> None:
-        from workers.cluster import connect_ray
-
-        connect_ray(self.settings.ray_address, self.settings.ray_num_cpus)
+        self.cluster.connect()
         self.ray_up.set()
         with self.sessions() as session:
             requeued = store.requeue_expired(session, self.settings.max_attempts)
@@ -73,12 +74,10 @@ class WorkerPool:
     def slot_count(self) -> int:
         """`max_running`, or for `auto` as many experiments as the cluster's CPUs hold at
         their size (rollout actors of one CPU each); idle slots each poll the queue."""
-        from workers.cluster import cluster_cpus, rollout_actor_count
-
         max_running = self.settings.max_running
         if max_running != "auto":
             return max_running
-        return max(1, cluster_cpus() // rollout_actor_count(self.settings.rollout_workers))
+        return self.cluster.experiments_that_fit()
 
     def stop(self, timeout: float | None = None) -> None:
         """Finish the running epochs, checkpoint, release the leases, and return."""
@@ -141,13 +140,10 @@ class WorkerPool:
     def _reserve_if_queued(self) -> Reservation | None:
         """Ask the cluster for one experiment's rollout CPUs, if the queue holds work. A node
         that joined since with other versions stops all claims until it leaves."""
-        from workers.cluster import Reservation, check_node_versions, rollout_actor_count
-
         with self.sessions() as session:
             if store.count_queued(session) == 0:
                 return None
-        check_node_versions()
-        return Reservation(rollout_actor_count(self.settings.rollout_workers))
+        return self.cluster.reserve()
 
     @staticmethod
     def _released(reservation: Reservation | None) -> None:
@@ -160,8 +156,6 @@ class WorkerPool:
     def run_experiment(
         self, experiment_id: int, stored_spec: dict[str, Any], reservation: Reservation
     ) -> None:
-        from workers.runner import ExperimentRunner
-
         try:
             spec = ExperimentSpec.model_validate(stored_spec)
             with self.sessions() as session:
@@ -209,27 +203,23 @@ class WorkerPool:
             log.exception("experiment %d: could not record %s", experiment_id, status)
 
     def _infrastructure_fault(self, error: Exception) -> str | None:
-        from workers.cluster import ray_alive
-
         if isinstance(error, DBAPIError):
             return DATABASE_FAILED
-        if not ray_alive():
+        if not self.cluster.alive():
             return RAY_LOST
         return None
 
     def _recover_ray(self) -> None:
         """Restart the embedded Ray (or rejoin the cluster), with back-off, until it answers."""
-        from workers.cluster import ray_alive, reconnect_ray
-
         with self._ray_lock:
-            if ray_alive():
+            if self.cluster.alive():
                 return
             self.ray_up.clear()
             delay = 1.0
             while not self.stopping.is_set():
                 try:
-                    reconnect_ray(self.settings.ray_address, self.settings.ray_num_cpus)
-                    if ray_alive():
+                    self.cluster.recover()
+                    if self.cluster.alive():
                         log.info("the Ray runtime is back")
                         self.ray_up.set()
                         return

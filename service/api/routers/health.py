@@ -6,9 +6,9 @@ from fastapi import APIRouter, Request
 from sqlalchemy import func, select
 
 from service import environment
-from service.deps import SessionDep
-from service.models import Experiment, Status
-from service.schemas import Health, error_responses
+from service.api.deps import SessionDep
+from service.api.schemas import Health, error_responses
+from service.storage.models import Experiment, Status
 from workers.versions import bit_deciding_versions
 
 router = APIRouter(tags=["health"], responses=error_responses(400, 413))

@@ -24,16 +24,19 @@ import sys
 import threading
 import uuid
 
-from service import store
-from service.db import make_engine, make_sessionmaker, upgrade_to_head
-from service.pool import WorkerPool
 from service.settings import Settings
+from service.storage import store
+from service.storage.db import make_engine, make_sessionmaker, upgrade_to_head
 
 log = logging.getLogger(__name__)
 
 
 def run_worker(settings: Settings, worker_id: str | None = None) -> int:
     """A worker pool in this process until SIGTERM/SIGINT: then finish epochs, release, exit 0."""
+    # Here, not at the top: the API process imports this module for its supervisor and must
+    # not load Ray and torch, which only the pool's process needs.
+    from service.execution.pool import WorkerPool
+
     url = settings.resolved_database_url
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     upgrade_to_head(url)

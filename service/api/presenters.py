@@ -12,9 +12,9 @@ from sqlalchemy.orm import Session, selectinload
 
 from core.metrics import CSV_COLUMNS, write_csv
 from core.spec import ExperimentSpec
-from service import store
-from service.models import Experiment, MetricRow, Status, Sweep
-from service.schemas import ExperimentOut, StatusEventOut, SweepOut, SweepSummary
+from service.api.schemas import ExperimentOut, StatusEventOut, SweepOut, SweepSummary
+from service.storage import store
+from service.storage.models import Experiment, MetricRow, Status, Sweep
 
 SWEEP_CSV_COLUMNS = ("experiment_id", "owner", "task", "algorithm", "seed", *CSV_COLUMNS)
 

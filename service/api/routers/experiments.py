@@ -11,8 +11,7 @@ from sqlalchemy.orm import selectinload
 
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
-from service import store
-from service.deps import (
+from service.api.deps import (
     ChangeableExperiment,
     ExperimentDep,
     ReadAccess,
@@ -20,9 +19,8 @@ from service.deps import (
     SettingsDep,
     Submitter,
 )
-from service.models import Experiment, MetricRow, Status, StatusEvent
-from service.presenters import csv_response, metric_dicts, present_experiments
-from service.schemas import (
+from service.api.presenters import csv_response, metric_dicts, present_experiments
+from service.api.schemas import (
     PRIORITY_HELP,
     PRIORITY_RANGE,
     ExperimentOut,
@@ -30,6 +28,8 @@ from service.schemas import (
     ExperimentPatch,
     error_responses,
 )
+from service.storage import store
+from service.storage.models import Experiment, MetricRow, Status, StatusEvent
 
 router = APIRouter(
     prefix="/experiments",

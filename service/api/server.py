@@ -8,7 +8,7 @@ import sys
 
 import uvicorn
 
-from service.app import create_app
+from service.api.app import create_app
 from service.settings import Settings
 
 
