@@ -7,6 +7,7 @@ workers, and a caller can stop, checkpoint and resume between any two epochs.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Iterator, Sequence
 from typing import Any, Protocol
@@ -129,22 +130,14 @@ def run_epochs(
             train_return_post=mean_return(post),
             test_success=test_success,
             test_return=test_return,
-            mean_kl=stats.mean_kl,
-            ls_step=stats.ls_step,
-            meta_loss=stats.meta_loss,
-            spsa_weights=stats.spsa_weights,
             sample_seconds=sampled - started,
             learn_seconds=learned - sampled,
             test_seconds=finished - learned,
             epoch_seconds=finished - started,
-            mean_surrogate=stats.mean_surrogate,
-            relative_weights=stats.relative_weights,
-            weight_signal=stats.weight_signal,
-            weight_signal_corr=stats.weight_signal_corr,
             train_tasks=tuple(task_indices),
             final_test_success=final_success,
             final_test_return=final_return,
-            weight_design_corr=stats.weight_design_corr,
+            **dataclasses.asdict(stats),  # the update's own columns, as the learner gave them
         )
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import csv
 from dataclasses import asdict, dataclass, fields
-from typing import IO, Any
+from typing import IO, Any, get_args, get_origin, get_type_hints
 
 
 @dataclass(frozen=True)
@@ -47,8 +47,22 @@ class EpochMetrics:
 
 
 CSV_COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(EpochMetrics))
-VECTOR_COLUMNS: frozenset[str] = frozenset(
-    {"spsa_weights", "relative_weights", "weight_signal", "train_tasks"}
+
+
+def column_type(name: str) -> tuple[type, bool]:
+    """(int, float or tuple; whether it may be None) of an EpochMetrics field: what the
+    metrics table (service/storage/models.py) and every other view of a row derive."""
+    hint = get_type_hints(EpochMetrics)[name]
+    members = [a for a in get_args(hint) if a is not type(None)] if get_origin(hint) else [hint]
+    optional = len(members) < len(get_args(hint))
+    (kind,) = members
+    return (tuple if get_origin(kind) is tuple else kind), optional
+
+
+VECTOR_COLUMNS: frozenset[str] = frozenset(c for c in CSV_COLUMNS if column_type(c)[0] is tuple)
+# What a curve can show: every number of the row but its position (epoch, env steps).
+SCALAR_COLUMNS: tuple[str, ...] = tuple(
+    c for c in CSV_COLUMNS if c not in VECTOR_COLUMNS and c not in ("epoch", "env_steps")
 )
 TIMING_COLUMNS: frozenset[str] = frozenset(
     {"sample_seconds", "learn_seconds", "test_seconds", "epoch_seconds"}

@@ -11,7 +11,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from core.metrics import CsvWriter, EpochMetrics
+from core.metrics import SCALAR_COLUMNS, CsvWriter, EpochMetrics
 from core.spec import ALGORITHMS, ExperimentSpec, parse_overrides
 from service.api.schemas import PRIORITY_HELP
 from service.cli.client import ApiError
@@ -83,18 +83,7 @@ class RunRecorder:
         row = m.to_row()
         self._csv.write(row)
         self._file.flush()
-        for name in (
-            "train_success_pre",
-            "train_success_post",
-            "train_return_pre",
-            "train_return_post",
-            "test_success",
-            "test_return",
-            "mean_kl",
-            "ls_step",
-            "meta_loss",
-            "epoch_seconds",
-        ):
+        for name in SCALAR_COLUMNS:
             if row[name] is not None:
                 self._tb.add_scalar(name, row[name], global_step=m.env_steps)
 

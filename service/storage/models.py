@@ -23,6 +23,8 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
+from core.metrics import CSV_COLUMNS, column_type
+
 
 class Status(StrEnum):
     """An experiment's state: queued -> running -> succeeded | failed | cancelled.
@@ -146,6 +148,17 @@ class StatusEvent(Base):
     experiment: Mapped[Experiment] = relationship(back_populates="events")
 
 
+def epoch_metric_columns() -> dict[str, Any]:
+    """One column per field of `core.metrics.EpochMetrics`, of its type and nullability:
+    adding a metric there adds it here (and a migration says so)."""
+    sql_type = {int: Integer, float: Float, tuple: Vector}
+    columns = {}
+    for name in CSV_COLUMNS:
+        kind, optional = column_type(name)
+        columns[name] = mapped_column(sql_type[kind], nullable=optional)
+    return columns
+
+
 class MetricRow(Base):
     """One epoch of one experiment: the columns of `core.metrics.EpochMetrics`."""
 
@@ -154,30 +167,7 @@ class MetricRow(Base):
 
     id: Mapped[int] = mapped_column(primary_key=True)
     experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id"))
-    epoch: Mapped[int] = mapped_column(Integer)
-    env_steps: Mapped[int] = mapped_column(Integer)
-    train_success_pre: Mapped[float] = mapped_column(Float)
-    train_success_post: Mapped[float] = mapped_column(Float)
-    train_return_pre: Mapped[float] = mapped_column(Float)
-    train_return_post: Mapped[float] = mapped_column(Float)
-    test_success: Mapped[float | None] = mapped_column(Float)
-    test_return: Mapped[float | None] = mapped_column(Float)
-    mean_kl: Mapped[float] = mapped_column(Float)
-    ls_step: Mapped[int] = mapped_column(Integer)
-    meta_loss: Mapped[float] = mapped_column(Float)
-    spsa_weights: Mapped[list[float] | None] = mapped_column(Vector)
-    sample_seconds: Mapped[float] = mapped_column(Float)
-    learn_seconds: Mapped[float] = mapped_column(Float)
-    test_seconds: Mapped[float] = mapped_column(Float)
-    epoch_seconds: Mapped[float] = mapped_column(Float)
-    mean_surrogate: Mapped[float | None] = mapped_column(Float)
-    relative_weights: Mapped[list[float] | None] = mapped_column(Vector)
-    weight_signal: Mapped[list[float] | None] = mapped_column(Vector)
-    weight_signal_corr: Mapped[float | None] = mapped_column(Float)
-    train_tasks: Mapped[list[int] | None] = mapped_column(Vector)
-    final_test_success: Mapped[float | None] = mapped_column(Float)
-    final_test_return: Mapped[float | None] = mapped_column(Float)
-    weight_design_corr: Mapped[float | None] = mapped_column(Float)
+    locals().update(epoch_metric_columns())  # epoch, env_steps, ... weight_design_corr
     recorded_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
