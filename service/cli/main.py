@@ -322,19 +322,16 @@ def print_experiment(e: dict[str, Any]) -> None:
         print(f"  error: {e['error']}")
 
 
+# Spec fields with a flag of their own, typed and described by ExperimentSpec; every other
+# field goes through --set. A sweep takes the per-run ones from its own lists.
+PER_RUN_FLAGS = ("task", "algorithm", "seed")
+SPEC_FLAGS = ("preset", "epochs", "meta_batch_size", "episodes_per_task", "max_episode_steps")
+SPEC_FLAGS += ("eval_every",)
+
+
 def spec_fields(args: argparse.Namespace) -> dict[str, Any]:
     fields: dict[str, Any] = parse_overrides(args.set or [])
-    for name in (
-        "task",
-        "algorithm",
-        "seed",
-        "preset",
-        "epochs",
-        "meta_batch_size",
-        "episodes_per_task",
-        "max_episode_steps",
-        "eval_every",
-    ):
+    for name in (*PER_RUN_FLAGS, *SPEC_FLAGS):
         value = getattr(args, name, None)
         if value is not None:
             fields[name] = value
@@ -491,20 +488,25 @@ def add_client_flags(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_spec_flag(p: argparse.ArgumentParser, name: str) -> None:
+    """`--meta-batch-size` for meta_batch_size: its type, choices and help from the spec."""
+    from typing import Literal, get_args, get_origin
+
+    field = ExperimentSpec.model_fields[name]
+    literal = get_origin(field.annotation) is Literal
+    p.add_argument(
+        "--" + name.replace("_", "-"),
+        type=None if literal else field.annotation,
+        choices=get_args(field.annotation) if literal else None,
+        required=field.is_required(),
+        help=field.description,
+    )
+
+
 def add_spec_flags(p: argparse.ArgumentParser, per_run: bool = True) -> None:
     """Spec flags; a sweep sets task, algorithm and seed from its own lists instead."""
-    if per_run:
-        p.add_argument(
-            "--task", required=True, help="ML1 task, e.g. reach-v3 (or the paper's reach-v2)"
-        )
-        p.add_argument("--algorithm", choices=ALGORITHMS, default=None)
-        p.add_argument("--seed", type=int)
-    p.add_argument("--preset", choices=("paper", "standard"))
-    p.add_argument("--epochs", type=int)
-    p.add_argument("--meta-batch-size", type=int)
-    p.add_argument("--episodes-per-task", type=int)
-    p.add_argument("--max-episode-steps", type=int)
-    p.add_argument("--eval-every", type=int)
+    for name in (*(PER_RUN_FLAGS if per_run else ()), *SPEC_FLAGS):
+        add_spec_flag(p, name)
     p.add_argument(
         "--set",
         action="append",
