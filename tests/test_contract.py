@@ -1,8 +1,9 @@
 """The API keeps its OpenAPI contract: Schemathesis against a live server finds no failure.
 
 Every declared operation gets 60 generated examples (examples, coverage and fuzzing phases,
-fixed seed), checked for server errors, undeclared status codes and content types,
-schema-valid requests that are refused and schema-violating ones that are accepted. The
+fixed seed), with authentication on and an admin's key, checked for server errors,
+undeclared status codes and content types, schema-valid requests that are refused and
+schema-violating ones that are accepted. The
 stateful phase is off: it chains operations through links that this API does not declare.
 """
 
@@ -25,7 +26,10 @@ def test_schemathesis_finds_no_contract_failure(tmp_path):
     # "AST constructor recursion depth mismatch" (python/cpython#106905).
     options = ["--max-examples", "60", "--workers", "1", "--seed", "0"]
     options += ["--phases", "examples,coverage,fuzzing"]
-    server = Server(tmp_path, {"METARL_RUN_WORKERS": "false"}).start()
+    # Authentication on, reads included: every operation is checked as an admin sees it.
+    options += ["--header", "Authorization: Bearer contract-admin-key"]
+    env = {"METARL_API_TOKEN": "contract-admin-key", "METARL_READ_AUTH": "true"}
+    server = Server(tmp_path, {"METARL_RUN_WORKERS": "false", **env}).start()
     try:
         result = subprocess.run(
             [program, "run", f"{server.url}/openapi.json", *options],

@@ -381,6 +381,10 @@ def test_with_read_auth_the_dashboard_asks_for_a_key_and_shows_the_owner(tmp_pat
         )
         assert browser.execute_script("return sessionStorage.getItem('metarl-key')") == key
         assert httpx.get(server.url + "/experiments").status_code == 401
+        # A revoked key is refused by the running server at once; no key is in its log.
+        assert metarl("users", "--data-dir", str(tmp_path), "revoke", "alice").returncode == 0
+        assert api.get("/experiments").status_code == 401
+        assert key not in server.log.read_text()
         ARTIFACTS.mkdir(exist_ok=True)
         browser.save_screenshot(str(ARTIFACTS / "dashboard-key.png"))
     finally:

@@ -61,6 +61,9 @@ def test_the_previous_release_database_upgrades_without_losing_a_row_and_resumes
     with sqlite3.connect(tmp_path / "metarl.sqlite") as db:
         # every stored experiment keeps its place in the queue
         assert db.execute("SELECT DISTINCT priority FROM experiments").fetchall() == [(0,)]
+        # what predates users belongs to "legacy": only an admin may change it
+        for table in ("experiments", "sweeps"):
+            assert db.execute(f"SELECT DISTINCT owner FROM {table}").fetchall() == [("legacy",)]
         (killed,) = db.execute("SELECT id FROM experiments WHERE status = 'running'").fetchone()
         (checkpoint,) = db.execute(
             "SELECT epoch FROM checkpoints WHERE experiment_id = ?", (killed,)

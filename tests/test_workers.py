@@ -208,7 +208,29 @@ def two_node_cluster():
             kill_tree(node)
 
 
-def test_a_pool_without_the_clusters_token_is_refused(two_node_cluster, tmp_path):
+def test_a_node_or_a_pool_without_the_clusters_token_is_refused(two_node_cluster, tmp_path):
+    stranger = ray_node(
+        f"--address={two_node_cluster['RAY_ADDRESS']}",
+        "--node-ip-address=127.0.0.1",
+        env={"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)},
+    )
+    try:
+        assert stranger.wait(timeout=120) != 0  # `ray start` gives up: it never joins
+    finally:
+        kill_tree(stranger)
+    alive = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import ray; ray.init(); print(sum(n['Alive'] for n in ray.nodes()))",
+        ],
+        env={**os.environ, **two_node_cluster},
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert alive.stdout.strip().splitlines()[-1] == "2"
+
     wrong = {**two_node_cluster, "RAY_AUTH_TOKEN": secrets.token_hex(32)}
     for env in (wrong, {"RAY_ADDRESS": two_node_cluster["RAY_ADDRESS"]}):
         refused = metarl("worker", "--data-dir", str(tmp_path), env=env, timeout=120)

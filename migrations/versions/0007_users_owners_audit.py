@@ -4,8 +4,8 @@ Revision ID: 0007
 Revises: 0006
 Create Date: 2026-12-16 18:00:00
 
-Experiments and sweeps stored before have no owner (NULL): only an admin may change them
-once authentication is on. No row changes.
+Experiments and sweeps stored before get the owner "legacy", a name no user may take: once
+authentication is on, only an admin may change them. No row is lost.
 """
 
 from collections.abc import Sequence
@@ -20,6 +20,7 @@ depends_on: str | Sequence[str] | None = None
 
 # Written out, not imported: a migration states the schema of its own day.
 ROLES = ("read", "submit", "admin")
+LEGACY_OWNER = "legacy"
 
 
 def upgrade() -> None:
@@ -52,6 +53,7 @@ def upgrade() -> None:
         with op.batch_alter_table(table, schema=None) as batch_op:
             batch_op.add_column(sa.Column("owner", sa.String(64), nullable=True))
             batch_op.create_index(f"ix_{table}_owner", ["owner"])
+        op.execute(sa.text(f"UPDATE {table} SET owner = :owner").bindparams(owner=LEGACY_OWNER))
 
 
 def downgrade() -> None:

@@ -485,8 +485,10 @@ def decode_state(blob: bytes) -> dict[str, Any]:
 # -- users, keys and the audit log -------------------------------------------------------
 
 KEY_PREFIX = "mrl_"
-# The name under which METARL_API_TOKEN acts (as an admin); no user may take it.
+# The name under which METARL_API_TOKEN acts (as an admin), and the owner migration 0007
+# gave what was stored before users existed; no user may take either.
 API_TOKEN_ACTOR = "api-token"
+LEGACY_OWNER = "legacy"
 
 
 def new_key() -> str:
@@ -510,8 +512,8 @@ def has_users(session: Session) -> bool:
 
 def add_user(session: Session, name: str, role: Role) -> str:
     """Create a user; returns its key, which is stored nowhere but as its hash."""
-    if name == API_TOKEN_ACTOR:
-        raise UserError(f"{API_TOKEN_ACTOR!r} is reserved for METARL_API_TOKEN")
+    if name in (API_TOKEN_ACTOR, LEGACY_OWNER):
+        raise UserError(f"{name!r} is reserved (the admin token, what predates users)")
     if session.scalar(select(User.id).where(User.name == name)) is not None:
         raise UserError(f"a user {name!r} exists already")
     key = new_key()
