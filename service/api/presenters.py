@@ -11,7 +11,6 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, selectinload
 
 from core.metrics import CSV_COLUMNS, write_csv
-from core.spec import ExperimentSpec
 from service.api.schemas import ExperimentOut, StatusEventOut, SweepOut, SweepSummary
 from service.storage import store
 from service.storage.models import Experiment, MetricRow, Status, Sweep
@@ -48,7 +47,7 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
                 status=e.status,
                 task=e.task,
                 algorithm=e.algorithm,
-                arm=ExperimentSpec.model_validate(e.spec).arm,
+                arm=e.resolved_spec.arm,
                 seed=e.seed,
                 owner=e.owner,
                 sweep_id=e.sweep_id,

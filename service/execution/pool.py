@@ -22,7 +22,7 @@ from core.spec import ExperimentSpec
 from service import provenance
 from service.settings import Settings
 from service.storage import store
-from service.storage.models import Status
+from service.storage.models import Experiment, Status
 from workers.cluster import Cluster, Reservation
 from workers.runner import ExperimentRunner
 
@@ -130,7 +130,7 @@ class WorkerPool:
                 self.running[experiment.id] = slot
             try:
                 assert reservation is not None
-                self.run_experiment(experiment.id, experiment.spec, reservation)
+                self.run_experiment(experiment, reservation)
             finally:
                 reservation = self._released(reservation)
                 with self._lock:
@@ -153,11 +153,10 @@ class WorkerPool:
 
     # -- one experiment --------------------------------------------------------------------
 
-    def run_experiment(
-        self, experiment_id: int, stored_spec: dict[str, Any], reservation: Reservation
-    ) -> None:
+    def run_experiment(self, experiment: Experiment, reservation: Reservation) -> None:
+        experiment_id = experiment.id
         try:
-            spec = ExperimentSpec.model_validate(stored_spec)
+            spec = experiment.resolved_spec  # in the try: a spec today refuses fails the run
             with self.sessions() as session:
                 state, next_epoch = store.resume_point(session, experiment_id)
             with ExperimentRunner(spec, reservation=reservation) as runner:

@@ -24,6 +24,7 @@ from sqlalchemy import (
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 from core.metrics import CSV_COLUMNS, column_type
+from core.spec import ExperimentSpec
 
 
 class Status(StrEnum):
@@ -131,6 +132,13 @@ class Experiment(Base):
     events: Mapped[list[StatusEvent]] = relationship(
         back_populates="experiment", order_by="StatusEvent.id"
     )
+
+    @property
+    def resolved_spec(self) -> ExperimentSpec:
+        """The stored spec as today's ExperimentSpec reads it: a spec stored before a field
+        existed gets that field's default, which keeps its old behaviour. The one place a
+        stored spec becomes a spec again."""
+        return ExperimentSpec.model_validate(self.spec)
 
 
 class StatusEvent(Base):

@@ -142,7 +142,7 @@ def submit(
 
 def _same_request(existing: Experiment, spec: ExperimentSpec, key: str) -> Experiment:
     # Both resolved by today's spec, so a spec stored before new fields existed still matches.
-    if ExperimentSpec.model_validate(existing.spec) != spec:
+    if existing.resolved_spec != spec:
         raise IdempotencyConflictError(
             f"Idempotency-Key {key!r} was used for a different request (experiment "
             f"{existing.id}); use a new key for a new experiment"

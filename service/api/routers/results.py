@@ -14,7 +14,6 @@ from sqlalchemy import select
 from core.envs import N_ML1_TASKS
 from core.policy import policy_file
 from core.report import Run, build_report, to_html, to_markdown
-from core.spec import ExperimentSpec
 from core.video import record, to_gif
 from service.api.deps import ExperimentDep, ReadAccess, SessionDep, SettingsDep, SweepDep
 from service.api.plots import render
@@ -41,7 +40,7 @@ def load_runs(session: SessionDep, experiments: list[Experiment]) -> list[Run]:
         rows[row.experiment_id].append(row)
     runs = []
     for e in experiments:
-        spec = ExperimentSpec.model_validate(e.spec)
+        spec = e.resolved_spec
         finished = e.status == Status.SUCCEEDED
         weights = spec.weighting_config() if spec.uses_spsa else None
         runs.append(
@@ -104,7 +103,7 @@ def experiment_policy(
     """The trained policy as a torch file (see the README's loader): of the latest
     checkpoint, or of `epoch` (the policy is kept after every meta-tested epoch)."""
     kept_epoch, theta = kept_policy(session, experiment, epoch)
-    spec = ExperimentSpec.model_validate(experiment.spec)
+    spec = experiment.resolved_spec
     metadata = {
         "experiment_id": experiment.id,
         "epoch": kept_epoch,
@@ -141,7 +140,7 @@ def experiment_video(
     name = f"experiment-{experiment.id}-epoch-{kept_epoch}-goal-{goal}.gif"
     path = settings.data_dir / "videos" / name
     if not path.exists():
-        spec = ExperimentSpec.model_validate(experiment.spec)
+        spec = experiment.resolved_spec
         path.parent.mkdir(parents=True, exist_ok=True)
         partial = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.part")
         partial.write_bytes(to_gif(record(spec, theta, goal)))
