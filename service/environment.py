@@ -15,11 +15,12 @@ from importlib.metadata import distributions
 from pathlib import Path
 
 from service.provenance import CHECKOUT
+from workers.versions import bit_deciding_versions
 
 PROJECT = "metarl"
 # pip is the installer, not an input of any run: `./dev` upgrades it before installing.
 UNLOCKED = {PROJECT, "pip"}
-PIN = re.compile(r"^([A-Za-z0-9][A-Za-z0-9._-]*)==([^\s;\\]+)")
+PIN = re.compile(r"^([A-Za-z0-9][A-Za-z0-9._-]*)==([^\s;\\]+)", re.MULTILINE)
 
 
 def normalized(name: str) -> str:
@@ -32,10 +33,14 @@ def lock_file() -> Path:
     return Path(os.environ.get("METARL_LOCK_FILE") or CHECKOUT / "requirements.lock")
 
 
+def pins(text: str) -> dict[str, str]:
+    """{normalized name: version} of every `name==version` line: a pip requirements file,
+    or what `pip freeze` prints."""
+    return {normalized(name): version for name, version in PIN.findall(text)}
+
+
 def locked_versions(path: Path) -> dict[str, str]:
-    """{normalized name: version} of every `name==version` pin in a pip requirements file."""
-    pins = (PIN.match(line) for line in path.read_text().splitlines())
-    return {normalized(m[1]): m[2] for m in pins if m}
+    return pins(path.read_text())
 
 
 def installed_versions() -> dict[str, str]:
@@ -75,19 +80,18 @@ def drift(locked: dict[str, str], installed: dict[str, str]) -> list[Drift]:
     ]
 
 
-def lock_state(path: Path | None = None) -> tuple[str, list[Drift]]:
-    """("matches" | "differs" | "no lock file", the drift) for this interpreter; extras
+def lock_state(path: Path | None = None) -> str:
+    """ "matches", "differs (N packages)" or "no lock file", for this interpreter; extras
     alone still match."""
     path = path or lock_file()
     if not path.is_file():
-        return "no lock file", []
-    found = drift(locked_versions(path), installed_versions())
-    return ("differs" if any(not d.extra for d in found) else "matches"), found
+        return "no lock file"
+    differing = sum(not d.extra for d in drift(locked_versions(path), installed_versions()))
+    return f"differs ({differing} packages)" if differing else "matches"
 
 
 @functools.cache
-def checked_at_start() -> tuple[str, int]:
-    """(lock state, how many locked packages differ), read once per process for /health:
+def checked_at_start() -> tuple[str, dict[str, str | None]]:
+    """(the lock state, the bit-deciding versions), read once per process for /health:
     packages do not change under a running service."""
-    state, found = lock_state()
-    return state, sum(not d.extra for d in found)
+    return lock_state(), bit_deciding_versions()

@@ -24,15 +24,20 @@ def _git(checkout: Path, *args: str) -> str | None:
     return done.stdout.strip() if done.returncode == 0 else None
 
 
-def provenance(checkout: Path = CHECKOUT) -> dict[str, Any]:
-    """{commit, dirty, python, packages}; commit and dirty are None outside a git checkout
-    (an image built without .git)."""
+def checkout_state(checkout: Path = CHECKOUT) -> tuple[str | None, bool | None]:
+    """(commit, dirty); both None outside a git checkout (an image built without .git)."""
     commit = _git(checkout, "rev-parse", "HEAD")
     status = _git(checkout, "status", "--porcelain") if commit else None
+    return commit, None if status is None else status != ""
+
+
+def provenance(checkout: Path = CHECKOUT) -> dict[str, Any]:
+    """{commit, dirty, python, packages}."""
+    commit, dirty = checkout_state(checkout)
     packages = bit_deciding_versions()
     return {
         "commit": commit,
-        "dirty": None if status is None else status != "",
+        "dirty": dirty,
         "python": packages.pop("python"),
         "packages": packages,
     }
@@ -50,8 +55,7 @@ def of_claim(at_start: dict[str, Any], checkout: Path = CHECKOUT) -> dict[str, A
 def release(checkout: Path = CHECKOUT) -> str:
     """`0.2.0 (commit 1a2b3c4d5e6f)`: the release, and the code that holds it where that is
     a git checkout (`, dirty` when its tree has uncommitted changes)."""
-    found = provenance(checkout)
-    if found["commit"] is None:
+    commit, dirty = checkout_state(checkout)
+    if commit is None:
         return version("metarl")
-    dirty = ", dirty" if found["dirty"] else ""
-    return f"{version('metarl')} (commit {found['commit'][:12]}{dirty})"
+    return f"{version('metarl')} (commit {commit[:12]}{', dirty' if dirty else ''})"

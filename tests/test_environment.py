@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from service.environment import lock_file, locked_versions, normalized
+from service.environment import lock_file, locked_versions, pins
 from tests.conftest import metarl
 from tests.test_api import client_for
 
@@ -22,10 +22,7 @@ def test_this_environment_is_exactly_the_lock():
         text=True,
         check=True,
     ).stdout
-    installed = {
-        normalized(name): version
-        for name, version in re.findall(r"^([^=\s]+)==(\S+)$", freeze, re.MULTILINE)
-    }
+    installed = pins(freeze)
     installed.pop("pip")
     assert installed == locked_versions(lock_file())
 

@@ -268,13 +268,14 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     print(f"metarl {provenance.release()}")
     print(", ".join(f"{name} {v}" for name, v in bit_deciding_versions().items()))
     lock = Path(args.lock) if args.lock else environment.lock_file()
-    state, found = environment.lock_state(lock)
-    failures = [d for d in found if not d.extra]
-    if state == "no lock file":
+    if not lock.is_file():
         print(f"FAIL: no lock file at {lock}")
         return 1
-    locked = len(environment.locked_versions(lock))
-    print(f"{lock}: {locked - len(failures)} of {locked} locked packages installed as locked")
+    locked = environment.locked_versions(lock)
+    found = environment.drift(locked, environment.installed_versions())
+    failures = [d for d in found if not d.extra]
+    as_locked = len(locked) - len(failures)
+    print(f"{lock}: {as_locked} of {len(locked)} locked packages installed as locked")
     for d in found:
         print(f"  {'warning' if d.extra else 'FAIL'}: {d.describe()}")
     golden_ok = True
@@ -526,14 +527,26 @@ def spec_field_help() -> str:
     return "\n".join(lines)
 
 
+class PrintVersion(argparse.Action):
+    """`--version`: the release and its commit, read (two git calls) only when asked, not on
+    every parse."""
+
+    def __init__(self, option_strings: list[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, help="the release and its commit")
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any) -> None:
+        from service.provenance import release
+
+        print(f"metarl {release()}")  # to stdout, as argparse's own version action does
+        parser.exit()
+
+
 def make_parser() -> argparse.ArgumentParser:
     from service.settings import Settings
 
     max_running_help = Settings.model_fields["max_running"].description
-    from service.provenance import release
-
     parser = argparse.ArgumentParser(prog="metarl", description=__doc__)
-    parser.add_argument("--version", action="version", version=f"metarl {release()}")
+    parser.add_argument("--version", action=PrintVersion)
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run one experiment in this process")

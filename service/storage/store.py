@@ -550,7 +550,7 @@ def user_by_key(session: Session, key: str) -> User | None:
     says nothing about the key; the hash is compared again in constant time."""
     digest = key_hash(key)
     user = session.scalar(select(User).where(User.key_hash == digest))
-    if user is None or user.key_hash is None or not secrets.compare_digest(user.key_hash, digest):
+    if user is None or not secrets.compare_digest(user.key_hash or "", digest):
         return None
     return user
 

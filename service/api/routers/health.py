@@ -9,7 +9,6 @@ from service import environment
 from service.api.deps import SessionDep
 from service.api.schemas import Health, error_responses
 from service.storage.models import Experiment, Status
-from workers.versions import bit_deciding_versions
 
 router = APIRouter(tags=["health"], responses=error_responses(400, 413))
 
@@ -20,7 +19,7 @@ def health(request: Request, session: SessionDep) -> Health:
         session.execute(select(Experiment.status, func.count()).group_by(Experiment.status)).all()
     )
     pool = getattr(request.app.state, "pool", None)
-    lock, differing = environment.checked_at_start()
+    lock, versions = environment.checked_at_start()
     return Health(
         status="ok",
         database="ok",
@@ -29,6 +28,6 @@ def health(request: Request, session: SessionDep) -> Health:
         queued=counts.get(Status.QUEUED, 0),
         running=counts.get(Status.RUNNING, 0),
         version=request.app.version,
-        versions=bit_deciding_versions(),
-        lock=f"differs ({differing} packages)" if differing else lock,
+        versions=versions,
+        lock=lock,
     )
