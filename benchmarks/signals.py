@@ -134,7 +134,7 @@ def replay_direct(
 ) -> tuple[float, float]:
     """(mean predictive r, median max/min of the applied weights) of the direct update."""
     config = spec.weighting_config()
-    state = weighting.initial_state(config, spec.meta_batch_size, 50)
+    state = weighting.initial_state(config, spec.meta_batch_size)
     r_max = MAX_STEP_REWARD * spec.max_episode_steps
     by_epoch: dict[int, list[tuple[int, float]]] = {}
     for e, t, _, _, r_post, _ in looks:

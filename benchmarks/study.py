@@ -382,7 +382,7 @@ def run_study(
                 print(f"{run_name(arm, seed)}: {e['status']} ({e['error']}); not recorded")
                 continue
             del pending[experiment_id]
-            text = api.csv(f"/experiments/{experiment_id}/metrics.csv")
+            text = api.metrics_csv(experiment_id)
             assert len(list(csv.DictReader(io.StringIO(text)))) == e["epochs_total"]
             (out / "runs").mkdir(parents=True, exist_ok=True)
             # Each claim's provenance is in e["history"]; "code" sums it up per claim.

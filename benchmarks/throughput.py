@@ -30,7 +30,7 @@ from collections import defaultdict
 import numpy as np
 import torch
 
-from core.envs import ML1Benchmark, TaskRef, sample_train_tasks
+from core.envs import Benchmark, EnvConfig, TaskRef, sample_train_tasks
 from core.experiment import adapt_and_sample, rollout_request
 from core.policy import init_params, to_numpy
 from core.sampling import Phase, SeedKey, collect_episodes
@@ -40,8 +40,8 @@ HORIZON = 500
 
 
 def raw_env_steps(task_name: str, n_steps: int, seed: int, env_backend: str) -> float:
-    bench = ML1Benchmark(task_name, seed, env_backend)
-    env = bench.make_env()
+    bench = Benchmark(EnvConfig(task_name, seed, env_backend))  # type: ignore[arg-type]
+    env = bench.make_env(task_name)
     rng = np.random.default_rng(seed)
     actions = rng.uniform(-1, 1, size=(n_steps, 4)).astype(np.float32)
     env.set_task(bench.task(TaskRef("train", seed % 50)))
@@ -64,8 +64,8 @@ def limit(task_name: str, n_steps: int, processes: int, env_backend: str = "meta
 def paper_runner(spec: ExperimentSpec, episodes: int) -> float:
     """One env, one forward per step: the same code path with K = 1."""
     torch.set_num_threads(1)
-    bench = ML1Benchmark(spec.task, spec.seed)
-    env = bench.make_env()
+    bench = Benchmark(spec.env_config())
+    env = bench.make_env(spec.task)
     policy = spec.policy_config()
     params = to_numpy(init_params(policy, spec.seed))
     started = time.perf_counter()
@@ -80,7 +80,7 @@ def ray_epoch(spec: ExperimentSpec, sampler, learner, epoch: int) -> tuple[float
 
     Sampling covers both phases and the adaptations between them, as an epoch runs them.
     """
-    tasks = sample_train_tasks(50, spec.meta_batch_size, spec.seed, epoch)
+    tasks = sample_train_tasks(spec.task, spec.meta_batch_size, spec.seed, epoch)
     started = time.perf_counter()
     phases = (Phase.TRAIN_PRE, Phase.TRAIN_POST)
     pre, post = adapt_and_sample(spec, sampler, learner, tasks, epoch, phases)
@@ -93,7 +93,7 @@ def ray_epoch(spec: ExperimentSpec, sampler, learner, epoch: int) -> tuple[float
 
 def barrier_sampling(spec: ExperimentSpec, sampler, learner, epoch: int) -> float:
     """Env steps per second of both phases, each task's D'_i only after every D_j is in."""
-    tasks = sample_train_tasks(50, spec.meta_batch_size, spec.seed, epoch)
+    tasks = sample_train_tasks(spec.task, spec.meta_batch_size, spec.seed, epoch)
     started = time.perf_counter()
     theta = learner.policy_params()
     pre = sampler.sample(

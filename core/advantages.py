@@ -6,11 +6,19 @@ terminated, and the value after the last step is taken as 0.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Literal
 
 import torch
 
 Scaling = Literal["std", "variance"]
+
+
+@dataclass(frozen=True)
+class AdvantageConfig:
+    discount: float  # gamma of the returns and of GAE
+    gae_lambda: float
+    scaling: Scaling | None  # how normalised advantages are scaled; None: not normalised
 
 
 def discounted_returns(rewards: torch.Tensor, discount: float) -> torch.Tensor:
@@ -47,10 +55,10 @@ def fit_linear_baseline(
     eye = torch.eye(gram.shape[0], dtype=gram.dtype)
     for _ in range(max_tries):
         try:
-            coeffs = torch.linalg.solve(gram + reg * eye, rhs)
+            coeffs: torch.Tensor | None = torch.linalg.solve(gram + reg * eye, rhs)
         except RuntimeError:  # singular even with the ridge
             coeffs = None
-        if coeffs is not None and torch.isfinite(coeffs).all():
+        if coeffs is not None and bool(torch.isfinite(coeffs).all()):
             return coeffs
         reg *= 10
     return torch.zeros_like(rhs)
@@ -83,13 +91,11 @@ def normalize(
 def compute_advantages(
     observations: torch.Tensor,
     rewards: torch.Tensor,
-    discount: float,
-    gae_lambda: float,
-    scaling: Scaling | None,
+    config: AdvantageConfig,
 ) -> torch.Tensor:
     """Advantages of one task batch, with a baseline fitted on that same batch; normalised
-    unless `scaling` is None."""
-    returns = discounted_returns(rewards, discount)
+    unless `config.scaling` is None."""
+    returns = discounted_returns(rewards, config.discount)
     values = predict_baseline(fit_linear_baseline(observations, returns), observations)
-    advantages = gae(rewards, values, discount, gae_lambda)
-    return advantages if scaling is None else normalize(advantages, scaling)
+    advantages = gae(rewards, values, config.discount, config.gae_lambda)
+    return advantages if config.scaling is None else normalize(advantages, config.scaling)

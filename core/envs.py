@@ -1,22 +1,54 @@
-"""Meta-World ML1: the 50 train tasks, the 50 held-out test tasks, and the environments.
+"""Meta-World's benchmarks: ML1 (one env class) and the task sets ML10 and ML45.
+
+ML1 has 50 train goals and 50 held-out goals of one env class. ML10 and ML45 have 50 goals
+of each of their 10 or 45 train classes, and 50 of each of 5 held-out classes.
 
 Tasks are addressed by `TaskRef(split, index)` into the benchmark's own lists, so a task
 never has to be built from (pickled) user input and every process that builds the same
-benchmark from the same seed agrees on what task 7 of "train" is.
+benchmark from the same seed agrees on what task 7 of "train" is. The lists are ordered by
+class (Meta-World's order of the set), then by Meta-World's order of the goals, so task i
+belongs to class i // GOALS_PER_CLASS.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import metaworld
+from metaworld.env_dict import ML10_V3, ML45_V3
+from metaworld.sawyer_xyz_env import SawyerXYZEnv
+from metaworld.types import Task
 
 from core import streams
-from core.fast_env import accelerate
+from core.fast_env import FAST_TASKS, accelerate
 
 Split = Literal["train", "test"]
-N_ML1_TASKS = 50  # ML1 has 50 train and 50 test tasks for every environment
+EnvBackend = Literal["metaworld", "fast"]
+GOALS_PER_CLASS = 50  # every class of ML1, ML10 and ML45 has 50 train and 50 test goals
+# The task sets by name: their train and held-out classes, in Meta-World's order.
+TASK_SETS: dict[str, dict[Split, tuple[str, ...]]] = {
+    name: {"train": tuple(classes["train"]), "test": tuple(classes["test"])}
+    for name, classes in (("ML10", ML10_V3), ("ML45", ML45_V3))
+}
+MAX_HELD_OUT_CLASSES = max(len(classes["test"]) for classes in TASK_SETS.values())
+# An env holds ~20 MB, so a rollout actor keeps the K envs of at most this many classes.
+CLASSES_KEPT = 10
+
+
+def set_classes(task: str, split: Split) -> tuple[str, ...]:
+    """The env classes of a task set's split; ML1's one class for an ML1 task."""
+    return TASK_SETS[task][split] if task in TASK_SETS else (task,)
+
+
+def n_tasks(task: str, split: Split) -> int:
+    return GOALS_PER_CLASS * len(set_classes(task, split))
+
+
+def class_index(ref: TaskRef) -> int:
+    """The position of a task's class in `set_classes` of its split."""
+    return ref.index // GOALS_PER_CLASS
 
 
 @dataclass(frozen=True)
@@ -25,44 +57,113 @@ class TaskRef:
     index: int
 
 
-class ML1Benchmark:
-    """One ML1 environment family built from one seed (goal positions depend on it)."""
+@dataclass(frozen=True)
+class EnvConfig:
+    """What decides the environments of an experiment."""
 
-    def __init__(self, task_name: str, seed: int, env_backend: str = "metaworld") -> None:
-        self.task_name = task_name
-        self.fast = env_backend == "fast"
-        self._ml1 = metaworld.ML1(task_name, seed=seed)
-        self._tasks = {"train": list(self._ml1.train_tasks), "test": list(self._ml1.test_tasks)}
+    task: str  # an ML1 env name, or a task set (ML10, ML45)
+    seed: int  # Meta-World's goal positions depend on it
+    backend: EnvBackend
+
+
+class Benchmark:
+    """ML1 of one env class, or a task set, built from one seed."""
+
+    def __init__(self, config: EnvConfig) -> None:
+        self.config = config
+        if config.task in TASK_SETS:
+            suite = getattr(metaworld, config.task)(seed=config.seed)
+        else:
+            suite = metaworld.ML1(config.task, seed=config.seed)
+        self._env_classes = {**suite.train_classes, **suite.test_classes}
+        self._tasks: dict[Split, list[Task]] = {}
+        splits: tuple[tuple[Split, list[Task]], ...] = (
+            ("train", suite.train_tasks),
+            ("test", suite.test_tasks),
+        )
+        for split, tasks in splits:
+            classes = set_classes(config.task, split)
+            # A stable sort: within a class, Meta-World's order of the goals.
+            self._tasks[split] = sorted(tasks, key=lambda t: classes.index(t.env_name))
+            if len(self._tasks[split]) != n_tasks(config.task, split):
+                raise RuntimeError(f"{config.task} {split}: not {GOALS_PER_CLASS} goals a class")
 
     def n_tasks(self, split: Split) -> int:
         return len(self._tasks[split])
 
-    def task(self, ref: TaskRef) -> metaworld.Task:
+    def task(self, ref: TaskRef) -> Task:
         return self._tasks[ref.split][ref.index]
 
-    def make_env(self) -> metaworld.SawyerXYZEnv:
+    def make_env(self, env_class: str) -> SawyerXYZEnv:
         """A fresh environment; `set_task` it before each episode (cheap, unlike building)."""
-        # ML1's train and test classes are the same class; the split lives in the task data.
-        env = self._ml1.train_classes[self.task_name]()
-        return accelerate(env) if self.fast else env
+        env: SawyerXYZEnv = self._env_classes[env_class]()
+        if self.config.backend == "fast" and env_class in FAST_TASKS:
+            accelerate(env)  # in place
+        return env
 
 
-def sample_train_tasks(
-    n_train_tasks: int, meta_batch_size: int, seed: int, epoch: int
-) -> list[TaskRef]:
-    """The epoch's meta-batch: distinct train tasks, a pure function of (seed, epoch).
+class EpisodeEnvs:
+    """K environments of each env class an actor meets, built when the class is first met.
+
+    Episodes of a task run in lock-step on its class's K envs. At most `classes_kept`
+    classes are held (the least recently used go); a rebuilt env gives the same episodes,
+    since `set_task` and `reset` fix its state.
+    """
+
+    def __init__(self, benchmark: Benchmark, k: int, classes_kept: int = CLASSES_KEPT) -> None:
+        self.benchmark = benchmark
+        self.k = k
+        self.classes_kept = classes_kept
+        self._pools: OrderedDict[str, list[Any]] = OrderedDict()
+
+    def for_task(self, ref: TaskRef) -> tuple[list[Any], Task]:
+        """The K envs of the task's class, and the task to `set_task` them to."""
+        task = self.benchmark.task(ref)
+        pool = self._pools.pop(task.env_name, None)
+        if pool is None:
+            pool = [self.benchmark.make_env(task.env_name) for _ in range(self.k)]
+        self._pools[task.env_name] = pool
+        while len(self._pools) > self.classes_kept:
+            _, dropped = self._pools.popitem(last=False)
+            for env in dropped:
+                env.close()
+        return pool, task
+
+
+def sample_train_tasks(task: str, meta_batch_size: int, seed: int, epoch: int) -> list[TaskRef]:
+    """The epoch's meta-batch, a pure function of (seed, epoch): ML1's distinct goals, or a
+    task set's slots going round its train classes in an order drawn each epoch, each class
+    with distinct goals.
 
     Deriving the draw from (seed, epoch) instead of a running generator means a resumed run
     draws the same tasks without having to checkpoint any RNG.
     """
     rng = streams.task_draw(seed, epoch)
-    replace = meta_batch_size > n_train_tasks
-    picks = rng.choice(n_train_tasks, size=meta_batch_size, replace=replace)
-    return [TaskRef("train", int(i)) for i in picks]
+    if task not in TASK_SETS:
+        replace = meta_batch_size > GOALS_PER_CLASS
+        picks = rng.choice(GOALS_PER_CLASS, size=meta_batch_size, replace=replace)
+        return [TaskRef("train", int(i)) for i in picks]
+    classes = len(set_classes(task, "train"))
+    order = rng.permutation(classes)
+    goals = [rng.permutation(GOALS_PER_CLASS) for _ in range(classes)]
+    slots = [int(order[slot % classes]) for slot in range(meta_batch_size)]
+    return [
+        TaskRef("train", c * GOALS_PER_CLASS + int(goals[c][slot // classes]))
+        for slot, c in enumerate(slots)
+    ]
 
 
-def choose_test_tasks(n_test_tasks_available: int, n_test_tasks: int, seed: int) -> list[TaskRef]:
-    """The experiment's fixed held-out tasks for meta-test."""
+def choose_test_tasks(task: str, n_test_tasks: int, seed: int) -> list[TaskRef]:
+    """The experiment's fixed held-out tasks for meta-test: for a task set, as many of each
+    held-out class as `n_test_tasks` allows, evenly."""
     rng = streams.test_tasks(seed)
-    picks = rng.permutation(n_test_tasks_available)[:n_test_tasks]
-    return [TaskRef("test", int(i)) for i in sorted(picks)]
+    if task not in TASK_SETS:
+        picks = rng.permutation(GOALS_PER_CLASS)[:n_test_tasks]
+        return [TaskRef("test", int(i)) for i in sorted(picks)]
+    classes = len(set_classes(task, "test"))
+    goals = [rng.permutation(GOALS_PER_CLASS) for _ in range(classes)]
+    spread = [
+        (i % classes) * GOALS_PER_CLASS + int(goals[i % classes][i // classes])
+        for i in range(n_test_tasks)
+    ]
+    return [TaskRef("test", i) for i in sorted(spread)]

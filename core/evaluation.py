@@ -1,4 +1,4 @@
-"""Scoring a trained policy on the ML1 test goals, two ways.
+"""Scoring a trained policy on the held-out goals, two ways.
 
 1. **Meta-World's own protocol** (`metaworld.evaluation.metalearning_evaluation`): vector
    envs on the test split, each holding a share of the 50 test goals; per evaluation round
@@ -19,14 +19,14 @@ inner learning rate) and sample actions from the Gaussian policy as in training.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import cast
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
 import torch
 
 from core import streams
-from core.envs import N_ML1_TASKS, TaskRef
+from core.envs import TASK_SETS, TaskRef, n_tasks, set_classes
 from core.experiment import adapt_and_sample, local_sampler
 from core.learner import MetaLearner
 from core.policy import NumpyParams, action_mean, from_numpy, log_std
@@ -58,7 +58,7 @@ class MetaWorldAgent:
 
     def init(self) -> None:
         self._use([self.learner.policy_params()] * self.n_envs)
-        self.timesteps: list = []
+        self.timesteps: list[Any] = []  # metaworld.evaluation.Timestep
 
     def _use(self, params: list[NumpyParams]) -> None:
         """Each env's parameters, and their tensors and sigma, built once, not every step."""
@@ -75,10 +75,10 @@ class MetaWorldAgent:
                 actions[e] = mean + std * self.noise.standard_normal(mean.shape, np.float32)
         return actions
 
-    def adapt_action(self, observations: np.ndarray) -> tuple[np.ndarray, dict]:
+    def adapt_action(self, observations: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         return self._sample(observations), {}
 
-    def step(self, timestep) -> None:  # metaworld.evaluation.Timestep
+    def step(self, timestep: Any) -> None:  # metaworld.evaluation.Timestep
         self.timesteps.append(timestep)
 
     def adapt(self) -> None:
@@ -103,7 +103,8 @@ class MetaWorldAgent:
         self.timesteps = []
 
     def eval_action(self, observations: np.ndarray) -> np.ndarray:
-        return np.clip(self._sample(observations), -1.0, 1.0)
+        clipped: np.ndarray = np.clip(self._sample(observations), -1.0, 1.0)
+        return clipped
 
     def reset(self, env_mask: np.ndarray) -> None:
         """Nothing to reset: the policy has no memory within an episode."""
@@ -125,19 +126,27 @@ def metaworld_score(
     envs: int = 10,
     evaluation_episodes: int = 3,
 ) -> MetaWorldScore:
-    """Meta-World's `metalearning_evaluation` on the ML1 test goals of the experiment's seed.
+    """Meta-World's `metalearning_evaluation` on the test goals of the experiment's seed.
 
-    `envs` must divide the 50 test goals (Meta-World deals them out evenly to the envs).
+    For ML1 `envs` must divide the 50 test goals, for a task set be a multiple of its
+    held-out classes (Meta-World deals the goals, and the classes, out evenly to the envs).
     """
     from metaworld.evaluation import metalearning_evaluation
 
-    if N_ML1_TASKS % envs:
-        raise ValueError(f"envs must divide the {N_ML1_TASKS} test goals, got {envs}")
+    if spec.task in TASK_SETS:
+        classes = len(set_classes(spec.task, "test"))
+        if envs % classes:
+            raise ValueError(f"envs must be a multiple of {spec.task}'s {classes} test classes")
+        named: dict[str, Any] = {"id": f"Meta-World/{spec.task}-test"}
+    else:
+        goals = n_tasks(spec.task, "test")
+        if goals % envs:
+            raise ValueError(f"envs must divide the {goals} test goals, got {envs}")
+        named = {"id": "Meta-World/ML1-test", "env_name": spec.task}
     vector = cast(
         gym.vector.SyncVectorEnv,
         gym.make_vec(
-            "Meta-World/ML1-test",
-            env_name=spec.task,
+            **named,
             seed=spec.seed,
             meta_batch_size=envs,
             max_episode_steps=spec.max_episode_steps,
@@ -167,8 +176,8 @@ class PerGoalScore:
 
 
 def per_goal_score(spec: ExperimentSpec, theta: NumpyParams) -> PerGoalScore:
-    """Every ML1 test goal once: K episodes, one inner step, K episodes after it."""
-    goals = [TaskRef("test", i) for i in range(N_ML1_TASKS)]
+    """Every test goal once: K episodes, one inner step, K episodes after it."""
+    goals = [TaskRef("test", i) for i in range(n_tasks(spec.task, "test"))]
     learner = trained_learner(spec, theta)
     phases = (Phase.EVALUATE_PRE, Phase.EVALUATE_POST)
     _, post = adapt_and_sample(spec, local_sampler(spec), learner, goals, 0, phases)

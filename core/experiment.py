@@ -10,11 +10,20 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import torch
 
-from core.envs import N_ML1_TASKS, ML1Benchmark, TaskRef, choose_test_tasks, sample_train_tasks
+from core.envs import (
+    TASK_SETS,
+    Benchmark,
+    TaskRef,
+    choose_test_tasks,
+    class_index,
+    sample_train_tasks,
+    set_classes,
+)
 from core.learner import LEARNER_THREADS, MetaLearner, UpdateStats
 from core.metrics import EpochMetrics
 from core.policy import NumpyParams
@@ -81,6 +90,27 @@ def adapt_and_sample(
     return sampler.sample_then(pre_requests, adapted_request)
 
 
+def success_by_class(
+    spec: ExperimentSpec, tasks: list[TaskRef], batches: list[EpisodeBatch]
+) -> tuple[float | None, ...] | None:
+    """A task set's success per class of the tasks' split, None for a class none of the
+    tasks is of (and None for ML1: one class)."""
+    if spec.task not in TASK_SETS or not tasks:
+        return None
+    classes = set_classes(spec.task, tasks[0].split)
+    groups: list[list[EpisodeBatch]] = [[] for _ in classes]
+    for task, batch in zip(tasks, batches, strict=True):
+        groups[class_index(task)].append(batch)
+    return tuple(success_rate(group) if group else None for group in groups)
+
+
+@dataclass(frozen=True)
+class MetaTest:
+    success: float
+    mean_return: float
+    success_by_class: tuple[float | None, ...] | None
+
+
 def meta_test(
     spec: ExperimentSpec,
     sampler: Sampler,
@@ -88,20 +118,20 @@ def meta_test(
     tasks: list[TaskRef],
     epoch: int,
     phases: tuple[Phase, Phase],
-) -> tuple[float, float]:
-    """(success, return) after one inner step on each held-out task."""
+) -> MetaTest:
+    """Success and return after one inner step on each held-out task."""
     _, post = adapt_and_sample(spec, sampler, learner, tasks, epoch, phases)
-    return success_rate(post), mean_return(post)
+    return MetaTest(success_rate(post), mean_return(post), success_by_class(spec, tasks, post))
 
 
 def run_epochs(
     spec: ExperimentSpec, sampler: Sampler, learner: Learner, start_epoch: int = 0
 ) -> Iterator[EpochMetrics]:
-    test_tasks = choose_test_tasks(N_ML1_TASKS, spec.n_test_tasks, spec.seed)
-    final_tasks = choose_test_tasks(N_ML1_TASKS, spec.final_test_tasks, spec.seed)
+    test_tasks = choose_test_tasks(spec.task, spec.n_test_tasks, spec.seed)
+    final_tasks = choose_test_tasks(spec.task, spec.final_test_tasks, spec.seed)
     for epoch in range(start_epoch, spec.epochs):
         started = time.perf_counter()
-        tasks = sample_train_tasks(N_ML1_TASKS, spec.meta_batch_size, spec.seed, epoch)
+        tasks = sample_train_tasks(spec.task, spec.meta_batch_size, spec.seed, epoch)
         pre, post = adapt_and_sample(
             spec, sampler, learner, tasks, epoch, (Phase.TRAIN_PRE, Phase.TRAIN_POST)
         )
@@ -110,13 +140,13 @@ def run_epochs(
         stats = learner.meta_update(post, epoch, task_indices)
         learned = time.perf_counter()
 
-        test_success = test_return = final_success = final_return = None
+        test = final = None
         if spec.evaluates_at(epoch):
-            test_success, test_return = meta_test(
+            test = meta_test(
                 spec, sampler, learner, test_tasks, epoch, (Phase.TEST_PRE, Phase.TEST_POST)
             )
         if epoch == spec.epochs - 1 and final_tasks:
-            final_success, final_return = meta_test(
+            final = meta_test(
                 spec, sampler, learner, final_tasks, epoch, (Phase.FINAL_PRE, Phase.FINAL_POST)
             )
         finished = time.perf_counter()
@@ -128,23 +158,28 @@ def run_epochs(
             train_success_post=success_rate(post),
             train_return_pre=mean_return(pre),
             train_return_post=mean_return(post),
-            test_success=test_success,
-            test_return=test_return,
+            test_success=None if test is None else test.success,
+            test_return=None if test is None else test.mean_return,
             sample_seconds=sampled - started,
             learn_seconds=learned - sampled,
             test_seconds=finished - learned,
             epoch_seconds=finished - started,
             train_tasks=tuple(task_indices),
-            final_test_success=final_success,
-            final_test_return=final_return,
+            final_test_success=None if final is None else final.success,
+            final_test_return=None if final is None else final.mean_return,
+            train_success_by_class=success_by_class(spec, tasks, post),
+            test_success_by_class=None if test is None else test.success_by_class,
+            final_test_success_by_class=None if final is None else final.success_by_class,
             **dataclasses.asdict(stats),  # the update's own columns, as the learner gave them
         )
 
 
 def local_sampler(spec: ExperimentSpec) -> LocalSampler:
-    benchmark = ML1Benchmark(spec.task, spec.seed, spec.env_backend)
     return LocalSampler(
-        benchmark, spec.policy_config(), spec.episodes_per_task, spec.max_episode_steps
+        Benchmark(spec.env_config()),
+        spec.policy_config(),
+        spec.episodes_per_task,
+        spec.max_episode_steps,
     )
 
 

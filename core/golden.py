@@ -41,7 +41,8 @@ SPEC: dict[str, Any] = dict(
 
 
 def recorded() -> dict[str, list[dict[str, Any]]]:
-    return json.loads(RECORDED.read_text())
+    recorded: dict[str, list[dict[str, Any]]] = json.loads(RECORDED.read_text())
+    return recorded
 
 
 def golden_rows(algorithm: str, columns: list[str]) -> list[dict[str, Any]]:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -10,7 +10,6 @@ import numpy as np
 import torch
 
 from core import weighting
-from core.envs import N_ML1_TASKS
 from core.maml import (
     OuterTask,
     TaskData,
@@ -32,12 +31,27 @@ from core.policy import (
 )
 from core.sampling import EpisodeBatch
 from core.spec import ExperimentSpec
-from core.trpo import backtracking_line_search, hessian_vector_product, natural_gradient_step
+from core.trpo import (
+    LineSearchResult,
+    backtracking_line_search,
+    hessian_vector_product,
+    natural_gradient_step,
+)
 
 # A fixed thread count for every learner, not the machine's cores: the count decides how
 # reductions are split, hence the last bits of every update. Fixed, a run resumed on another
 # machine, or on the in-process path, gives the same numbers bit for bit.
 LEARNER_THREADS = 2
+
+
+@dataclass(frozen=True)
+class EpochWeights:
+    """How one epoch weights its tasks: MAML's J = mean_i L_i has no entries and no values."""
+
+    index: torch.Tensor | None  # the entries of x the slots use
+    applied: torch.Tensor | None  # x_B as applied (permuted under the control)
+    active: bool  # past the warm-up: J is the weighted objective
+    objective: Callable[[torch.Tensor], torch.Tensor]  # J from the per-task L_i
 
 
 @dataclass(frozen=True)
@@ -57,12 +71,15 @@ class MetaLearner:
     def __init__(self, spec: ExperimentSpec) -> None:
         self.spec = spec
         self.policy = spec.policy_config()
+        self.inner = spec.inner_step()
+        self.advantages = spec.advantage_config()
+        self.trpo = spec.trpo_config()
         self.theta: Params = init_params(self.policy, spec.seed)
         self.weighting = spec.weighting_config() if spec.uses_spsa else None
         self.weights = (
             None
             if self.weighting is None
-            else weighting.initial_state(self.weighting, spec.meta_batch_size, N_ML1_TASKS)
+            else weighting.initial_state(self.weighting, spec.meta_batch_size)
         )
         # (epoch, {slot i: (D_i, theta'_i)}) of the meta-batch, kept by `adapt` for the
         # meta-update, so the pre-adaptation episodes are neither sent nor adapted twice.
@@ -70,16 +87,11 @@ class MetaLearner:
 
     # -- per-task adaptation -------------------------------------------------------------
 
-    def _task_data(self, batch: EpisodeBatch) -> TaskData:
-        s = self.spec
-        scaling = s.advantage_scaling if s.normalize_advantages else None
-        return task_data(batch, s.discount, s.gae_lambda, scaling)
-
     def _adapt(self, batch: EpisodeBatch) -> tuple[TaskData, Params]:
         """D_i and theta'_i = theta - alpha grad L_in(theta; D_i) (detached)."""
-        data = self._task_data(batch)
+        data = task_data(batch, self.advantages)
         leaves = {k: v.detach().requires_grad_() for k, v in self.theta.items()}
-        adapted = adapt(self.policy, leaves, data, self.spec.inner_lr, self.spec.inner_steps, False)
+        adapted = adapt(self.policy, leaves, data, self.inner, False)
         return data, {k: v.detach() for k, v in adapted.items()}
 
     def policy_params(self) -> NumpyParams:
@@ -113,83 +125,15 @@ class MetaLearner:
         pre: list[EpisodeBatch] | None = None,
     ) -> UpdateStats:
         """The outer step on D'_i; D_i and theta'_i as kept by `adapt` this epoch, or
-        adapted here from `pre` (a fixed batch, in tests and benchmarks)."""
-        s = self.spec
-        if pre is not None:
-            adapted = [self._adapt(b) for b in pre]
-        elif (
-            self._kept is not None
-            and self._kept[0] == epoch
-            and sorted(self._kept[1]) == list(range(len(post)))
-        ):
-            adapted = [self._kept[1][slot] for slot in range(len(post))]
-        else:
-            raise RuntimeError(f"epoch {epoch}: its meta-batch was not adapted by this learner")
-        self._kept = None
-        tasks = []
-        for (pre_data, old), post_batch in zip(adapted, post, strict=True):
-            post_data = self._task_data(post_batch)
-            with torch.no_grad():
-                old_lp = log_prob(self.policy, old, post_data.observations, post_data.actions)
-            tasks.append(OuterTask(pre_data, post_data, old, old_lp))
+        adapted here from `pre` (a fixed batch, in tests and benchmarks).
 
-        config, state = self.weighting, self.weights
-        weighted = config is not None and weighting.is_active(config, epoch)
-        index = applied = None
-        if config is not None and state is not None:
-            index = weighting.entries(config, len(tasks), task_indices)
-            applied = weighting.applied_values(config, state, index, s.seed, epoch)
-
-        def objective(losses: torch.Tensor) -> torch.Tensor:
-            if weighted:
-                assert config is not None and applied is not None
-                return weighting.objective(config, applied, losses)
-            return losses.mean()
-
+        In four named steps: the tasks' outer data, the (weighted) objective J, TRPO's
+        step on J, and the weights' update from this epoch's signal."""
+        tasks = self._outer_tasks(post, epoch, pre)
+        weights = self._epoch_weights(epoch, len(tasks), task_indices)
         leaves = {k: v.detach().requires_grad_() for k, v in self.theta.items()}
-        params = list(leaves.values())
-        losses, kls = outer_losses_and_kls(
-            self.policy, leaves, tasks, s.inner_lr, s.inner_steps, s.first_order
-        )
-        objective_before = objective(losses)
-        grads = torch.autograd.grad(objective_before, params, retain_graph=True)
-        gradient = flat(grads)
-        if s.curvature == "gauss-newton":
-            hvp = gauss_newton_kl_product(
-                self.policy,
-                leaves,
-                tasks,
-                s.inner_lr,
-                s.first_order,
-                s.cg_damping,
-                s.curvature_subsample,
-            )
-        else:
-            hvp = hessian_vector_product(kls.mean(), params, s.cg_damping)
-        full_step = natural_gradient_step(gradient, hvp, s.max_kl, s.cg_iters)
-
-        def evaluate(vector: torch.Tensor) -> tuple[float, float, torch.Tensor]:
-            candidate = {
-                k: v.detach().requires_grad_() for k, v in unflatten(vector, leaves).items()
-            }
-            # Values only: the first-order path gives the same numbers without the inner graph.
-            new_losses, new_kls = outer_losses_and_kls(
-                self.policy, candidate, tasks, s.inner_lr, s.inner_steps, first_order=True
-            )
-            new_losses, new_kls = new_losses.detach(), new_kls.detach()
-            return float(objective(new_losses)), float(new_kls.mean()), new_losses
-
-        result = backtracking_line_search(
-            evaluate,
-            flatten(leaves).detach(),
-            full_step,
-            loss_before=float(objective_before.detach()),
-            extras_before=losses.detach(),
-            max_kl=s.max_kl,
-            step_scale=s.meta_lr,
-            backtrack_ratio=s.backtrack_ratio,
-            max_steps=s.ls_max_steps,
-        )
+        losses, kls = outer_losses_and_kls(self.policy, leaves, tasks, self.inner)
+        result = self._trpo_step(leaves, tasks, losses, kls, weights.objective)
         self.theta = {k: v.detach().clone() for k, v in unflatten(result.theta, leaves).items()}
         surrogate: torch.Tensor = result.extras  # type: ignore[assignment]
         stats = UpdateStats(
@@ -203,25 +147,135 @@ class MetaLearner:
             weight_signal_corr=None,
             weight_design_corr=None,
         )
-        if config is None or state is None or index is None or applied is None:
+        if weights.applied is None:
             return stats
+        return self._update_weights(stats, weights, post, surrogate, epoch, result.step)
 
+    def _outer_tasks(
+        self, post: list[EpisodeBatch], epoch: int, pre: list[EpisodeBatch] | None
+    ) -> list[OuterTask]:
+        """(D_i, D'_i, theta'_i, log pi_old_i on D'_i) of every slot."""
+        if pre is not None:
+            adapted = [self._adapt(b) for b in pre]
+        elif (
+            self._kept is not None
+            and self._kept[0] == epoch
+            and sorted(self._kept[1]) == list(range(len(post)))
+        ):
+            adapted = [self._kept[1][slot] for slot in range(len(post))]
+        else:
+            raise RuntimeError(f"epoch {epoch}: its meta-batch was not adapted by this learner")
+        self._kept = None
+        tasks = []
+        for (pre_data, old), post_batch in zip(adapted, post, strict=True):
+            post_data = task_data(post_batch, self.advantages)
+            with torch.no_grad():
+                old_lp = log_prob(self.policy, old, post_data.observations, post_data.actions)
+            tasks.append(OuterTask(pre_data, post_data, old, old_lp))
+        return tasks
+
+    def _epoch_weights(self, epoch: int, slots: int, task_indices: list[int]) -> EpochWeights:
+        """The entries of x the slots use, the values applied, and J over the L_i."""
+        config, state = self.weighting, self.weights
+        if config is None or state is None:
+            return EpochWeights(None, None, False, lambda losses: losses.mean())
+        index = weighting.entries(config, slots, task_indices)
+        applied = weighting.applied_values(config, state, index, self.spec.seed, epoch)
+        active = weighting.is_active(config, epoch)
+
+        def objective(losses: torch.Tensor) -> torch.Tensor:
+            return weighting.objective(config, applied, losses) if active else losses.mean()
+
+        return EpochWeights(index, applied, active, objective)
+
+    def _curvature(
+        self,
+        leaves: Params,
+        tasks: list[OuterTask],
+        kls: torch.Tensor,
+    ) -> Callable[[torch.Tensor], torch.Tensor]:
+        """v -> (H + damping I) v, H the Hessian of the mean KL_i at theta."""
+        t = self.trpo
+        if t.curvature == "gauss-newton":
+            return gauss_newton_kl_product(
+                self.policy, leaves, tasks, self.inner, t.cg_damping, t.curvature_subsample
+            )
+        return hessian_vector_product(kls.mean(), list(leaves.values()), t.cg_damping)
+
+    def _trpo_step(
+        self,
+        leaves: Params,
+        tasks: list[OuterTask],
+        losses: torch.Tensor,
+        kls: torch.Tensor,
+        objective: Callable[[torch.Tensor], torch.Tensor],
+    ) -> LineSearchResult:
+        """The natural-gradient step on J, then the line search; its extras: the L_i at the
+        accepted theta."""
+        t = self.trpo
+        objective_before = objective(losses)
+        gradient = flat(
+            torch.autograd.grad(objective_before, list(leaves.values()), retain_graph=True)
+        )
+        full_step = natural_gradient_step(
+            gradient, self._curvature(leaves, tasks, kls), t.max_kl, t.cg_iters
+        )
+        # Values only: the first-order path gives the same numbers without the inner graph.
+        values_only = replace(self.inner, first_order=True)
+
+        def evaluate(vector: torch.Tensor) -> tuple[float, float, torch.Tensor]:
+            candidate = {
+                k: v.detach().requires_grad_() for k, v in unflatten(vector, leaves).items()
+            }
+            new_losses, new_kls = outer_losses_and_kls(self.policy, candidate, tasks, values_only)
+            new_losses, new_kls = new_losses.detach(), new_kls.detach()
+            return float(objective(new_losses)), float(new_kls.mean()), new_losses
+
+        return backtracking_line_search(
+            evaluate,
+            flatten(leaves).detach(),
+            full_step,
+            loss_before=float(objective_before.detach()),
+            extras_before=losses.detach(),
+            max_kl=t.max_kl,
+            step_scale=t.step_scale,
+            backtrack_ratio=t.backtrack_ratio,
+            max_steps=t.line_search_steps,
+        )
+
+    def _update_weights(
+        self,
+        stats: UpdateStats,
+        weights: EpochWeights,
+        post: list[EpisodeBatch],
+        surrogate: torch.Tensor,
+        epoch: int,
+        accepted_step: int,
+    ) -> UpdateStats:
+        """The weights' update from this epoch's signal l_i, and its diagnostics."""
+        config, state = self.weighting, self.weights
+        assert config is not None and state is not None
+        assert weights.index is not None and weights.applied is not None
         signal = weighting.task_signal(
             config,
             surrogate,
             torch.tensor([b.mean_return for b in post]),
             torch.tensor([b.success_rate for b in post]),
-            s.max_episode_steps,
+            self.spec.max_episode_steps,
         )
         # Before this epoch's looks: the estimate the applied weights could have used (the
         # warm-up applies uniform weights, which have no r with anything).
-        designed = weighting.designed_weights(config, state.estimate, index) if weighted else None
+        designed = (
+            weighting.designed_weights(config, state.estimate, weights.index)
+            if weights.active
+            else None
+        )
         # The paper's signal is measured at the accepted theta: no step, no measurement.
         # A difficulty signal does not depend on the step, so it always counts.
-        if config.signal != "surrogate" or result.step >= 0:
-            state = weighting.update(config, state, index, signal, epoch, s.seed)
+        if config.signal != "surrogate" or accepted_step >= 0:
+            state = weighting.update(config, state, weights.index, signal, epoch, self.spec.seed)
         self.weights = state
-        relative = weighting.relative_weights(config, applied)
+        relative = weighting.relative_weights(config, weights.applied)
         return replace(
             stats,
             spsa_weights=tuple(state.values.tolist()),

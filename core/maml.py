@@ -15,9 +15,19 @@ from dataclasses import dataclass
 
 import torch
 
-from core.advantages import Scaling, compute_advantages
+from core.advantages import AdvantageConfig, compute_advantages
 from core.policy import Params, PolicyConfig, flat, kl_divergence, log_prob
 from core.sampling import EpisodeBatch
+
+
+@dataclass(frozen=True)
+class InnerStep:
+    """The adaptation: `steps` times theta' = theta - lr * grad L_in; first order: no gradient
+    through it in the outer step."""
+
+    lr: float
+    steps: int
+    first_order: bool
 
 
 @dataclass
@@ -29,17 +39,13 @@ class TaskData:
     advantages: torch.Tensor  # [N]
 
 
-def task_data(
-    batch: EpisodeBatch, discount: float, gae_lambda: float, scaling: Scaling | None
-) -> TaskData:
+def task_data(batch: EpisodeBatch, advantages: AdvantageConfig) -> TaskData:
     obs = torch.from_numpy(batch.observations)
-    advantages = compute_advantages(
-        obs, torch.from_numpy(batch.rewards), discount, gae_lambda, scaling
-    )
+    values = compute_advantages(obs, torch.from_numpy(batch.rewards), advantages)
     return TaskData(
         observations=obs.reshape(-1, obs.shape[-1]),
         actions=torch.from_numpy(batch.actions).reshape(-1, batch.actions.shape[-1]),
-        advantages=advantages.reshape(-1),
+        advantages=values.reshape(-1),
     )
 
 
@@ -51,17 +57,16 @@ def adapt(
     policy: PolicyConfig,
     params: Params,
     data: TaskData,
-    inner_lr: float,
-    inner_steps: int,
+    inner: InnerStep,
     create_graph: bool,
 ) -> Params:
-    """theta' after `inner_steps` gradient steps on the inner loss."""
+    """theta' after `inner.steps` gradient steps on the inner loss."""
     adapted = params
-    for _ in range(inner_steps):
+    for _ in range(inner.steps):
         loss = inner_loss(policy, adapted, data)
         grads = torch.autograd.grad(loss, list(adapted.values()), create_graph=create_graph)
         adapted = {
-            name: p - inner_lr * g for (name, p), g in zip(adapted.items(), grads, strict=True)
+            name: p - inner.lr * g for (name, p), g in zip(adapted.items(), grads, strict=True)
         }
     return adapted
 
@@ -91,17 +96,13 @@ def outer_losses_and_kls(
     policy: PolicyConfig,
     theta: Params,
     tasks: list[OuterTask],
-    inner_lr: float,
-    inner_steps: int,
-    first_order: bool,
+    inner: InnerStep,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-task surrogate losses L_i(theta) and KL_i(theta), each of shape [T]."""
     losses, kls = [], []
     for task in tasks:
-        adapted = adapt(
-            policy, theta, task.pre, inner_lr, inner_steps, create_graph=not first_order
-        )
-        if first_order:
+        adapted = adapt(policy, theta, task.pre, inner, create_graph=not inner.first_order)
+        if inner.first_order:
             # First-order MAML: theta'_i depends on theta only through the identity term.
             adapted = {
                 name: theta[name] + (p - theta[name]).detach() for name, p in adapted.items()
@@ -122,8 +123,7 @@ def gauss_newton_kl_product(
     policy: PolicyConfig,
     theta: Params,
     tasks: list[OuterTask],
-    inner_lr: float,
-    first_order: bool,
+    inner: InnerStep,
     damping: float,
     subsample: int = 1,
 ) -> Callable[[torch.Tensor], torch.Tensor]:
@@ -133,7 +133,7 @@ def gauss_newton_kl_product(
     gradient in theta' vanish there, and the term with the curvature of theta'(theta) drops
     out: exactly
 
-        H = (1/T) sum_i J_i^T F_i J_i,   J_i = I - inner_lr * Hess L_in_i(theta)  (I if first
+        H = (1/T) sum_i J_i^T F_i J_i,   J_i = I - inner.lr * Hess L_in_i(theta)  (I if first
         order),   F_i = Hess_phi mean_t KL(pi_old_i || pi_phi) at phi = theta'_i (the Fisher
         matrix on the states of D'_i).
 
@@ -144,20 +144,21 @@ def gauss_newton_kl_product(
     step; the line search still checks the KL on every step).
     """
     leaves = list(theta.values())
+    first_order = inner.first_order
     inner_grads, kl_grads, kl_leaves = [], [], []
     for task in tasks:
         if not first_order:
-            inner = inner_loss(policy, theta, every(task.pre, subsample))
-            inner_grads.append(flat(torch.autograd.grad(inner, leaves, create_graph=True)))
+            loss = inner_loss(policy, theta, every(task.pre, subsample))
+            inner_grads.append(flat(torch.autograd.grad(loss, leaves, create_graph=True)))
         adapted = {n: p.detach().requires_grad_() for n, p in task.old_params.items()}
         kl = mean_kl(policy, task.old_params, adapted, every(task.post, subsample))
         kl_leaves.append(list(adapted.values()))
         kl_grads.append(flat(torch.autograd.grad(kl, kl_leaves[-1], create_graph=True)))
 
     def inner_hvp(grad: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        """J u = u - inner_lr * Hess L_in u (J is symmetric, so also J^T u)."""
+        """J u = u - inner.lr * Hess L_in u (J is symmetric, so also J^T u)."""
         hu = torch.autograd.grad(grad @ u, leaves, retain_graph=True)
-        return u - inner_lr * flat(hu).detach()
+        return u - inner.lr * flat(hu).detach()
 
     def product(v: torch.Tensor) -> torch.Tensor:
         total = torch.zeros_like(v)

@@ -36,6 +36,12 @@ class EpochMetrics:
     # Added with the direct update: r(applied relative weights, those of the optimum at the
     # estimates before the epoch's looks); 1 where only the design is applied.
     weight_design_corr: float | None
+    # Added with the task sets (ML10, ML45); None for ML1. Success of each class of the set's
+    # train classes (post-adaptation, this epoch's meta-batch) or held-out classes (each
+    # meta-test), in the order of core.envs.set_classes; None for a class with no task there.
+    train_success_by_class: tuple[float | None, ...] | None
+    test_success_by_class: tuple[float | None, ...] | None
+    final_test_success_by_class: tuple[float | None, ...] | None
 
     def to_row(self) -> dict[str, Any]:
         """JSON-ready values: vectors as lists, missing values None."""
@@ -70,11 +76,12 @@ TIMING_COLUMNS: frozenset[str] = frozenset(
 
 
 def csv_value(value: Any) -> Any:
-    """Empty for missing values; vectors joined by ';' at full precision (repr)."""
+    """Empty for missing values; vectors joined by ';' at full precision (repr), a missing
+    entry empty."""
     if value is None:
         return ""
     if isinstance(value, list | tuple):
-        return ";".join(repr(v) for v in value)
+        return ";".join("" if v is None else repr(v) for v in value)
     return value
 
 
@@ -112,7 +119,7 @@ def parse_csv_row(row: dict[str, str]) -> dict[str, Any]:
         if text == "" or text is None:
             out[name] = None
         elif name in VECTOR_COLUMNS:
-            out[name] = [number(v, name) for v in text.split(";")]
+            out[name] = [None if v == "" else number(v, name) for v in text.split(";")]
         elif name in CSV_COLUMNS:
             out[name] = number(text, name)
         else:

@@ -11,7 +11,7 @@ import itertools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -117,7 +117,7 @@ def unflatten(vector: torch.Tensor, like: Params) -> Params:
     return out
 
 
-def policy_file(config: PolicyConfig, params: NumpyParams, metadata: dict) -> bytes:
+def policy_file(config: PolicyConfig, params: NumpyParams, metadata: dict[str, Any]) -> bytes:
     """theta as a torch file that loads without this project (`torch.load(weights_only=True)`).
 
     {"state_dict": {name: tensor}, "policy": the architecture (hidden sizes, output tanh,
@@ -144,7 +144,7 @@ def policy_file(config: PolicyConfig, params: NumpyParams, metadata: dict) -> by
     return buffer.getvalue()
 
 
-def read_policy_file(data: bytes) -> tuple[NumpyParams, dict]:
+def read_policy_file(data: bytes) -> tuple[NumpyParams, dict[str, Any]]:
     """(theta, everything else) of a file written by `policy_file`."""
     import io
 

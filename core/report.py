@@ -25,6 +25,7 @@ from __future__ import annotations
 import html
 import itertools
 import statistics
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,6 +34,7 @@ import torch
 from scipy import optimize, stats
 
 from core import weighting
+from core.envs import TASK_SETS, set_classes
 from core.weighting import WeightingConfig, correlation
 
 PHASES = {"train": "train_success_post", "test": "test_success"}
@@ -78,7 +80,7 @@ def final_score(run: Run) -> float | None:
     return run.rows[-1].get("final_test_success") if run.rows else None
 
 
-EVALUATION_STATISTICS = {
+EVALUATION_STATISTICS: dict[str, tuple[str, Callable[[Run], float | None]]] = {
     "max": ("max over meta-tests (the paper's)", lambda run: max_success(run, "test")),
     "last3": ("mean of the last 3 meta-tests", last_mean),
     "final": ("final meta-test, all held-out tasks", final_score),
@@ -377,9 +379,36 @@ class Report:
     evaluation: dict[str, dict[str, dict[str, Evaluation]]] = field(default_factory=dict)
     weights: list[WeightTrace] = field(default_factory=list)  # finished runs with weights
     unfinished: list[int] = field(default_factory=list)
+    # by_class[task set][arm]: per held-out class, (mean, sample sd, n) over seeds of the
+    # final meta-test's success (the last meta-test's where a run has no final one)
+    by_class: dict[str, dict[str, list[tuple[float | None, float | None, int]]]] = field(
+        default_factory=dict
+    )
 
 
-def evaluate(finished: list[Run], task: str, arms: list[str], baseline: str) -> dict:
+def held_out_by_class(run: Run) -> list[float | None] | None:
+    """A task-set run's success per held-out class at its end."""
+    for name in ("final_test_success_by_class", "test_success_by_class"):
+        found = [r[name] for r in run.rows if r.get(name) is not None]
+        if found:
+            return list(found[-1])
+    return None
+
+
+def class_cells(
+    finished: list[Run], task: str, arm: str
+) -> list[tuple[float | None, float | None, int]]:
+    runs = [r for r in finished if r.task == task and r.arm == arm]
+    per_run = [v for r in runs if (v := held_out_by_class(r)) is not None]
+    columns = [[v for v in c if v is not None] for c in zip(*per_run, strict=True)]
+    return [(_mean(c), _std(c), len(c)) for c in columns] or [(None, None, 0)] * len(
+        set_classes(task, "test")
+    )
+
+
+def evaluate(
+    finished: list[Run], task: str, arms: list[str], baseline: str
+) -> dict[str, dict[str, Evaluation]]:
     out: dict[str, dict[str, Evaluation]] = {}
     for name, (_, statistic) in EVALUATION_STATISTICS.items():
         per_arm: dict[str, dict[int, float]] = {
@@ -418,6 +447,11 @@ def build_report(runs: list[Run], threshold: float = 0.5, baseline: str = "maml"
     report.evaluation = {task: evaluate(finished, task, arms, baseline) for task in tasks}
     traces = [t for r in finished if (t := weight_trace(r)) is not None]
     report.weights = sorted(traces, key=lambda t: (t.task, arms.index(t.arm), t.seed))
+    report.by_class = {
+        task: {arm: class_cells(finished, task, arm) for arm in arms}
+        for task in tasks
+        if task in TASK_SETS
+    }
     for phase in PHASES:
         report.table[phase] = {}
         for arm in arms:
@@ -483,6 +517,20 @@ def table_rows(report: Report, phase: str) -> list[list[str]]:
         ]
         rows.append(row)
     return rows
+
+
+def class_rows(report: Report, task: str) -> list[list[str]]:
+    """A task set's held-out classes as text cells, the header first."""
+    rows = [["arm", *set_classes(task, "test")]]
+    for arm, cells in report.by_class[task].items():
+        rows.append([arm, *(f"{_fmt(m)} ± {_fmt(sd)} (n={n})" for m, sd, n in cells)])
+    return rows
+
+
+CLASS_CAPTION = (
+    "Success on each held-out class at the end of a run (the final meta-test), mean ± sample "
+    "sd over seeds"
+)
 
 
 def _interval(paired: Paired | None) -> str:
@@ -581,6 +629,10 @@ def sections(report: Report) -> list[tuple[str, str, list[list[str]]]]:
     out += [
         (f"Evaluation, {task}", EVALUATION_CAPTION, evaluation_rows(report, task))
         for task in report.tasks
+    ]
+    out += [
+        (f"Held-out classes, {task}", CLASS_CAPTION, class_rows(report, task))
+        for task in report.by_class
     ]
     if report.weights:
         out.append(("Weights", WEIGHTS_CAPTION, weight_rows(report)))

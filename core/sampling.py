@@ -12,13 +12,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 
 from core import streams
-from core.envs import ML1Benchmark, TaskRef
+from core.envs import Benchmark, EpisodeEnvs, TaskRef
 from core.policy import NumpyParams, PolicyConfig, action_mean, from_numpy, log_std
 
 
@@ -55,11 +55,11 @@ class EpisodeBatch:
 
     @property
     def n_episodes(self) -> int:
-        return self.observations.shape[0]
+        return int(self.observations.shape[0])
 
     @property
     def n_steps(self) -> int:
-        return self.observations.shape[0] * self.observations.shape[1]
+        return int(self.observations.shape[0] * self.observations.shape[1])
 
     @property
     def success_rate(self) -> float:
@@ -101,7 +101,7 @@ Watch = Callable[[int, object, bool], None]
 
 
 def collect_episodes(
-    envs: list,
+    envs: list[Any],
     task: object,
     policy: PolicyConfig,
     params: NumpyParams,
@@ -149,25 +149,19 @@ def collect_episodes(
 
 
 class LocalSampler:
-    """Collects every group in this process, with one pool of K environments."""
+    """Collects every group in this process, with K environments of each class."""
 
     def __init__(
-        self, benchmark: ML1Benchmark, policy: PolicyConfig, episodes: int, max_episode_steps: int
+        self, benchmark: Benchmark, policy: PolicyConfig, episodes: int, max_episode_steps: int
     ) -> None:
-        self.benchmark = benchmark
         self.policy = policy
         self.max_episode_steps = max_episode_steps
-        self.envs = [benchmark.make_env() for _ in range(episodes)]
+        self.envs = EpisodeEnvs(benchmark, episodes)
 
     def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]:
         return [
             collect_episodes(
-                self.envs,
-                self.benchmark.task(r.task),
-                self.policy,
-                r.params,
-                r.seed,
-                self.max_episode_steps,
+                *self.envs.for_task(r.task), self.policy, r.params, r.seed, self.max_episode_steps
             )
             for r in requests
         ]

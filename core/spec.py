@@ -22,10 +22,13 @@ from pydantic import (
     model_validator,
 )
 
-from core.advantages import Scaling
+from core.advantages import AdvantageConfig, Scaling
+from core.envs import TASK_SETS, EnvBackend, EnvConfig, n_tasks, set_classes
 from core.fast_env import FAST_TASKS
+from core.maml import InnerStep
 from core.policy import PolicyConfig, Reduction
 from core.spsa import Schedule, SpsaConfig
+from core.trpo import Curvature, TrpoConfig
 from core.weighting import Kind, Signal, Update, WeightingConfig, WeightsBy
 
 ML1_TASKS: tuple[str, ...] = tuple(sorted(ALL_V3_ENVIRONMENTS))
@@ -33,7 +36,6 @@ ALGORITHMS: tuple[str, ...] = ("maml", "maml-spsa-delta", "maml-spsa-track")
 
 Algorithm = Literal["maml", "maml-spsa-delta", "maml-spsa-track"]
 PresetName = Literal["paper", "standard"]
-EnvBackend = Literal["metaworld", "fast"]
 
 
 def _json_number(value: Any) -> Any:
@@ -71,20 +73,42 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 PAPER_EPOCHS = {"push-v3": 1200}  # the paper trains push twice as long; all else 600
 DEFAULT_EPOCHS = 600
+# Meta-World+'s settings for the task sets: a meta-batch of 20 (ML10) or 45 (ML45), and
+# 2e6 training env steps per train class, hence the epochs that spend them.
+TASK_SET_META_BATCH = {"ML10": 20, "ML45": 45}
+TASK_SET_STEPS_PER_CLASS = 2_000_000
 
 
 # The task names the API accepts, published as an enum (the validator maps -v2 onto -v3).
-TASK_NAMES: tuple[str, ...] = ML1_TASKS + tuple(t[: -len("-v3")] + "-v2" for t in ML1_TASKS)
+TASK_NAMES: tuple[str, ...] = (
+    ML1_TASKS + tuple(t[: -len("-v3")] + "-v2" for t in ML1_TASKS) + tuple(TASK_SETS)
+)
 TaskName = Annotated[str, WithJsonSchema({"type": "string", "enum": list(TASK_NAMES)})]
 
 
 def canonical_task_name(name: str) -> str:
     """Map the paper's `-v2` names onto metaworld 3's `-v3` tasks; reject unknown names."""
+    if name in TASK_SETS:
+        return name
     if name.endswith("-v2"):
         name = name[: -len("-v2")] + "-v3"
     if name not in ML1_TASKS:
-        raise ValueError(f"unknown ML1 task {name!r}; valid tasks: {', '.join(ML1_TASKS)}")
+        raise ValueError(
+            f"unknown task {name!r}; valid: an ML1 task ({', '.join(ML1_TASKS)}) or a task "
+            f"set ({', '.join(TASK_SETS)})"
+        )
     return name
+
+
+def task_set_epochs(task: str, data: dict[str, Any]) -> int:
+    """The epochs that spend TASK_SET_STEPS_PER_CLASS per train class (at least one)."""
+    fields = ExperimentSpec.model_fields
+    per_epoch = 2
+    for name in ("meta_batch_size", "episodes_per_task", "max_episode_steps"):
+        value = data.get(name, fields[name].default)
+        per_epoch *= value if isinstance(value, int) and value > 0 else fields[name].default
+    total = TASK_SET_STEPS_PER_CLASS * len(set_classes(task, "train"))
+    return max(1, -(-total // per_epoch))
 
 
 class ExperimentSpec(BaseModel):
@@ -92,7 +116,10 @@ class ExperimentSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    task: TaskName = Field(description="ML1 task name, e.g. reach-v3 (the paper's -v2 names work)")
+    task: TaskName = Field(
+        description="an ML1 task, e.g. reach-v3 (the paper's -v2 names work), or a task set: "
+        "ML10 or ML45 (meta-train on its train classes, meta-test on its held-out classes)"
+    )
     algorithm: Algorithm = Field(
         "maml",
         description="maml, or the paper's maml-spsa-delta / -track (a weighted multi-task loss)",
@@ -111,21 +138,35 @@ class ExperimentSpec(BaseModel):
         DEFAULT_EPOCHS,
         ge=1,
         le=100_000,
-        description="meta-iterations (default 600, push 1200 with the paper preset)",
+        description="meta-iterations (default 600, push 1200 with the paper preset; a task "
+        "set: those that spend 2e6 env steps per train class)",
     )
-    meta_batch_size: Int = Field(10, ge=1, le=50, description="tasks per epoch (T)")
+    meta_batch_size: Int = Field(
+        10,
+        ge=1,
+        le=50,
+        description="tasks per epoch (T); a task set: the slots go round its train classes "
+        "(default 20 for ML10, 45 for ML45)",
+    )
     episodes_per_task: Int = Field(10, ge=1, le=100, description="episodes per task (K)")
     max_episode_steps: Int = Field(
         500, ge=1, le=500, description="steps of an episode (Meta-World's horizon is 500)"
     )
     eval_every: Int = Field(10, ge=0, le=100_000, description="meta-test period; 0 = never")
-    n_test_tasks: Int = Field(10, ge=1, le=50, description="held-out tasks of each meta-test")
+    n_test_tasks: Int = Field(
+        10,
+        ge=1,
+        le=50,
+        description="held-out tasks of each meta-test (a task set: spread evenly over its "
+        "held-out classes)",
+    )
     final_test_tasks: Int = Field(
         50,
         ge=0,
         le=50,
-        description="held-out tasks of the final meta-test after the last epoch (all 50 by "
-        "default: the score a reviewer accepts); 0 = none",
+        description="held-out tasks of the final meta-test after the last epoch (all 50 of "
+        "ML1's by default: the score a reviewer accepts; 10 of each held-out class of a task "
+        "set); 0 = none",
     )
 
     # Policy.
@@ -183,7 +224,7 @@ class ExperimentSpec(BaseModel):
     cg_damping: Float = Field(
         1e-5, ge=0.0, le=1.0, description="damping added to the KL's Hessian in CG"
     )
-    curvature: Literal["exact", "gauss-newton"] = Field(
+    curvature: Curvature = Field(
         "exact",
         description="how CG multiplies by the KL's Hessian: Pearlmutter's trick through the "
         "adaptation step, or the equal J^T F J form (one inner step only)",
@@ -202,7 +243,8 @@ class ExperimentSpec(BaseModel):
         "hot spots computed without Python overhead (core/fast_env.py: equal rewards and "
         "success flags, observations within 1e-12). Fast covers "
         + ", ".join(sorted(FAST_TASKS))
-        + "; other tasks fall back to metaworld, and the stored spec says so",
+        + "; other tasks fall back to metaworld, and the stored spec says so (a task set "
+        "keeps fast for the classes it covers)",
     )
 
     # Multi-task weights (SPSA variants only).
@@ -245,7 +287,9 @@ class ExperimentSpec(BaseModel):
         "tilted: softmax(eta), hard tasks up",
     )
     weights_by: WeightsBy = Field(
-        "slot", description="one weight per meta-batch slot (the paper) or per ML1 train task"
+        "slot",
+        description="one weight per meta-batch slot (the paper), per train task, or per "
+        "train class of a task set",
     )
     weight_signal: Signal = Field(
         "surrogate",
@@ -290,11 +334,16 @@ class ExperimentSpec(BaseModel):
         if values is None:
             return data  # the Literal check on `preset` reports it
         filled = {**values, **data}
-        if "epochs" not in data and isinstance(data.get("task"), str):
-            try:
-                task = canonical_task_name(data["task"])
-            except ValueError:
-                return filled  # the task validator reports it
+        if not isinstance(data.get("task"), str):
+            return filled
+        try:
+            task = canonical_task_name(data["task"])
+        except ValueError:
+            return filled  # the task validator reports it
+        if task in TASK_SETS:
+            filled.setdefault("meta_batch_size", TASK_SET_META_BATCH[task])
+            filled.setdefault("epochs", task_set_epochs(task, filled))
+        elif "epochs" not in data:
             filled["epochs"] = PAPER_EPOCHS.get(task, DEFAULT_EPOCHS)
         return filled
 
@@ -306,7 +355,9 @@ class ExperimentSpec(BaseModel):
     @field_validator("env_backend")
     @classmethod
     def _fast_where_covered(cls, value: str, info: ValidationInfo) -> str:
-        return "metaworld" if value == "fast" and info.data.get("task") not in FAST_TASKS else value
+        task = info.data.get("task")
+        classes = set_classes(task, "train") + set_classes(task, "test") if task else ()
+        return "metaworld" if value == "fast" and FAST_TASKS.isdisjoint(classes) else value
 
     @field_validator("curvature")
     @classmethod
@@ -322,6 +373,11 @@ class ExperimentSpec(BaseModel):
             raise ValueError(
                 "maml-spsa-track compares with the previous epoch's signal of the same slot, "
                 "so it needs weights_by 'slot'; use maml-spsa-delta with weights by task"
+            )
+        if value == "class" and info.data.get("task") not in TASK_SETS:
+            raise ValueError(
+                f"weights by class need a task set ({', '.join(TASK_SETS)}); an ML1 task has "
+                "one class"
             )
         return value
 
@@ -361,10 +417,42 @@ class ExperimentSpec(BaseModel):
             log_prob_reduction=self.log_prob_reduction,
         )
 
+    def env_config(self) -> EnvConfig:
+        return EnvConfig(task=self.task, seed=self.seed, backend=self.env_backend)
+
+    def inner_step(self) -> InnerStep:
+        return InnerStep(lr=self.inner_lr, steps=self.inner_steps, first_order=self.first_order)
+
+    def advantage_config(self) -> AdvantageConfig:
+        scaling = self.advantage_scaling if self.normalize_advantages else None
+        return AdvantageConfig(self.discount, self.gae_lambda, scaling)
+
+    def trpo_config(self) -> TrpoConfig:
+        return TrpoConfig(
+            max_kl=self.max_kl,
+            step_scale=self.meta_lr,
+            backtrack_ratio=self.backtrack_ratio,
+            line_search_steps=self.ls_max_steps,
+            cg_iters=self.cg_iters,
+            cg_damping=self.cg_damping,
+            curvature=self.curvature,
+            curvature_subsample=self.curvature_subsample,
+        )
+
+    @property
+    def weight_entries(self) -> int:
+        """The size of the weighting's x: slots, the set's train tasks or train classes."""
+        if self.weights_by == "slot":
+            return self.meta_batch_size
+        if self.weights_by == "task":
+            return n_tasks(self.task, "train")
+        return len(set_classes(self.task, "train"))
+
     def weighting_config(self) -> WeightingConfig:
         return WeightingConfig(
             kind=self.weighting,
             by=self.weights_by,
+            entries=self.weight_entries,
             signal=self.weight_signal,
             permute=self.weight_permutation,
             spsa=SpsaConfig(

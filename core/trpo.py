@@ -10,12 +10,26 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 
 from core.policy import flat
 
 Vector = torch.Tensor
+Curvature = Literal["exact", "gauss-newton"]
+
+
+@dataclass(frozen=True)
+class TrpoConfig:
+    max_kl: float  # the trust region: mean KL allowed per step
+    step_scale: float  # meta_lr: scales every step
+    backtrack_ratio: float
+    line_search_steps: int
+    cg_iters: int
+    cg_damping: float
+    curvature: Curvature  # how CG multiplies by the KL's Hessian (core/maml.py)
+    curvature_subsample: int  # gauss-newton: the Hessians on every k-th step
 
 
 def hessian_vector_product(

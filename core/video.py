@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image, ImageDraw
 
-from core.envs import ML1Benchmark, TaskRef
+from core.envs import Benchmark, EpisodeEnvs, TaskRef
 from core.evaluation import trained_learner
 from core.policy import NumpyParams
 from core.sampling import EpisodeBatch, Phase, SeedKey, collect_episodes
@@ -50,12 +50,13 @@ def record(
 ) -> list[Episode]:
     """The first episode before and after adaptation on ML1 test goal `goal`."""
     os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen; read when the renderer starts
-    benchmark = ML1Benchmark(spec.task, spec.seed, spec.env_backend)
-    envs = [benchmark.make_env() for _ in range(spec.episodes_per_task)]
+    envs, task = EpisodeEnvs(Benchmark(spec.env_config()), spec.episodes_per_task).for_task(
+        TaskRef("test", goal)
+    )
     shown = envs[0]
     shown.render_mode = "rgb_array"
     shown.mujoco_renderer.width = shown.mujoco_renderer.height = size
-    task, policy = benchmark.task(TaskRef("test", goal)), spec.policy_config()
+    policy = spec.policy_config()
     steps = set(frame_indices(spec.max_episode_steps, every))
     learner = trained_learner(spec, theta)
 

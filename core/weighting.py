@@ -52,13 +52,14 @@ from typing import Literal
 import torch
 
 from core import streams
+from core.envs import GOALS_PER_CLASS
 from core.spsa import SpsaConfig, perturbation, spsa_step, step_sizes, weighted_meta_loss
 
 MAX_STEP_REWARD = 10.0  # Meta-World's rewards lie in [0, 10] per step
 
 
 Kind = Literal["paper", "uncertainty", "tilted"]
-WeightsBy = Literal["slot", "task"]
+WeightsBy = Literal["slot", "task", "class"]
 Signal = Literal["surrogate", "return-gap", "failure-rate"]
 Update = Literal["spsa", "gradient", "direct"]
 
@@ -67,6 +68,7 @@ Update = Literal["spsa", "gradient", "direct"]
 class WeightingConfig:
     kind: Kind
     by: WeightsBy
+    entries: int  # the size of x: the meta-batch's slots, or the set's train tasks or classes
     signal: Signal
     permute: bool
     spsa: SpsaConfig  # Delta or Track, warm-up, and the paper's schedule, clip and norm
@@ -101,11 +103,10 @@ class WeightState:
         return cls(values, SignalEstimate(zeros, zeros, None))
 
 
-def initial_state(config: WeightingConfig, n_slots: int, n_tasks: int) -> WeightState:
+def initial_state(config: WeightingConfig, n_slots: int) -> WeightState:
     """w = 1/T (the paper), s = 0 or eta = 0 (uniform softmax); no looks yet."""
-    size = n_tasks if config.by == "task" else n_slots
     start = 1.0 / n_slots if config.kind == "paper" else 0.0
-    return WeightState.unobserved(torch.full((size,), start, dtype=torch.float64))
+    return WeightState.unobserved(torch.full((config.entries,), start, dtype=torch.float64))
 
 
 def observe(
@@ -161,8 +162,11 @@ def is_active(config: WeightingConfig, epoch: int) -> bool:
 
 
 def entries(config: WeightingConfig, slots: int, task_indices: list[int]) -> torch.Tensor:
-    """Which entries of x the epoch's slots use."""
-    return torch.tensor(task_indices if config.by == "task" else range(slots), dtype=torch.long)
+    """Which entries of x the epoch's slots use: its slots, its tasks or their classes."""
+    if config.by == "slot":
+        return torch.arange(slots, dtype=torch.long)
+    by_task = torch.tensor(task_indices, dtype=torch.long)
+    return by_task if config.by == "task" else by_task // GOALS_PER_CLASS
 
 
 def applied_values(

@@ -1,3 +1,4 @@
+import json
 import os
 import subprocess
 import sys
@@ -98,21 +99,23 @@ def wait_for(predicate, timeout: float = 300, interval: float = 0.3, what: str =
 
 
 def tiny_flags(max_steps: int = 30, eval_every: int = 0) -> list[str]:
-    """`metarl run|submit` flags of a seconds-long experiment: 2 epochs, 2 tasks, 1 episode."""
-    return [
-        "--task",
-        "reach-v3",
-        "--epochs",
-        "2",
-        "--meta-batch-size",
-        "2",
-        "--episodes-per-task",
-        "1",
-        "--max-episode-steps",
-        str(max_steps),
-        "--eval-every",
-        str(eval_every),
-    ]
+    """`metarl run|submit` flags of TINY_FIELDS on reach-v3: a spec flag where the field has
+    one, `--set` for the rest."""
+    from service.cli.main import PER_RUN_FLAGS, SPEC_FLAGS
+
+    fields = {
+        **TINY_FIELDS,
+        "task": "reach-v3",
+        "max_episode_steps": max_steps,
+        "eval_every": eval_every,
+    }
+    flags: list[str] = []
+    for name, value in fields.items():
+        if name in PER_RUN_FLAGS + SPEC_FLAGS:
+            flags += ["--" + name.replace("_", "-"), str(value)]
+        else:
+            flags += ["--set", f"{name}={json.dumps(value)}"]
+    return flags
 
 
 @pytest.fixture(scope="session")

@@ -1,6 +1,7 @@
 import torch
 
 from core.advantages import (
+    AdvantageConfig,
     baseline_features,
     compute_advantages,
     discounted_returns,
@@ -56,9 +57,13 @@ def test_linear_baseline_recovers_returns_that_are_linear_in_the_features():
 
 def test_normalised_advantages_have_zero_mean_unit_std():
     torch.manual_seed(1)
-    adv = compute_advantages(torch.randn(3, 20, 5), torch.rand(3, 20), 0.99, 1.0, "std")
+    adv = compute_advantages(
+        torch.randn(3, 20, 5), torch.rand(3, 20), AdvantageConfig(0.99, 1.0, "std")
+    )
     assert abs(float(adv.mean())) < 1e-5 and abs(float(adv.std()) - 1.0) < 1e-4
-    raw = compute_advantages(torch.randn(3, 20, 5), torch.rand(3, 20), 0.99, 1.0, None)
+    raw = compute_advantages(
+        torch.randn(3, 20, 5), torch.rand(3, 20), AdvantageConfig(0.99, 1.0, None)
+    )
     assert abs(float(raw.std()) - 1.0) > 1e-3
     assert torch.allclose(
         normalize(torch.tensor([1.0, 3.0])), torch.tensor([-0.7071, 0.7071]), atol=1e-4

@@ -121,7 +121,7 @@ def test_a_full_queue_is_refused_with_429_and_stores_nothing(tmp_path):
 
 
 BAD_BODIES = [
-    ({"task": "fly-v3"}, "task", "unknown ML1 task"),
+    ({"task": "fly-v3"}, "task", "unknown task"),
     ({"task": "reach-v3", "algorithm": "ppo"}, "algorithm", "Input should be"),
     ({"task": "reach-v3", "epochs": "many"}, "epochs", "should be a number"),
     ({"task": "reach-v3", "epochs": 2.5}, "epochs", "valid integer"),
@@ -143,6 +143,11 @@ BAD_BODIES = [
     ({"task": "reach-v3", "weight_signal": "luck"}, "weight_signal", "Input should be"),
     ({"task": "reach-v3", "tilt_clip": -1}, "tilt_clip", "greater than"),
     ({"task": "reach-v3", "final_test_tasks": 51}, "final_test_tasks", "less than"),
+    (
+        {"task": "push-v3", "algorithm": "maml-spsa-delta", "weights_by": "class"},
+        "weights_by",
+        "task set",
+    ),
     ({"task": "reach-v3", "advantage_scaling": "mad"}, "advantage_scaling", "Input should be"),
     ({"task": "reach-v3", "weight_update": "guess"}, "weight_update", "Input should be"),
     (

@@ -180,6 +180,19 @@ def test_newest_experiments_come_first_and_older_ones_page_in_with_filters(serve
     wait_for(lambda: shown(ids[-1]), timeout=20, what="the sweep's newest first")
 
 
+def run_first(api: httpx.Client, spec: dict) -> dict:
+    """Submit ahead of the queue (the paging test's sweep of 231 may still be waiting there)
+    and wait for the experiment to succeed."""
+    created = api.post("/experiments", params={"priority": 10}, json=spec).json()
+    return wait_for(
+        lambda: (
+            (e := api.get(f"/experiments/{created['id']}").json())["status"] == "succeeded" and e
+        ),
+        timeout=300,
+        what=f"experiment {created['id']} to finish",
+    )
+
+
 def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(server, browser):
     api = httpx.Client(base_url=server.url, timeout=30)
     weighted = {
@@ -189,15 +202,7 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
         "weighting": "tilted",
         "spsa_warmup_epochs": 1,
     }
-    # Ahead of the queue: the paging test's sweep of 231 may still be waiting there.
-    created = api.post("/experiments", params={"priority": 10}, json=weighted).json()
-    done = wait_for(
-        lambda: (
-            (e := api.get(f"/experiments/{created['id']}").json())["status"] == "succeeded" and e
-        ),
-        timeout=300,
-        what="the experiment to finish",
-    )
+    done = run_first(api, weighted)
     browser.get(server.url + done["links"]["page"])
 
     wait_for(
@@ -249,6 +254,51 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
     for bad in ("999999", "abc", "9" * 40):
         missing = api.get(f"/ui/experiments/{bad}")
         assert missing.status_code == 404 and f"No experiment {bad}" in missing.text
+
+
+def test_an_ml10_experiment_runs_on_ray_and_its_page_shows_success_by_class(server, browser):
+    """A tiny ML10 run through the service (rollout actors with an env per class met), its
+    per-class columns over REST and CSV, and the page's tables of the set's classes."""
+    api = httpx.Client(base_url=server.url, timeout=30)
+    fields = {
+        **TINY_FIELDS,
+        "task": "ML10",
+        "epochs": 1,
+        "meta_batch_size": 10,
+        "max_episode_steps": 20,
+        "n_test_tasks": 5,
+        "final_test_tasks": 5,
+    }
+    done = run_first(api, fields)
+    (row,) = api.get(done["links"]["metrics"]).json()
+    assert len(row["train_success_by_class"]) == 10 and len(row["test_success_by_class"]) == 5
+    assert len(row["final_test_success_by_class"]) == 5
+    assert "train_success_by_class" in api.get(done["links"]["csv"]).text.splitlines()[0]
+
+    browser.get(server.url + done["links"]["page"])
+    wait_for(
+        lambda: (
+            browser.execute_script(
+                "return !document.getElementById('by-class').hidden"
+                " && document.querySelectorAll('#test-classes tbody tr').length"
+            )
+            == 5
+        ),
+        what="the per-class tables",
+    )
+    train = browser.execute_script(
+        "return [...document.querySelectorAll('#train-classes tbody tr')]"
+        ".map(r => [r.cells[0].textContent, r.cells[1].textContent])"
+    )
+    assert [name for name, _ in train][:3] == ["reach-v3", "push-v3", "pick-place-v3"]
+    assert len(train) == 10 and all(value != "" for _, value in train)
+    held_out = browser.execute_script(
+        "return [...document.querySelectorAll('#test-classes tbody tr')]"
+        ".map(r => r.cells[0].textContent)"
+    )
+    assert "reach-v3" not in held_out and "door-close-v3" in held_out
+    ARTIFACTS.mkdir(exist_ok=True)
+    browser.save_screenshot(str(ARTIFACTS / "experiment-ml10.png"))
 
 
 def test_a_comparison_page_puts_arms_side_by_side(server, browser):

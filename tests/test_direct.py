@@ -1,5 +1,7 @@
 """The direct update: weights that apply their design, on a simulation shaped like reach-v3."""
 
+from dataclasses import replace
+
 import numpy as np
 import torch
 
@@ -32,10 +34,10 @@ def direct(**fields) -> weighting.WeightingConfig:
 def simulate(config: weighting.WeightingConfig, difficulty: torch.Tensor, seed: int):
     """(state, [(applied relative weights, the true optimum's, on the batch) per epoch])."""
     rng = np.random.default_rng(seed)
-    state = weighting.initial_state(config, 10, 50)
+    state = weighting.initial_state(config, 10)
     epochs = []
     for epoch in range(EPOCHS):
-        tasks = [t.index for t in sample_train_tasks(50, 10, seed, epoch)]
+        tasks = [t.index for t in sample_train_tasks("reach-v3", 10, seed, epoch)]
         index = weighting.entries(config, 10, tasks)
         level = 0.6 - 0.4 * epoch / EPOCHS  # the policy learns: every task gets easier
         truth = level + difficulty
@@ -88,13 +90,15 @@ def test_the_permuted_control_applies_the_same_weights_with_no_task_in_them():
 
 def test_an_estimate_pulls_a_task_with_few_looks_toward_the_average():
     config = direct(weighting="tilted", weight_prior_looks=2.0)
-    state = weighting.initial_state(config, 2, 4)
+    config = replace(config, entries=4)
+    state = weighting.initial_state(config, 2)
     state = weighting.update(config, state, torch.tensor([0, 1]), torch.tensor([0.5, 0.3]), 0, 0)
     # Centred looks +0.1 and -0.1, each shrunk by 1 / (1 + 2); the level is the batch's 0.4.
     expected = torch.tensor([0.4 + 0.1 / 3, 0.4 - 0.1 / 3, 0.4, 0.4], dtype=torch.float64)
     assert torch.allclose(state.values, expected)
     never = direct(weighting="tilted", weight_prior_looks=0.0)
-    fresh = weighting.estimated_signal(never, weighting.initial_state(never, 2, 4).estimate)
+    never = replace(never, entries=4)
+    fresh = weighting.estimated_signal(never, weighting.initial_state(never, 2).estimate)
     assert torch.equal(fresh, torch.zeros(4, dtype=torch.float64))  # no look: no NaN
 
 
@@ -137,8 +141,8 @@ def test_the_gradient_update_steps_along_ms_exact_gradient():
             weight_update="gradient",
             spsa_warmup_epochs=0,
         )
-        config = spec.weighting_config()
-        state = weighting.initial_state(config, 2, 3)
+        config = replace(spec.weighting_config(), entries=3)
+        state = weighting.initial_state(config, 2)
         signal = torch.tensor([0.2, 0.4], dtype=torch.float64)
         state = weighting.update(config, state, torch.tensor([0, 2]), signal, 0, 0)
         untouched = 0.5 if kind == "paper" else 0.0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from core.envs import ML1Benchmark, TaskRef, sample_train_tasks
+from core.envs import Benchmark, TaskRef, sample_train_tasks
 from core.experiment import adapt_and_sample, local_sampler, run_epochs
 from core.learner import MetaLearner
 from core.metrics import CSV_COLUMNS, TIMING_COLUMNS
@@ -79,9 +79,9 @@ def test_meta_train_uses_train_tasks_and_meta_test_only_held_out_tasks():
     assert train and test
     assert {r.split for r in train} == {"train"} and {r.split for r in test} == {"test"}
     assert len(test) == 3  # the same fixed held-out tasks every evaluation
-    bench = ML1Benchmark(spec.task, spec.seed)
+    bench = Benchmark(spec.env_config())
     # The held-out split really holds other goals than the train split.
-    env = bench.make_env()
+    env = bench.make_env(spec.task)
     goals = {}
     for split in ("train", "test"):
         goals[split] = set()
@@ -155,7 +155,7 @@ def test_metarl_run_end_to_end(tmp_path, algorithm):
 def test_metarl_run_rejects_bad_input_with_a_message(tmp_path):
     result = metarl("run", "--task", "nope-v3", "--epochs", "0", "--out", str(tmp_path / "x"))
     assert result.returncode == 2
-    assert "unknown ML1 task 'nope-v3'" in result.stderr and "epochs" in result.stderr
+    assert "unknown task 'nope-v3'" in result.stderr and "epochs" in result.stderr
     assert "Traceback" not in result.stderr
     assert not (tmp_path / "x").exists()
 
@@ -163,7 +163,7 @@ def test_metarl_run_rejects_bad_input_with_a_message(tmp_path):
 def test_tasks_adapted_one_at_a_time_in_any_order_give_the_same_meta_update():
     """What the pipelined sampler does: each task adapted on its own call, as it arrives."""
     spec = tiny_spec(meta_batch_size=3)
-    tasks = sample_train_tasks(50, spec.meta_batch_size, spec.seed, 0)
+    tasks = sample_train_tasks(spec.task, spec.meta_batch_size, spec.seed, 0)
     phases = (Phase.TRAIN_PRE, Phase.TRAIN_POST)
     pre, post = adapt_and_sample(spec, local_sampler(spec), MetaLearner(spec), tasks, 0, phases)
     indices = [t.index for t in tasks]

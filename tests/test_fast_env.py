@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from metaworld.policies import SawyerPickPlaceV3Policy, SawyerPushV3Policy, SawyerReachV3Policy
 
-from core.envs import ML1Benchmark, TaskRef
+from core.envs import Benchmark, EnvConfig, TaskRef
 from core.experiment import run_in_process
 from core.fast_env import FAST_TASKS, accelerate
 from core.metrics import TIMING_COLUMNS
@@ -28,8 +28,8 @@ QUATERNION = np.r_[7:11, 25:29]  # the object quaternion of this and of the prev
 def record_and_replay(task: str, episodes: list[tuple[TaskRef, str, int]]) -> dict:
     """Run each (goal, random | expert, steps) episode on a metaworld env, replaying its
     actions at once on an accelerated one; return what was compared."""
-    bench = ML1Benchmark(task, seed=3)
-    reference, fast = bench.make_env(), accelerate(bench.make_env())
+    bench = Benchmark(EnvConfig(task, seed=3, backend="metaworld"))
+    reference, fast = bench.make_env(task), accelerate(bench.make_env(task))
     expert, rng = EXPERTS[task](), np.random.default_rng(0)
     seen = {"max_obs_diff": 0.0, "max_other_diff": 0.0, "successes": 0, "touches": 0}
     for goal, driver, steps in episodes:

@@ -1,6 +1,6 @@
 import torch
 
-from core.maml import OuterTask, TaskData, adapt, outer_losses_and_kls
+from core.maml import InnerStep, OuterTask, TaskData, adapt, outer_losses_and_kls
 from core.policy import PolicyConfig, flatten, init_params, log_prob, unflatten
 from core.trpo import (
     backtracking_line_search,
@@ -10,7 +10,11 @@ from core.trpo import (
 )
 
 TINY = PolicyConfig(hidden_sizes=(3,), obs_dim=2, action_dim=2)
-INNER_LR = 0.5
+INNER = InnerStep(lr=0.5, steps=1, first_order=False)
+
+
+def inner(first_order: bool) -> InnerStep:
+    return InnerStep(INNER.lr, INNER.steps, first_order)
 
 
 def tiny_tasks(n_tasks: int = 2, n_steps: int = 6) -> tuple[dict, list[OuterTask]]:
@@ -30,7 +34,7 @@ def tiny_tasks(n_tasks: int = 2, n_steps: int = 6) -> tuple[dict, list[OuterTask
             torch.randn(n_steps, dtype=torch.float64),
         )
         leaves = {k: v.clone().requires_grad_() for k, v in theta.items()}
-        old = {k: v.detach() for k, v in adapt(TINY, leaves, pre, INNER_LR, 1, False).items()}
+        old = {k: v.detach() for k, v in adapt(TINY, leaves, pre, INNER, False).items()}
         with torch.no_grad():
             old_lp = log_prob(TINY, old, post.observations, post.actions)
         tasks.append(OuterTask(pre, post, old, old_lp))
@@ -39,7 +43,7 @@ def tiny_tasks(n_tasks: int = 2, n_steps: int = 6) -> tuple[dict, list[OuterTask
 
 def meta_objective(vector: torch.Tensor, like: dict, tasks: list[OuterTask], first_order: bool):
     theta = unflatten(vector, like)
-    losses, _ = outer_losses_and_kls(TINY, theta, tasks, INNER_LR, 1, first_order)
+    losses, _ = outer_losses_and_kls(TINY, theta, tasks, inner(first_order))
     return losses.mean()
 
 
@@ -66,7 +70,7 @@ def test_kl_hessian_vector_product_equals_full_hessian_product():
     x = flatten(theta).clone().requires_grad_()
 
     def mean_kl(v):
-        _, kls = outer_losses_and_kls(TINY, unflatten(v, theta), tasks, INNER_LR, 1, False)
+        _, kls = outer_losses_and_kls(TINY, unflatten(v, theta), tasks, INNER)
         return kls.mean()
 
     # Away from theta the KL Hessian is not the Fisher matrix, a stronger check of the product.
@@ -168,14 +172,14 @@ def test_the_gauss_newton_curvature_equals_pearlmutters_product_and_subsampling_
     theta, tasks = tiny_tasks(n_tasks=3, n_steps=40)
     for first_order in (False, True):
         leaves = {k: v.clone().requires_grad_() for k, v in theta.items()}
-        _, kls = outer_losses_and_kls(TINY, leaves, tasks, INNER_LR, 1, first_order)
+        _, kls = outer_losses_and_kls(TINY, leaves, tasks, inner(first_order))
         exact = hessian_vector_product(kls.mean(), list(leaves.values()), 1e-5)
-        gn = gauss_newton_kl_product(TINY, leaves, tasks, INNER_LR, first_order, 1e-5)
+        gn = gauss_newton_kl_product(TINY, leaves, tasks, inner(first_order), 1e-5)
         for seed in range(3):
             v = torch.randn(flatten(theta).numel(), generator=torch.Generator().manual_seed(seed))
             v = v.double()
             assert torch.allclose(gn(v), exact(v), rtol=1e-9, atol=1e-12)
-        half = gauss_newton_kl_product(TINY, leaves, tasks, INNER_LR, first_order, 1e-5, 2)
+        half = gauss_newton_kl_product(TINY, leaves, tasks, inner(first_order), 1e-5, 2)
         v = torch.ones(flatten(theta).numel(), dtype=torch.float64)
         gap = float((half(v) - exact(v)).norm() / exact(v).norm())
         assert 0 < gap < 0.5  # an estimate of the same matrix, not the matrix

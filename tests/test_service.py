@@ -205,8 +205,6 @@ def test_the_command_line_client(server, tmp_path):
     submitted = metarl(
         "submit",
         *tiny_flags(),
-        "--set",
-        "hidden_sizes=[16]",
         *url,
     )
     assert submitted.returncode == 0, submitted.stderr
@@ -232,6 +230,6 @@ def test_the_command_line_client(server, tmp_path):
 
     rejected = metarl("submit", "--task", "nope-v3", "--epochs", "0", *url)
     assert rejected.returncode == 1 and "Traceback" not in rejected.stderr
-    assert "task: Value error, unknown ML1 task" in rejected.stderr and "epochs:" in rejected.stderr
+    assert "task: Value error, unknown task" in rejected.stderr and "epochs:" in rejected.stderr
     unreachable = metarl("list", "--url", "http://127.0.0.1:9")
     assert unreachable.returncode == 1 and "cannot reach the service" in unreachable.stderr

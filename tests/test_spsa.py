@@ -34,6 +34,7 @@ def spsa_update(state: WeightState, losses, epoch: int, seed: int, config: SpsaC
     paper = WeightingConfig(
         kind="paper",
         by="slot",
+        entries=len(losses),
         signal="surrogate",
         permute=False,
         spsa=config,

@@ -6,7 +6,7 @@ from itertools import pairwise
 import numpy as np
 from PIL import Image
 
-from core.envs import N_ML1_TASKS, TaskRef
+from core.envs import GOALS_PER_CLASS, TaskRef
 from core.evaluation import trained_learner
 from core.experiment import adapt_and_sample, local_sampler
 from core.policy import init_params, to_numpy
@@ -26,7 +26,7 @@ def test_a_video_shows_the_per_goal_counts_episodes_frame_by_frame():
         assert all(m > 0 for m in moved), moved  # the arm moves: every frame differs
     # The same episodes as the per-goal count's for goal 3: same returns, same success flags.
     learner = trained_learner(spec, theta)
-    goals = [TaskRef("test", i) for i in range(N_ML1_TASKS)]
+    goals = [TaskRef("test", i) for i in range(GOALS_PER_CLASS)]
     phases = (Phase.EVALUATE_PRE, Phase.EVALUATE_POST)
     pre, post = adapt_and_sample(spec, local_sampler(spec), learner, goals, 0, phases)
     assert before.episode_return == float(pre[3].rewards[0].sum())

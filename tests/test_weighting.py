@@ -69,9 +69,9 @@ def config(**fields) -> weighting.WeightingConfig:
 def simulate(cfg: weighting.WeightingConfig, difficulty: torch.Tensor, epochs: int):
     """Weight updates fed by a noisy synthetic difficulty of each of the 50 train tasks."""
     rng = np.random.default_rng(123)
-    state = weighting.initial_state(cfg, 10, 50)
+    state = weighting.initial_state(cfg, 10)
     for epoch in range(epochs):
-        tasks = [t.index for t in sample_train_tasks(50, 10, 0, epoch)]
+        tasks = [t.index for t in sample_train_tasks("reach-v3", 10, 0, epoch)]
         noisy = difficulty[tasks] + 0.05 * torch.from_numpy(rng.standard_normal(10))
         index = weighting.entries(cfg, 10, tasks)
         state = weighting.update(cfg, state, index, noisy, epoch, 0)
@@ -115,14 +115,14 @@ def test_objectives_measurements_and_relative_weights_by_hand():
 
 def test_only_the_sampled_tasks_move_and_clips_hold():
     cfg = config(weighting="tilted", weights_by="task", spsa_warmup_epochs=0, weight_gain=50.0)
-    state = weighting.initial_state(cfg, 3, 50)
+    state = weighting.initial_state(cfg, 3)
     index = torch.tensor([4, 17, 30])
     new = weighting.update(cfg, state, index, torch.tensor([0.9, 0.1, 0.5]), 0, 0)
     moved = set(torch.nonzero(new.values != state.values).flatten().tolist())
     assert moved and moved <= {4, 17, 30}
     assert float(new.values.abs().max()) <= 4.0
     unc = config(weighting="uncertainty", weights_by="task", spsa_warmup_epochs=0, weight_gain=50.0)
-    new = weighting.update(unc, weighting.initial_state(unc, 3, 50), index, torch.zeros(3), 0, 0)
+    new = weighting.update(unc, weighting.initial_state(unc, 3), index, torch.zeros(3), 0, 0)
     assert float(new.values.min()) >= math.log(1e-2) and float(new.values.max()) <= 0.0
 
 
@@ -167,7 +167,7 @@ def test_every_arm_is_bit_identical_to_maml_before_its_warmup_ends():
 
 
 def one_batch(spec: ExperimentSpec) -> tuple[list[EpisodeBatch], list[EpisodeBatch], list[int]]:
-    refs = sample_train_tasks(50, spec.meta_batch_size, spec.seed, 0)
+    refs = sample_train_tasks(spec.task, spec.meta_batch_size, spec.seed, 0)
     phases = (Phase.TRAIN_PRE, Phase.TRAIN_POST)
     pre, post = adapt_and_sample(spec, local_sampler(spec), MetaLearner(spec), refs, 0, phases)
     return pre, post, [r.index for r in refs]

@@ -24,7 +24,7 @@ class LearnerActor(MetaLearner):
 # num_cpus=0: learning and sampling alternate, so the learner must not hold a core the
 # rollout actors need. Its OpenMP threads sleep at barriers (see core/__init__.py), also on
 # nodes of a joined cluster, whose workers do not inherit this process's environment.
-RemoteLearnerActor = ray.remote(
+RemoteLearnerActor: Any = ray.remote(  # Ray types it loosely
     num_cpus=0, runtime_env={"env_vars": {"OMP_WAIT_POLICY": os.environ["OMP_WAIT_POLICY"]}}
 )(LearnerActor)
 

@@ -1,7 +1,8 @@
 """Rollout actors and the sampler that spreads episode groups over them.
 
-An actor builds its ML1 benchmark and its K environments once, then collects whole episode
-groups (K episodes of one task in lock-step) for parameters it is handed by object ref.
+An actor builds its benchmark once and K environments of each class it meets, then collects
+whole episode groups (K episodes of one task in lock-step) for parameters it is handed by
+object ref.
 The sampler keeps every actor busy with one group at a time, so faster actors take more
 groups, and queues a task's second group (after adaptation) as soon as its first is done,
 with no barrier between the phases. A group's episodes depend only on its `SeedKey`, so
@@ -13,12 +14,13 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
+from typing import Any
 
 import ray
 import torch
 from ray.exceptions import RayActorError
 
-from core.envs import ML1Benchmark, TaskRef
+from core.envs import Benchmark, EpisodeEnvs, TaskRef
 from core.policy import NumpyParams
 from core.sampling import EpisodeBatch, FollowUp, RolloutRequest, SeedKey, collect_episodes
 from core.spec import ExperimentSpec
@@ -30,10 +32,9 @@ log = logging.getLogger(__name__)
 class RolloutActor:
     def __init__(self, spec: ExperimentSpec) -> None:
         torch.set_num_threads(1)  # one env loop per core; intra-op threads only contend
-        self.benchmark = ML1Benchmark(spec.task, spec.seed, spec.env_backend)
         self.policy = spec.policy_config()
         self.max_steps = spec.max_episode_steps
-        self.envs = [self.benchmark.make_env() for _ in range(spec.episodes_per_task)]
+        self.envs = EpisodeEnvs(Benchmark(spec.env_config()), spec.episodes_per_task)
         # (group, start, end) of the latest groups, on the node's monotonic clock: what each
         # actor did when, for diagnostics and the scheduling test.
         self.spans: deque[tuple[SeedKey, float, float]] = deque(maxlen=256)
@@ -41,7 +42,7 @@ class RolloutActor:
     def sample(self, task: TaskRef, seed: SeedKey, params: NumpyParams) -> EpisodeBatch:
         start = time.monotonic()
         batch = collect_episodes(
-            self.envs, self.benchmark.task(task), self.policy, params, seed, self.max_steps
+            *self.envs.for_task(task), self.policy, params, seed, self.max_steps
         )
         self.spans.append((seed, start, time.monotonic()))
         return batch
@@ -53,7 +54,7 @@ class RolloutActor:
         return ray.get_runtime_context().get_node_id()
 
 
-RemoteRolloutActor = ray.remote(num_cpus=1)(RolloutActor)
+RemoteRolloutActor: Any = ray.remote(num_cpus=1)(RolloutActor)  # Ray types it loosely
 
 
 class RaySampler:
@@ -122,7 +123,9 @@ class RaySampler:
                 r = jobs[job]
                 if id(r.params) not in refs:
                     refs[id(r.params)] = ray.put(r.params)
-                call = self.workers[worker].sample.remote(r.task, r.seed, refs[id(r.params)])
+                call: ray.ObjectRef[EpisodeBatch] = self.workers[worker].sample.remote(
+                    r.task, r.seed, refs[id(r.params)]
+                )
                 in_flight[call] = (worker, job)
 
         dispatch()

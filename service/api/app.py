@@ -120,7 +120,8 @@ def json_safe(value: Any) -> Any:
     return value
 
 
-async def validation_error(request: Request, error: RequestValidationError) -> JSONResponse:
+async def validation_error(request: Request, error: Exception) -> JSONResponse:
+    assert isinstance(error, RequestValidationError)  # registered for it alone
     return JSONResponse({"detail": json_safe(jsonable_encoder(error.errors()))}, status_code=422)
 
 

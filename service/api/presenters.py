@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session, selectinload
 from core.metrics import CSV_COLUMNS, write_csv
 from service.api.schemas import ExperimentOut, StatusEventOut, SweepOut, SweepSummary
 from service.storage import store
-from service.storage.models import Experiment, MetricRow, Status, Sweep
+from service.storage.models import METRIC, Experiment, MetricRow, Status, Sweep
 
 SWEEP_CSV_COLUMNS = ("experiment_id", "owner", "task", "algorithm", "seed", *CSV_COLUMNS)
 
@@ -27,8 +27,8 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
             select(
                 MetricRow.experiment_id,
                 func.count().label("done"),
-                func.max(MetricRow.env_steps).label("steps"),
-                func.avg(MetricRow.epoch_seconds).label("seconds"),
+                func.max(METRIC.env_steps).label("steps"),
+                func.avg(METRIC.epoch_seconds).label("seconds"),
             )
             .where(MetricRow.experiment_id.in_(ids))
             .group_by(MetricRow.experiment_id)
@@ -105,7 +105,7 @@ def summarise_sweeps(session: Session, sweeps: list[Sweep]) -> list[SweepSummary
         .where(Experiment.sweep_id.in_(list(counts)))
         .group_by(Experiment.sweep_id, Experiment.status)
     ):
-        counts[sweep_id][status] = n
+        counts[sweep_id][status] = n  # type: ignore[index]  # filtered to these sweeps
     return [
         SweepSummary(
             id=s.id,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import os
 import sys
+from types import FrameType
 
 import uvicorn
 
@@ -16,7 +17,7 @@ class GracefulServer(uvicorn.Server):
     """First SIGTERM/SIGINT: finish the running epochs, checkpoint, release the leases, exit.
     A second one exits at once; those experiments resume from their last checkpoints."""
 
-    def handle_exit(self, sig: int, frame: object) -> None:
+    def handle_exit(self, sig: int, frame: FrameType | None) -> None:
         if self.should_exit:
             print("second signal: exiting now", file=sys.stderr, flush=True)
             os._exit(1)

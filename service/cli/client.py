@@ -76,23 +76,39 @@ class ApiClient:
     def sweep_status(self, sweep_id: int) -> dict[str, Any]:
         return self._call("GET", f"/sweeps/{sweep_id}").json()
 
+    # Everything about one experiment or sweep goes through the links the server returns.
+
+    def _link(self, resource: dict[str, Any], name: str) -> str:
+        return str(resource["links"][name])
+
     def metrics(self, experiment_id: int, after: int | None = None) -> list[dict[str, Any]]:
         params = {} if after is None else {"after": after}
-        return self._call("GET", f"/experiments/{experiment_id}/metrics", params=params).json()
+        link = self._link(self.experiment(experiment_id), "metrics")
+        rows: list[dict[str, Any]] = self._call("GET", link, params=params).json()
+        return rows
 
-    def csv(self, path: str) -> str:
-        return self._call("GET", path).text
+    def metrics_csv(self, experiment_id: int) -> str:
+        return self._call("GET", self._link(self.experiment(experiment_id), "csv")).text
+
+    def sweep_csv(self, sweep_id: int) -> str:
+        return self._call("GET", self._link(self.sweep_status(sweep_id), "csv")).text
 
     def policy(self, experiment_id: int, epoch: int | None = None) -> bytes:
         params = {} if epoch is None else {"epoch": epoch}
-        return self._call("GET", f"/experiments/{experiment_id}/policy", params=params).content
+        link = self._link(self.experiment(experiment_id), "policy")
+        return self._call("GET", link, params=params).content
 
     def video(self, experiment_id: int, epoch: int | None = None, goal: int = 0) -> bytes:
         params = {"goal": goal, **({} if epoch is None else {"epoch": epoch})}
-        return self._call("GET", f"/experiments/{experiment_id}/video", params=params).content
+        link = self._link(self.experiment(experiment_id), "video")
+        return self._call("GET", link, params=params).content
 
     def cancel(self, experiment_id: int) -> dict[str, Any]:
-        return self._call("POST", f"/experiments/{experiment_id}/cancel").json()
+        link = self._link(self.experiment(experiment_id), "cancel")
+        cancelled: dict[str, Any] = self._call("POST", link).json()
+        return cancelled
 
     def retry(self, experiment_id: int) -> dict[str, Any]:
-        return self._call("POST", f"/experiments/{experiment_id}/retry").json()
+        link = self._link(self.experiment(experiment_id), "retry")
+        retried: dict[str, Any] = self._call("POST", link).json()
+        return retried

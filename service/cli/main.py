@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from pydantic import ValidationError
 
@@ -326,8 +326,14 @@ def print_experiment(e: dict[str, Any]) -> None:
 # Spec fields with a flag of their own, typed and described by ExperimentSpec; every other
 # field goes through --set. A sweep takes the per-run ones from its own lists.
 PER_RUN_FLAGS = ("task", "algorithm", "seed")
-SPEC_FLAGS = ("preset", "epochs", "meta_batch_size", "episodes_per_task", "max_episode_steps")
-SPEC_FLAGS += ("eval_every",)
+SPEC_FLAGS: tuple[str, ...] = (
+    "preset",
+    "epochs",
+    "meta_batch_size",
+    "episodes_per_task",
+    "max_episode_steps",
+    "eval_every",
+)
 
 
 def spec_fields(args: argparse.Namespace) -> dict[str, Any]:
@@ -398,13 +404,10 @@ def cmd_results(args: argparse.Namespace) -> int:
     import json
 
     api = client(args)
-    if args.csv or args.sweep:
-        path = (
-            f"/sweeps/{args.id}/metrics.csv"
-            if args.sweep
-            else f"/experiments/{args.id}/metrics.csv"
-        )
-        text = api.csv(path)
+    if args.sweep:
+        text = api.sweep_csv(args.id)
+    elif args.csv:
+        text = api.metrics_csv(args.id)
     else:
         text = json.dumps(api.metrics(args.id), indent=2)
     if args.out:
@@ -495,9 +498,10 @@ def add_spec_flag(p: argparse.ArgumentParser, name: str) -> None:
 
     field = ExperimentSpec.model_fields[name]
     literal = get_origin(field.annotation) is Literal
+    parse = None if literal else cast(Callable[[str], Any], field.annotation)
     p.add_argument(
         "--" + name.replace("_", "-"),
-        type=None if literal else field.annotation,
+        type=parse,  # type: ignore[arg-type]  # None: argparse keeps the string
         choices=get_args(field.annotation) if literal else None,
         required=field.is_required(),
         help=field.description,

@@ -22,6 +22,7 @@ from sqlalchemy import (
     UniqueConstraint,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+from sqlalchemy.types import TypeEngine
 
 from core.metrics import CSV_COLUMNS, column_type
 from core.spec import ExperimentSpec
@@ -159,7 +160,11 @@ class StatusEvent(Base):
 def epoch_metric_columns() -> dict[str, Any]:
     """One column per field of `core.metrics.EpochMetrics`, of its type and nullability:
     adding a metric there adds it here (and a migration says so)."""
-    sql_type = {int: Integer, float: Float, tuple: Vector}
+    sql_type: dict[type, TypeEngine[Any] | type[TypeEngine[Any]]] = {
+        int: Integer,
+        float: Float,
+        tuple: Vector,
+    }
     columns = {}
     for name in CSV_COLUMNS:
         kind, optional = column_type(name)
@@ -175,8 +180,12 @@ class MetricRow(Base):
 
     id: Mapped[int] = mapped_column(primary_key=True)
     experiment_id: Mapped[int] = mapped_column(ForeignKey("experiments.id"))
-    locals().update(epoch_metric_columns())  # epoch, env_steps, ... weight_design_corr
+    locals().update(epoch_metric_columns())  # epoch, env_steps, ... final_test_success_by_class
     recorded_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+# The generated columns by name, for queries a type checker can follow: METRIC.epoch.
+METRIC = MetricRow.__table__.c
 
 
 class Checkpoint(Base):

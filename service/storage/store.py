@@ -13,10 +13,10 @@ import hashlib
 import io
 import secrets
 from datetime import timedelta
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
-from sqlalchemy import delete, func, select, update
+from sqlalchemy import CursorResult, Executable, delete, func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -35,6 +35,11 @@ from service.storage.models import (
     User,
     utcnow,
 )
+
+
+def changed(session: Session, statement: Executable) -> CursorResult[Any]:
+    """Run an UPDATE; its result says how many rows it changed (`rowcount`)."""
+    return cast(CursorResult[Any], session.execute(statement))
 
 
 class QueueFullError(Exception):
@@ -134,7 +139,7 @@ def submit(
         existing = session.scalar(
             select(Experiment).where(Experiment.idempotency_key == idempotency_key)
         )
-        if existing is None:
+        if existing is None or idempotency_key is None:
             raise
         return _same_request(existing, spec, idempotency_key), False
     return experiment, True
@@ -297,10 +302,11 @@ def kept_policy_epochs(session: Session, experiment_id: int) -> list[int]:
 def _leave_running(
     session: Session, experiment_id: int, worker_id: str, values: dict[str, Any], reason: str
 ) -> None:
-    done = session.execute(
+    done = changed(
+        session,
         update(Experiment)
         .where(*_owned(experiment_id, worker_id))
-        .values(lease_expires_at=None, **values)
+        .values(lease_expires_at=None, **values),
     )
     if done.rowcount == 0:
         session.rollback()
@@ -355,7 +361,8 @@ def set_priority(session: Session, experiment: Experiment, priority: int) -> Non
 
 def retry(session: Session, experiment: Experiment) -> bool:
     """failed | cancelled -> queued, attempts reset: it resumes from its last checkpoint."""
-    done = session.execute(
+    done = changed(
+        session,
         update(Experiment)
         .where(
             Experiment.id == experiment.id,
@@ -368,7 +375,7 @@ def retry(session: Session, experiment: Experiment) -> bool:
             finished_at=None,
             cancel_requested=False,
             worker_id=None,
-        )
+        ),
     )
     if not done.rowcount:
         session.rollback()
@@ -383,10 +390,11 @@ def retry(session: Session, experiment: Experiment) -> bool:
 def request_cancel(session: Session, experiment: Experiment) -> None:
     """Queued: cancelled at once. Running: flagged; the runner stops after its epoch."""
     if experiment.status == Status.QUEUED:
-        done = session.execute(
+        done = changed(
+            session,
             update(Experiment)
             .where(Experiment.id == experiment.id, Experiment.status == Status.QUEUED)
-            .values(status=Status.CANCELLED, finished_at=utcnow())
+            .values(status=Status.CANCELLED, finished_at=utcnow()),
         )
         if done.rowcount:
             add_event(session, experiment.id, Status.CANCELLED, "cancelled before it started")
@@ -425,14 +433,15 @@ def requeue_expired(session: Session, max_attempts: int) -> list[int]:
             )
         else:
             status, reason, values = Status.QUEUED, f"{lost}; will resume from its checkpoint", {}
-        done = session.execute(
+        done = changed(
+            session,
             update(Experiment)
             .where(
                 Experiment.id == experiment.id,
                 Experiment.status == Status.RUNNING,
                 Experiment.lease_expires_at < now,
             )
-            .values(status=status, worker_id=None, lease_expires_at=None, **values)
+            .values(status=status, worker_id=None, lease_expires_at=None, **values),
         )
         if done.rowcount:
             add_event(session, experiment.id, status, reason)
@@ -446,8 +455,9 @@ def resume_point(session: Session, experiment_id: int) -> tuple[dict[str, Any] |
     checkpoint = session.get(Checkpoint, experiment_id)
     last = -1 if checkpoint is None else checkpoint.epoch
     for table in (MetricRow, PolicySnapshot):
+        columns = table.__table__.c
         session.execute(
-            delete(table).where(table.experiment_id == experiment_id, table.epoch > last)
+            delete(table).where(columns.experiment_id == experiment_id, columns.epoch > last)
         )
     session.commit()
     return (None if checkpoint is None else decode_state(checkpoint.state)), last + 1
@@ -466,7 +476,7 @@ def encode_state(state: dict[str, Any]) -> bytes:
 
     walk("", state)
     buffer = io.BytesIO()
-    np.savez(buffer, **flat)
+    np.savez(buffer, allow_pickle=False, **flat)
     return buffer.getvalue()
 
 

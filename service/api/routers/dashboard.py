@@ -13,6 +13,7 @@ from fastapi import APIRouter
 from fastapi.responses import HTMLResponse, Response
 from sqlalchemy import select
 
+from core.envs import TASK_SETS, n_tasks, set_classes
 from core.spec import ALGORITHMS, ML1_TASKS
 from service.api.deps import SessionDep
 from service.api.schemas import MAX_COMPARED
@@ -34,10 +35,10 @@ def options(values: Iterable[str], selected: str | None = None) -> str:
 def page() -> str:
     """The page with the service's closed sets filled in; the same for every request."""
     values = {
-        "{{TASK_OPTIONS}}": options(ML1_TASKS, selected="reach-v3"),
+        "{{TASK_OPTIONS}}": options(ML1_TASKS + tuple(TASK_SETS), selected="reach-v3"),
         "{{ALGORITHM_OPTIONS}}": options(ALGORITHMS),
         "{{STATUS_OPTIONS}}": options([s.value for s in Status]),
-        "{{TASK_FILTER_OPTIONS}}": options(ML1_TASKS),
+        "{{TASK_FILTER_OPTIONS}}": options(ML1_TASKS + tuple(TASK_SETS)),
         "{{FINAL_STATUSES}}": json.dumps(sorted(FINAL_STATUSES)),
         "{{RUNNING}}": Status.RUNNING,
     }
@@ -68,7 +69,14 @@ def experiment_page(experiment_id: str, session: SessionDep) -> HTMLResponse:
     found = session.get(Experiment, int(experiment_id)) if is_id(experiment_id) else None
     if found is None:
         return not_found(f"No experiment {experiment_id}")
-    values = {"{{ID}}": str(found.id), "{{FINAL_STATUSES}}": json.dumps(sorted(FINAL_STATUSES))}
+    task = found.resolved_spec.task
+    classes = {split: set_classes(task, split) for split in ("train", "test")}
+    values = {
+        "{{ID}}": str(found.id),
+        "{{FINAL_STATUSES}}": json.dumps(sorted(FINAL_STATUSES)),
+        "{{CLASSES}}": json.dumps(classes),
+        "{{LAST_GOAL}}": str(n_tasks(task, "test") - 1),
+    }
     return HTMLResponse(filled(EXPERIMENT_PAGE, values))
 
 

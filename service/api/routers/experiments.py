@@ -29,7 +29,7 @@ from service.api.schemas import (
     error_responses,
 )
 from service.storage import store
-from service.storage.models import Experiment, MetricRow, Status, StatusEvent
+from service.storage.models import METRIC, Experiment, MetricRow, Status, StatusEvent
 
 router = APIRouter(
     prefix="/experiments",
@@ -126,7 +126,9 @@ def unchanged(request: Request, tag: str) -> Response | None:
     return None
 
 
-NOT_MODIFIED = {304: {"description": "If-None-Match holds the current ETag"}}
+NOT_MODIFIED: dict[int | str, dict[str, Any]] = {
+    304: {"description": "If-None-Match holds the current ETag"}
+}
 
 
 @router.get("/{experiment_id}", response_model=ExperimentOut, responses=NOT_MODIFIED)
@@ -143,8 +145,8 @@ def read_experiment(
 def metric_rows(session: SessionDep, experiment: Experiment, after: int | None) -> list[MetricRow]:
     query = select(MetricRow).where(MetricRow.experiment_id == experiment.id)
     if after is not None:
-        query = query.where(MetricRow.epoch > after)
-    return list(session.scalars(query.order_by(MetricRow.epoch)).all())
+        query = query.where(METRIC.epoch > after)
+    return list(session.scalars(query.order_by(METRIC.epoch)).all())
 
 
 After = Annotated[int | None, Query(ge=-1, le=10**9, description="only epochs after this one")]

@@ -11,7 +11,7 @@ from fastapi import APIRouter, HTTPException, Path, Query, Response
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 from sqlalchemy import select
 
-from core.envs import N_ML1_TASKS
+from core.envs import GOALS_PER_CLASS, MAX_HELD_OUT_CLASSES, n_tasks
 from core.policy import policy_file
 from core.report import Run, build_report, to_html, to_markdown
 from core.video import record, to_gif
@@ -20,7 +20,7 @@ from service.api.plots import render
 from service.api.presenters import metric_dicts, sweep_links
 from service.api.schemas import MAX_COMPARED, error_responses
 from service.storage import store
-from service.storage.models import Experiment, MetricRow, Status
+from service.storage.models import METRIC, Experiment, MetricRow, Status
 
 router = APIRouter(
     tags=["results"], dependencies=[ReadAccess], responses=error_responses(400, 401, 404, 413)
@@ -34,7 +34,7 @@ def load_runs(session: SessionDep, experiments: list[Experiment]) -> list[Run]:
     query = (
         select(MetricRow)
         .where(MetricRow.experiment_id.in_(list(rows)))
-        .order_by(MetricRow.experiment_id, MetricRow.epoch)
+        .order_by(MetricRow.experiment_id, METRIC.epoch)
     )
     for row in session.scalars(query):
         rows[row.experiment_id].append(row)
@@ -122,7 +122,7 @@ def experiment_policy(
     response_class=Response,
     responses={
         200: {"content": {"image/gif": {}}},
-        404: {"description": "no checkpoint yet, or not of that epoch"},
+        404: {"description": "no checkpoint yet, not of that epoch, or no such goal"},
     },
 )
 def experiment_video(
@@ -130,17 +130,28 @@ def experiment_video(
     session: SessionDep,
     settings: SettingsDep,
     epoch: EpochQuery = None,
-    goal: Annotated[int, Query(ge=0, le=N_ML1_TASKS - 1, description="ML1 test goal")] = 0,
+    goal: Annotated[
+        int,
+        Query(
+            ge=0,
+            le=MAX_HELD_OUT_CLASSES * GOALS_PER_CLASS - 1,
+            description="held-out goal (ML1: 0-49)",
+        ),
+    ] = 0,
 ) -> Response:
     """The policy (latest, or of a kept `epoch`) on held-out goal `goal`: its first episode
     before adaptation, then after, each with its success so far on the frame, as an animated
     GIF (core/video.py). Rendered on the first request (seconds to a minute), then served
     from data_dir/videos/."""
+    spec = experiment.resolved_spec
+    if goal >= n_tasks(spec.task, "test"):
+        # Not a malformed request: this experiment's task has no such goal.
+        last = n_tasks(spec.task, "test") - 1
+        raise HTTPException(404, f"{spec.task} has no held-out goal {goal} (0-{last})")
     kept_epoch, theta = kept_policy(session, experiment, epoch)
     name = f"experiment-{experiment.id}-epoch-{kept_epoch}-goal-{goal}.gif"
     path = settings.data_dir / "videos" / name
     if not path.exists():
-        spec = experiment.resolved_spec
         path.parent.mkdir(parents=True, exist_ok=True)
         partial = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.part")
         partial.write_bytes(to_gif(record(spec, theta, goal)))

@@ -21,7 +21,7 @@ from service.api.presenters import (
 )
 from service.api.schemas import PER_RUN_FIELDS, SweepIn, SweepOut, SweepSummary, error_responses
 from service.storage import store
-from service.storage.models import Experiment, MetricRow, Sweep
+from service.storage.models import METRIC, Experiment, MetricRow, Sweep
 
 router = APIRouter(
     prefix="/sweeps",
@@ -122,7 +122,7 @@ def read_sweep_csv(sweep: SweepDep, session: SessionDep) -> Response:
         )
         .join(MetricRow, MetricRow.experiment_id == Experiment.id)
         .where(Experiment.sweep_id == sweep.id)
-        .order_by(Experiment.id, MetricRow.epoch)
+        .order_by(Experiment.id, METRIC.epoch)
     ).all()
     long = [
         {
