@@ -229,3 +229,19 @@ def test_hindsight_compares_the_applied_weights_with_each_tasks_whole_run_signal
     assert hindsight(best) == pytest.approx(1.0)
     assert hindsight(best[::-1]) == pytest.approx(np.corrcoef(best, best[::-1])[0, 1])
     assert hindsight([1.0, 1.0, 1.0]) is None
+
+
+def test_a_task_set_report_gives_each_held_out_class_over_seeds():
+    def run(experiment_id: int, seed: int, final: list[float | None]) -> Run:
+        ml10 = rows([0.1, 0.2], [None, 0.3])
+        ml10[-1]["final_test_success_by_class"] = final
+        return Run(experiment_id, "ML10", "maml", seed, True, ml10)
+
+    runs = [run(1, 0, [0.2, None, 0.0, 1.0, 0.5]), run(2, 1, [0.4, 0.1, 0.0, 0.0, 0.5])]
+    report = build_report(runs + [RUNS[0]])
+    assert list(report.by_class) == ["ML10"]  # reach-v3 is one class: no such table
+    cells = report.by_class["ML10"]["maml"]
+    assert cells[0] == (pytest.approx(0.3), pytest.approx(np.std([0.2, 0.4], ddof=1)), 2)
+    assert cells[1] == (0.1, None, 1)  # a class the first run's final meta-test missed
+    markdown = to_markdown(report)
+    assert "### Held-out classes, ML10" in markdown and "| arm | drawer-open-v3 |" in markdown
