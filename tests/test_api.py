@@ -561,7 +561,10 @@ def test_a_video_needs_a_kept_policy_then_renders_once_and_is_cached(api, data_d
         assert store.claim_next(session, "w", 60).id == created["id"]
         learner = MetaLearner(ExperimentSpec(**SPEC))
         store.record_epoch(session, created["id"], "w", epoch_zero(), 60, learner.state_dict())
-    assert api.get(created["links"]["video"], params={"goal": 50}).status_code == 422
+    # reach-v3 has 50 held-out goals: 50 names none of them; 250 is no goal of any task.
+    no_goal = api.get(created["links"]["video"], params={"goal": 50})
+    assert no_goal.status_code == 404 and "0-49" in no_goal.json()["detail"]
+    assert api.get(created["links"]["video"], params={"goal": 250}).status_code == 422
     assert api.get(created["links"]["video"], params={"epoch": 7}).status_code == 404
     video = api.get(created["links"]["video"], params={"goal": 2})
     assert video.status_code == 200 and video.headers["content-type"] == "image/gif"
