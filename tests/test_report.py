@@ -238,7 +238,7 @@ def test_a_task_set_report_gives_each_held_out_class_over_seeds():
         return Run(experiment_id, "ML10", "maml", seed, True, ml10)
 
     runs = [run(1, 0, [0.2, None, 0.0, 1.0, 0.5]), run(2, 1, [0.4, 0.1, 0.0, 0.0, 0.5])]
-    report = build_report(runs + [RUNS[0]])
+    report = build_report([*runs, RUNS[0]])
     assert list(report.by_class) == ["ML10"]  # reach-v3 is one class: no such table
     cells = report.by_class["ML10"]["maml"]
     assert cells[0] == (pytest.approx(0.3), pytest.approx(np.std([0.2, 0.4], ddof=1)), 2)
