@@ -149,13 +149,12 @@ def main() -> None:
     )
     lines = []
     for task in args.tasks:
-        # T=10, K=10, 500 steps. Built, not model_copy'd: validation falls back to metaworld
-        # for a task the fast path does not cover.
+        # T=10, K=10, 500 steps.
         cheap = {"curvature": "gauss-newton", "curvature_subsample": 5}
         columns = {
-            "metaworld": {},
+            "metaworld": {"env_backend": "metaworld"},
             "fast": {"env_backend": "fast"},
-            "metaworld gn5": cheap,
+            "metaworld gn5": {"env_backend": "metaworld", **cheap},
             "fast gn5": {"env_backend": "fast", **cheap},
         }
         specs = {name: ExperimentSpec(task=task, **fields) for name, fields in columns.items()}

@@ -22,7 +22,7 @@ from metaworld.sawyer_xyz_env import SawyerXYZEnv
 from metaworld.types import Task
 
 from core import streams
-from core.fast_env import FAST_TASKS, accelerate
+from core.fast_env import accelerate
 
 Split = Literal["train", "test"]
 EnvBackend = Literal["metaworld", "fast"]
@@ -97,8 +97,8 @@ class Benchmark:
     def make_env(self, env_class: str) -> SawyerXYZEnv:
         """A fresh environment; `set_task` it before each episode (cheap, unlike building)."""
         env: SawyerXYZEnv = self._env_classes[env_class]()
-        if self.config.backend == "fast" and env_class in FAST_TASKS:
-            accelerate(env)  # in place
+        if self.config.backend == "fast":
+            accelerate(env, env_class)  # in place
         return env
 
 

@@ -1,33 +1,70 @@
 """The fast env path (`env_backend: fast`): Meta-World's own environments, minus its hot spots.
 
 Meta-World stays what defines a task: its model, its physics, its `step`, its rewards and
-success checks all run unchanged. What changes is three per-step helpers, replaced on the
-env instance by code that computes the same numbers without Python-level overhead:
+success checks all run unchanged, for every one of the 50 v3 tasks. What changes is a few
+per-step helpers, overridden in a subclass of the task's class that computes the same
+numbers without Python-level overhead:
 
-- the 18-number observation of hand, gripper and object (`_get_curr_obs_combined_no_goal`):
-  body and geom ids resolved once instead of looked up by name every step, no
-  `np.split` / `np.hstack` chains, and the object's quaternion from MuJoCo's `mju_mat2Quat`
-  instead of building a SciPy `Rotation` (which also re-orthogonalises the matrix);
-- the gripper-object contact test (`touching_object`, in push and pick-place rewards):
-  one vectorised pass over MuJoCo's contact arrays instead of Python loops over contacts.
+- the 18-number observation of hand, gripper and objects (`_get_curr_obs_combined_no_goal`):
+  ids resolved once instead of looked up by name every step, and the objects' positions and
+  quaternions interleaved in place instead of through `np.split` / `np.hstack` chains. The
+  positions and quaternions are still the task's own `_get_pos_objects` and
+  `_get_quat_objects`, except where Meta-World builds a SciPy `Rotation` from a frame's
+  matrix (22 tasks, `SCIPY_FRAMES`): there MuJoCo's `mju_mat2Quat` gives the quaternion;
+- the gripper-object contact test (`touching_object`, in the rewards of the grasping tasks):
+  one vectorised pass over MuJoCo's contact arrays instead of Python loops over contacts;
+- the name lookups the rewards and `step` make every step (`tcp_center`, `get_body_com`,
+  `_get_site_pos`, `_set_pos_site`): ids resolved once.
 
-Equality (tests/test_fast_env.py replays recorded episodes through both): rewards and
-success flags are identical; observations agree to 1e-12, and differ only in the object
-quaternion, where SciPy and MuJoCo round differently (~1e-16). The quaternion is returned in
-SciPy's order (x, y, z, w) and with SciPy's sign: the component SciPy's algorithm divides by
-(the largest of the three diagonal entries and the trace) is positive.
+Equality (tests/test_fast_env.py replays random and scripted-expert episodes through both, on
+every task): rewards, success flags and info are identical; observations agree to 1e-12 and
+differ only in a quaternion built by SciPy, where SciPy and MuJoCo round differently
+(~1e-16). That quaternion is returned in SciPy's order (x, y, z, w) and with SciPy's sign:
+the component SciPy's algorithm divides by (the largest of the three diagonal entries and
+the trace) is positive.
 """
 
 from __future__ import annotations
 
-import types
 from typing import Any
 
 import mujoco
 import numpy as np
+from metaworld.sawyer_xyz_env import SawyerXYZEnv
 
-# ML1 tasks whose observation is hand, gripper, one object (position, quaternion), goal.
-FAST_TASKS = frozenset({"reach-v3", "push-v3", "pick-place-v3"})
+# Tasks whose `_get_quat_objects` converts a frame's rotation matrix with SciPy:
+# (the kind of frame, its name, zeros Meta-World appends for a second object without one).
+SCIPY_FRAMES: dict[str, tuple[str, str, int]] = {
+    **dict.fromkeys(("coffee-pull-v3", "coffee-push-v3"), ("geom", "mug", 0)),
+    **dict.fromkeys(("door-close-v3", "door-open-v3"), ("geom", "handle", 0)),
+    **dict.fromkeys(
+        (
+            "lever-pull-v3",
+            "pick-place-v3",
+            "pick-place-wall-v3",
+            "push-back-v3",
+            "push-v3",
+            "push-wall-v3",
+            "reach-v3",
+            "reach-wall-v3",
+            "shelf-place-v3",
+            "sweep-into-v3",
+        ),
+        ("geom", "objGeom", 0),
+    ),
+    **dict.fromkeys(
+        (
+            "plate-slide-v3",
+            "plate-slide-back-v3",
+            "plate-slide-side-v3",
+            "plate-slide-back-side-v3",
+        ),
+        ("geom", "puck", 0),
+    ),
+    "peg-insert-side-v3": ("site", "pegGrasp", 0),
+    "soccer-v3": ("body", "soccer_ball", 0),
+    **dict.fromkeys(("stick-pull-v3", "stick-push-v3"), ("body", "stick", 4)),
+}
 
 
 def object_quaternion(xmat: np.ndarray) -> np.ndarray:
@@ -41,36 +78,101 @@ def object_quaternion(xmat: np.ndarray) -> np.ndarray:
     return -quat if quat[pivot] < 0 else quat
 
 
-def accelerate(env: Any) -> Any:
-    """Replace the hot helpers on this Meta-World env instance; returns the same env."""
-    model, data = env.model, env.data
-    hand = model.body("hand").id
-    right_claw, left_claw = model.body("rightclaw").id, model.body("leftclaw").id
-    obj = model.body("obj").id
-    obj_geom = model.geom("objGeom").id
-    pads = model.geom("leftpad_geom").id, model.geom("rightpad_geom").id
-    padding = env._obs_obj_max_len - 7  # zeros after the one object's position and quaternion
+class _Ids:
+    """Name-to-id tables of one env's model, filled on first use of each name."""
 
-    def hand_gripper_object(self: Any) -> np.ndarray:
-        gripper = np.linalg.norm(data.xpos[right_claw] - data.xpos[left_claw])
-        return np.concatenate(
-            (
-                data.xpos[hand],
-                (np.clip(gripper / 0.1, 0.0, 1.0),),
-                data.xpos[obj],
-                object_quaternion(data.geom_xmat[obj_geom]),
-                np.zeros(padding),
-            )
-        )
+    def __init__(self, model: Any) -> None:
+        self.model = model
+        self.known: dict[tuple[str, str], int] = {}
 
-    def touching_object(self: Any, object_geom_id: int) -> bool:
+    def _id(self, kind: str, name: str) -> int:
+        if (kind, name) not in self.known:
+            self.known[kind, name] = getattr(self.model, kind)(name).id
+        return self.known[kind, name]
+
+    def body(self, name: str) -> int:
+        return self._id("body", name)
+
+    def site(self, name: str) -> int:
+        return self._id("site", name)
+
+    def geom(self, name: str) -> int:
+        return self._id("geom", name)
+
+
+class _FastHelpers(SawyerXYZEnv):
+    """The overridden helpers; mixed in before a task's own class by `fast_class`."""
+
+    _ids: _Ids
+    _scipy_frame: tuple[str, int, int] | None  # (MjData's matrix array, id, trailing zeros)
+
+    @property
+    def tcp_center(self) -> np.ndarray:
+        xpos: np.ndarray = self.data.site_xpos
+        right, left = self._ids.site("rightEndEffector"), self._ids.site("leftEndEffector")
+        center: np.ndarray = (xpos[right] + xpos[left]) / 2.0
+        return center
+
+    def get_body_com(self, body_name: str) -> np.ndarray:
+        position: np.ndarray = self.data.xpos[self._ids.body(body_name)]
+        return position
+
+    def _get_site_pos(self, site_name: str) -> np.ndarray:
+        position: np.ndarray = self.data.site_xpos[self._ids.site(site_name)].copy()
+        return position
+
+    def _set_pos_site(self, name: str, pos: np.ndarray) -> None:
+        self.data.site_xpos[self._ids.site(name)] = pos[:3]
+
+    def _get_quat_objects(self) -> np.ndarray:
+        if self._scipy_frame is None:
+            return super()._get_quat_objects()
+        matrices, frame, zeros = self._scipy_frame
+        quat = object_quaternion(getattr(self.data, matrices)[frame])
+        return np.concatenate((quat, np.zeros(zeros))) if zeros else quat
+
+    def _get_curr_obs_combined_no_goal(self) -> np.ndarray:
+        data, ids = self.data, self._ids
+        gripper = np.linalg.norm(data.xpos[ids.body("rightclaw")] - data.xpos[ids.body("leftclaw")])
+        position, quaternion = self._get_pos_objects(), self._get_quat_objects()
+        n_objects = len(position) // 3
+        obs = np.zeros(4 + self._obs_obj_max_len)
+        obs[:3] = data.xpos[ids.body("hand")]
+        obs[3] = np.clip(gripper / 0.1, 0.0, 1.0)
+        objects = obs[4 : 4 + 7 * n_objects].reshape(n_objects, 7)
+        objects[:, :3] = np.reshape(position, (n_objects, 3))
+        objects[:, 3:] = np.reshape(quaternion, (n_objects, 4))
+        return obs
+
+    def touching_object(self, object_geom_id: int) -> bool:
+        data = self.data
         contacts = data.contact
         geom1, geom2 = contacts.geom1, contacts.geom2
         with_object = (geom1 == object_geom_id) | (geom2 == object_geom_id)
         force = data.efc_force[contacts.efc_address]
+        pads = self._ids.geom("leftpad_geom"), self._ids.geom("rightpad_geom")
         left, right = ((with_object & ((geom1 == pad) | (geom2 == pad))) for pad in pads)
         return bool(force[left].sum() > 0 and force[right].sum() > 0)
 
-    env._get_curr_obs_combined_no_goal = types.MethodType(hand_gripper_object, env)
-    env.touching_object = types.MethodType(touching_object, env)
+
+_FAST_CLASSES: dict[type, type] = {}
+
+
+def fast_class(task_class: type) -> type:
+    """The accelerated subclass of one Meta-World task class (made once per class)."""
+    if task_class not in _FAST_CLASSES:
+        name = f"Fast{task_class.__name__}"
+        _FAST_CLASSES[task_class] = type(name, (_FastHelpers, task_class), {})
+    return _FAST_CLASSES[task_class]
+
+
+def accelerate(env: Any, env_class: str) -> Any:
+    """Turn this Meta-World env of `env_class` into its accelerated subclass; the same env."""
+    env.__class__ = fast_class(type(env))
+    env._ids = _Ids(env.model)
+    env._scipy_frame = None
+    if env_class in SCIPY_FRAMES:
+        kind, name, zeros = SCIPY_FRAMES[env_class]
+        matrices = {"geom": "geom_xmat", "site": "site_xmat", "body": "xmat"}[kind]
+        env._scipy_frame = (matrices, env._ids._id(kind, name), zeros)
     return env

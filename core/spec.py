@@ -24,7 +24,6 @@ from pydantic import (
 
 from core.advantages import AdvantageConfig, Scaling
 from core.envs import TASK_SETS, EnvBackend, EnvConfig, n_tasks, set_classes
-from core.fast_env import FAST_TASKS
 from core.maml import InnerStep
 from core.policy import PolicyConfig, Reduction
 from core.spsa import Schedule, SpsaConfig
@@ -238,13 +237,11 @@ class ExperimentSpec(BaseModel):
     )
 
     env_backend: EnvBackend = Field(
-        "metaworld",
-        description="metaworld, or fast: Meta-World's envs with their observation and contact "
-        "hot spots computed without Python overhead (core/fast_env.py: equal rewards and "
-        "success flags, observations within 1e-12). Fast covers "
-        + ", ".join(sorted(FAST_TASKS))
-        + "; other tasks fall back to metaworld, and the stored spec says so (a task set "
-        "keeps fast for the classes it covers)",
+        "fast",
+        description="fast (the default since 0.3.0) or metaworld. Fast runs Meta-World's own "
+        "envs with their observation, contact and name-lookup hot spots computed without "
+        "Python overhead, on every task (core/fast_env.py: equal rewards, success flags and "
+        "info; observations within 1e-12). Stored specs keep the backend they ran with",
     )
 
     # Multi-task weights (SPSA variants only).
@@ -351,13 +348,6 @@ class ExperimentSpec(BaseModel):
     @classmethod
     def _known_task(cls, value: str) -> str:
         return canonical_task_name(value)
-
-    @field_validator("env_backend")
-    @classmethod
-    def _fast_where_covered(cls, value: str, info: ValidationInfo) -> str:
-        task = info.data.get("task")
-        classes = set_classes(task, "train") + set_classes(task, "test") if task else ()
-        return "metaworld" if value == "fast" and FAST_TASKS.isdisjoint(classes) else value
 
     @field_validator("curvature")
     @classmethod
