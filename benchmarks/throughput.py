@@ -1,10 +1,13 @@
 """Sampling throughput: the raw environment, the paper's runner, and this project's Ray path.
 
-    python benchmarks/throughput.py --tasks reach-v3 push-v3 pick-place-v3 --rounds 3
+    python benchmarks/throughput.py --tasks reach-v3 push-v3 door-open-v3 --rounds 2 \
+        --envpool-python /path/to/venv-with-envpool/bin/python
 
 For each task, in alternating rounds (the machine is shared; medians are quoted):
   1. limit: raw metaworld `env.step` with random actions, one process per core, summed;
-  1f. the same on the fast env path (`env_backend: fast`, core/fast_env.py);
+  1f. the same on the fast env path (`env_backend: fast`, the default; core/fast_env.py);
+  1e. with --envpool-python: EnvPool's C++ Meta-World, as many envs as cores on as many
+            threads (benchmarks/envpool_rate.py, run by that interpreter);
   2. paper: one process, one env, one policy forward per step (the paper's Runner);
   3. sampling: this project's two sampling phases of a training epoch on Ray (T tasks x K
             episodes x 500 steps each, adaptations included), on all cores;
@@ -24,8 +27,10 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import statistics
+import subprocess
 import time
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -59,6 +64,16 @@ def limit(task_name: str, n_steps: int, processes: int, env_backend: str = "meta
     with mp.get_context("spawn").Pool(processes) as pool:
         rates = pool.starmap(raw_env_steps, jobs)
     return sum(rates)
+
+
+def envpool_limit(python: str | None, task_name: str, n_steps: int, processes: int) -> float:
+    """EnvPool's raw rate from another interpreter; NaN without one (the column shows nan)."""
+    if python is None:
+        return float("nan")
+    script = Path(__file__).with_name("envpool_rate.py")
+    command = [python, str(script), task_name, str(n_steps * processes), str(processes)]
+    done = subprocess.run(command, capture_output=True, text=True, check=True)
+    return float(done.stdout.split()[-1])
 
 
 def paper_runner(spec: ExperimentSpec, episodes: int) -> float:
@@ -109,15 +124,24 @@ def barrier_sampling(spec: ExperimentSpec, sampler, learner, epoch: int) -> floa
     return sum(b.n_steps for b in pre + post) / (time.perf_counter() - started)
 
 
-def raw_only(tasks: list[str], rounds: int, steps: int, processes: int) -> None:
-    print(f"{'task':<16}{'1 limit':>9}{'1f fast':>9}{'1f/1':>6}   ({rounds} rounds, medians)")
+def raw_only(
+    tasks: list[str], rounds: int, steps: int, processes: int, envpool: str | None
+) -> None:
+    print(
+        f"{'task':<28}{'1 limit':>9}{'1f fast':>9}{'1e pool':>9}{'1f/1':>6}{'1e/1':>6}"
+        f"   ({rounds} rounds, medians)"
+    )
     for task in tasks:
         rates: dict[str, list[float]] = defaultdict(list)
-        for _ in range(rounds):
-            for backend in ("metaworld", "fast"):
+        for r in range(rounds):
+            for backend in ("metaworld", "fast") if r % 2 == 0 else ("fast", "metaworld"):
                 rates[backend].append(limit(task, steps, processes, backend))
-        base, fast = (statistics.median(rates[b]) for b in ("metaworld", "fast"))
-        print(f"{task:<16}{base:>9.0f}{fast:>9.0f}{fast / base:>6.2f}", flush=True)
+            rates["envpool"].append(envpool_limit(envpool, task, steps, processes))
+        base, fast, pool = (statistics.median(rates[b]) for b in ("metaworld", "fast", "envpool"))
+        print(
+            f"{task:<28}{base:>9.0f}{fast:>9.0f}{pool:>9.0f}{fast / base:>6.2f}{pool / base:>6.2f}",
+            flush=True,
+        )
 
 
 def main() -> None:
@@ -127,10 +151,12 @@ def main() -> None:
     p.add_argument("--raw-steps", type=int, default=10_000, help="per process, per round")
     p.add_argument("--paper-episodes", type=int, default=10)
     p.add_argument("--cpus", type=int, default=None, help="default: all cores")
-    p.add_argument("--raw-only", action="store_true", help="only 1 and 1f (no Ray, no epochs)")
+    p.add_argument("--raw-only", action="store_true", help="only 1, 1f, 1e (no Ray, no epochs)")
+    p.add_argument("--envpool-python", help="an interpreter with envpool installed (column 1e)")
     args = p.parse_args()
     if args.raw_only:
-        raw_only(args.tasks, args.rounds, args.raw_steps, args.cpus or mp.cpu_count())
+        cpus = args.cpus or mp.cpu_count()
+        raw_only(args.tasks, args.rounds, args.raw_steps, cpus, args.envpool_python)
         return
 
     import ray
@@ -143,8 +169,9 @@ def main() -> None:
     cpus = cluster_cpus()
     print(f"cores used: {cpus}; {args.rounds} alternating rounds, medians\n")
     header = (
-        f"{'task':<16}{'1 limit':>9}{'1f fast':>9}{'2 paper':>9}{'3 sample':>10}{'3b':>7}"
-        f"{'4 epoch':>9}{'4f fast':>9}{'1f/1':>6}{'3b/1':>6}{'3/1':>6}{'4/1':>6}{'4f/1':>6}"
+        f"{'task':<16}{'1 limit':>9}{'1f fast':>9}{'1e pool':>9}{'2 paper':>9}{'3 sample':>10}"
+        f"{'3b':>7}{'4 epoch':>9}{'4f fast':>9}{'1f/1':>6}{'1e/1':>6}{'3b/1':>6}{'3/1':>6}"
+        f"{'4/1':>6}{'4f/1':>6}"
         f"{'4g/1':>6}{'4fg/1':>6}{'learn':>7}{'learn g':>8}{'epoch s':>9}"
     )
     lines = []
@@ -163,6 +190,8 @@ def main() -> None:
         for r in range(args.rounds):
             figures["limit"].append(limit(task, args.raw_steps, cpus))
             figures["fast limit"].append(limit(task, args.raw_steps, cpus, "fast"))
+            pool = envpool_limit(args.envpool_python, task, args.raw_steps, cpus)
+            figures["envpool limit"].append(pool)
             figures["paper"].append(paper_runner(specs["metaworld"], args.paper_episodes))
             # Odd rounds run the columns in reverse order, so no column always goes first.
             for name in list(specs) if r % 2 == 0 else reversed(specs):
@@ -186,10 +215,11 @@ def main() -> None:
         m = {name: statistics.median(values) for name, values in figures.items()}
         base = m["limit"]
         lines.append(
-            f"{task:<16}{base:>9.0f}{m['fast limit']:>9.0f}{m['paper']:>9.0f}"
-            f"{m['metaworld sample']:>10.0f}{m['barrier sample']:>7.0f}"
+            f"{task:<16}{base:>9.0f}{m['fast limit']:>9.0f}{m['envpool limit']:>9.0f}"
+            f"{m['paper']:>9.0f}{m['metaworld sample']:>10.0f}{m['barrier sample']:>7.0f}"
             f"{m['metaworld epoch']:>9.0f}{m['fast epoch']:>9.0f}"
-            f"{m['fast limit'] / base:>6.2f}{m['barrier sample'] / base:>6.2f}"
+            f"{m['fast limit'] / base:>6.2f}{m['envpool limit'] / base:>6.2f}"
+            f"{m['barrier sample'] / base:>6.2f}"
             f"{m['metaworld sample'] / base:>6.2f}"
             f"{m['metaworld epoch'] / base:>6.2f}{m['fast epoch'] / base:>6.2f}"
             f"{m['metaworld gn5 epoch'] / base:>6.2f}{m['fast gn5 epoch'] / base:>6.2f}"

@@ -116,8 +116,9 @@ class EpisodeEnvs:
         self.classes_kept = classes_kept
         self._pools: OrderedDict[str, list[Any]] = OrderedDict()
 
-    def for_task(self, ref: TaskRef) -> tuple[list[Any], Task]:
-        """The K envs of the task's class, and the task to `set_task` them to."""
+    def for_task(self, ref: TaskRef, episodes: int | None = None) -> tuple[list[Any], Task]:
+        """The first `episodes` (default: all K) envs of the task's class, and the task to
+        `set_task` them to."""
         task = self.benchmark.task(ref)
         pool = self._pools.pop(task.env_name, None)
         if pool is None:
@@ -127,7 +128,7 @@ class EpisodeEnvs:
             _, dropped = self._pools.popitem(last=False)
             for env in dropped:
                 env.close()
-        return pool, task
+        return pool[:episodes], task
 
 
 def sample_train_tasks(task: str, meta_batch_size: int, seed: int, epoch: int) -> list[TaskRef]:

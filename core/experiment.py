@@ -58,8 +58,10 @@ class Learner(Protocol):
 def rollout_request(
     spec: ExperimentSpec, task: TaskRef, params: NumpyParams, epoch: int, phase: Phase, slot: int
 ) -> RolloutRequest:
-    """The episode group of meta-batch slot `slot` in (epoch, phase), with `params`."""
-    return RolloutRequest(task, params, SeedKey(spec.seed, epoch, phase, slot))
+    """The episode group of meta-batch slot `slot` in (epoch, phase), with `params`: K
+    episodes, or `test_episodes` after adaptation in a meta-test."""
+    episodes = spec.test_episodes if phase in (Phase.TEST_POST, Phase.FINAL_POST) else None
+    return RolloutRequest(task, params, SeedKey(spec.seed, epoch, phase, slot), episodes)
 
 
 def adapt_and_sample(

@@ -72,11 +72,13 @@ class EpisodeBatch:
 
 @dataclass(frozen=True)
 class RolloutRequest:
-    """One episode group: which task, with which parameters, under which seed."""
+    """One episode group: which task, with which parameters, under which seed, and how many
+    of the K episodes (None: all K)."""
 
     task: TaskRef
     params: NumpyParams
     seed: SeedKey
+    episodes: int | None = None
 
 
 FollowUp = Callable[[int, EpisodeBatch], RolloutRequest]
@@ -161,7 +163,11 @@ class LocalSampler:
     def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]:
         return [
             collect_episodes(
-                *self.envs.for_task(r.task), self.policy, r.params, r.seed, self.max_episode_steps
+                *self.envs.for_task(r.task, r.episodes),
+                self.policy,
+                r.params,
+                r.seed,
+                self.max_episode_steps,
             )
             for r in requests
         ]

@@ -167,6 +167,14 @@ class ExperimentSpec(BaseModel):
         "ML1's by default: the score a reviewer accepts; 10 of each held-out class of a task "
         "set); 0 = none",
     )
+    test_episodes: Int | None = Field(
+        None,
+        ge=1,
+        le=100,
+        description="episodes after adaptation per held-out task in the meta-tests (the K "
+        "before it adapt, as in training); unset: K. 3 is Meta-World's protocol: about a third "
+        "fewer meta-test env steps at K = 10, for a noisier score (docs/ALGORITHM.md)",
+    )
 
     # Policy.
     hidden_sizes: tuple[HiddenSize, ...] = Field(
@@ -348,6 +356,16 @@ class ExperimentSpec(BaseModel):
     @classmethod
     def _known_task(cls, value: str) -> str:
         return canonical_task_name(value)
+
+    @field_validator("test_episodes")
+    @classmethod
+    def _test_episodes_within_k(cls, value: int | None, info: ValidationInfo) -> int | None:
+        k = info.data.get("episodes_per_task")
+        if value is not None and k is not None and value > k:
+            raise ValueError(
+                f"the meta-tests reuse the K = {k} envs of each class: at most {k} episodes"
+            )
+        return value
 
     @field_validator("curvature")
     @classmethod

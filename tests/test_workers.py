@@ -51,8 +51,11 @@ def test_metrics_do_not_depend_on_the_number_of_rollout_actors(
         assert values(runner.epochs()) == in_process_reference
 
 
-def test_the_fast_env_path_is_as_reproducible_across_actors(local_ray):
-    spec = SPEC.model_copy(update={"env_backend": "fast", "epochs": 2})
+def test_metaworlds_own_envs_and_a_shorter_meta_test_are_as_reproducible_across_actors(
+    local_ray,
+):
+    update = {"env_backend": "metaworld", "test_episodes": 1, "epochs": 2}
+    spec = SPEC.model_copy(update=update)
     with ExperimentRunner(spec, rollout_workers=2) as runner:
         assert values(runner.epochs()) == values(run_in_process(spec))
 

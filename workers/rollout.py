@@ -39,10 +39,12 @@ class RolloutActor:
         # actor did when, for diagnostics and the scheduling test.
         self.spans: deque[tuple[SeedKey, float, float]] = deque(maxlen=256)
 
-    def sample(self, task: TaskRef, seed: SeedKey, params: NumpyParams) -> EpisodeBatch:
+    def sample(
+        self, task: TaskRef, seed: SeedKey, params: NumpyParams, episodes: int | None = None
+    ) -> EpisodeBatch:
         start = time.monotonic()
         batch = collect_episodes(
-            *self.envs.for_task(task), self.policy, params, seed, self.max_steps
+            *self.envs.for_task(task, episodes), self.policy, params, seed, self.max_steps
         )
         self.spans.append((seed, start, time.monotonic()))
         return batch
@@ -124,7 +126,7 @@ class RaySampler:
                 if id(r.params) not in refs:
                     refs[id(r.params)] = ray.put(r.params)
                 call: ray.ObjectRef[EpisodeBatch] = self.workers[worker].sample.remote(
-                    r.task, r.seed, refs[id(r.params)]
+                    r.task, r.seed, refs[id(r.params)], r.episodes
                 )
                 in_flight[call] = (worker, job)
 

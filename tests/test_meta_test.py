@@ -1,0 +1,47 @@
+"""A cheaper meta-test (`test_episodes`): fewer episodes after adapting, training untouched."""
+
+import pytest
+from pydantic import ValidationError
+
+from core.envs import TaskRef
+from core.experiment import local_sampler, rollout_request, run_in_process
+from core.metrics import TIMING_COLUMNS
+from core.policy import init_params, to_numpy
+from core.sampling import Phase
+from tests.conftest import tiny_spec
+
+TEST_COLUMNS = {"test_success", "test_return", "final_test_success", "final_test_return"}
+
+
+def values(rows):
+    return [{k: v for k, v in r.to_row().items() if k not in TIMING_COLUMNS} for r in rows]
+
+
+def test_only_the_meta_tests_episodes_after_adapting_are_fewer():
+    spec = tiny_spec(episodes_per_task=3, test_episodes=1)
+    theta = to_numpy(init_params(spec.policy_config(), spec.seed))
+    task = TaskRef("test", 0)
+    sampler = local_sampler(spec)
+    for phase in Phase:
+        request = rollout_request(spec, task, theta, 0, phase, 0)
+        (batch,) = sampler.sample([request])
+        shorter = phase in (Phase.TEST_POST, Phase.FINAL_POST)
+        assert batch.n_episodes == (1 if shorter else 3), phase
+
+
+def test_a_run_with_fewer_test_episodes_trains_the_same_and_scores_on_fewer():
+    full = values(run_in_process(tiny_spec(episodes_per_task=3)))
+    all_k = values(run_in_process(tiny_spec(episodes_per_task=3, test_episodes=3)))
+    short = values(run_in_process(tiny_spec(episodes_per_task=3, test_episodes=1)))
+    assert all_k == full  # test_episodes = K is today's meta-test, bit for bit
+    for row, reference in zip(short, full, strict=True):
+        assert {k: v for k, v in row.items() if k not in TEST_COLUMNS} == {
+            k: v for k, v in reference.items() if k not in TEST_COLUMNS
+        }
+    assert [r["test_return"] for r in short] != [r["test_return"] for r in full]
+
+
+def test_more_test_episodes_than_k_is_refused_naming_the_field():
+    with pytest.raises(ValidationError, match="test_episodes") as refused:
+        tiny_spec(episodes_per_task=2, test_episodes=3)
+    assert "at most 2 episodes" in str(refused.value)
