@@ -10,7 +10,9 @@ one `meta_update` on it, LEARNER_THREADS threads, in alternating rounds:
   spawn       a fresh process started by multiprocessing, with this process's environment;
   spawn+ray   the same, with the Ray actor's environment (captured inside the actor);
   actor+env   a Ray actor given the driver's environment variables that it lacks or sets
-              differently.
+              differently;
+  actor+ref   the first actor, handed the batch through Ray's object store (read-only
+              arrays in shared memory), as the learner actor gets its episodes.
 Also prints, per place, the niceness, the CPU affinity and the environment variables that
 differ from the driver's: what could make one place slower than another.
 """
@@ -31,9 +33,11 @@ import numpy as np
 ROOT = str(Path(__file__).resolve().parents[1])  # benchmarks.learner, from any process
 
 
-def timed_update(tasks: int, episodes: int, steps: int, env: dict[str, str] | None) -> float:
-    """One exact meta-update of the synthetic batch, in seconds (after `env`, if given,
-    replaced this process's environment; before torch loads)."""
+def timed_update(
+    tasks: int, episodes: int, steps: int, env: dict[str, str] | None, batches: Any = None
+) -> float:
+    """One exact meta-update of the synthetic batch (built here, or `batches` as given), in
+    seconds (after `env`, if given, replaced this process's environment; before torch loads)."""
     if env is not None:
         os.environ.clear()
         os.environ.update(env)
@@ -45,7 +49,7 @@ def timed_update(tasks: int, episodes: int, steps: int, env: dict[str, str] | No
     from core.spec import ExperimentSpec
 
     torch.set_num_threads(LEARNER_THREADS)
-    pre, post = synthetic_batch(np.random.default_rng(0), tasks, episodes, steps)
+    pre, post = batches or synthetic_batch(np.random.default_rng(0), tasks, episodes, steps)
     learner = MetaLearner(ExperimentSpec(task="reach-v3", meta_batch_size=tasks))
     started = time.perf_counter()
     learner.meta_update(post, 0, list(range(tasks)), pre=pre)
@@ -88,12 +92,19 @@ def main() -> None:
         def update(self) -> float:
             return timed_update(*size, None)
 
+        def update_on(self, batches: Any) -> float:
+            return timed_update(*size, None, batches)
+
     driver = surroundings()
     actor = Place.remote()
     actor_env: dict[str, str] = ray.get(actor.surroundings.remote())["env"]
     missing = {k: v for k, v in driver["env"].items() if actor_env.get(k) != v}
     patched = Place.options(runtime_env={"env_vars": missing}).remote()
 
+    sys.path.insert(0, ROOT)
+    from benchmarks.learner import synthetic_batch
+
+    batch_ref = ray.put(synthetic_batch(np.random.default_rng(0), *size))
     here = surroundings()
     for name, seen in (("driver", here), ("actor", ray.get(actor.surroundings.remote()))):
         print(f"{name}: nice {seen['nice']}, affinity {seen['affinity']}")
@@ -114,6 +125,7 @@ def main() -> None:
         "spawn": lambda: in_spawned_process(size, dict(driver["env"])),
         "spawn+ray": lambda: in_spawned_process(size, actor_env),
         "actor+env": lambda: ray.get(patched.update.remote()),
+        "actor+ref": lambda: ray.get(actor.update_on.remote(batch_ref)),
     }
     seconds: dict[str, list[float]] = {name: [] for name in places}
     for r in range(args.rounds):

@@ -1,4 +1,5 @@
-"""The noise of a cheaper meta-test (`test_episodes: 3`, Meta-World's protocol) against today's.
+"""The noise of a cheaper meta-test (3 episodes after adapting, Meta-World's protocol:
+`test_episodes: 3`, `final_test_episodes: 3`) against today's (K = 10).
 
     python benchmarks/meta_test_noise.py --epochs 10 --seeds 0 1
 

@@ -59,9 +59,10 @@ def rollout_request(
     spec: ExperimentSpec, task: TaskRef, params: NumpyParams, epoch: int, phase: Phase, slot: int
 ) -> RolloutRequest:
     """The episode group of meta-batch slot `slot` in (epoch, phase), with `params`: K
-    episodes, or `test_episodes` after adaptation in a meta-test."""
-    episodes = spec.test_episodes if phase in (Phase.TEST_POST, Phase.FINAL_POST) else None
-    return RolloutRequest(task, params, SeedKey(spec.seed, epoch, phase, slot), episodes)
+    episodes, or (test_|final_test_)episodes after adaptation in a meta-test."""
+    episodes = {Phase.TEST_POST: spec.test_episodes, Phase.FINAL_POST: spec.final_test_episodes}
+    seed = SeedKey(spec.seed, epoch, phase, slot)
+    return RolloutRequest(task, params, seed, episodes.get(phase))
 
 
 def adapt_and_sample(

@@ -84,6 +84,12 @@ class _Ids:
     def __init__(self, model: Any) -> None:
         self.model = model
         self.known: dict[tuple[str, str], int] = {}
+        # The Sawyer's own, used every step.
+        self.hand = self.body("hand")
+        self.right_claw, self.left_claw = self.body("rightclaw"), self.body("leftclaw")
+        self.right_finger = self.site("rightEndEffector")
+        self.left_finger = self.site("leftEndEffector")
+        self.pads = self.geom("leftpad_geom"), self.geom("rightpad_geom")
 
     def _id(self, kind: str, name: str) -> int:
         if (kind, name) not in self.known:
@@ -109,8 +115,7 @@ class _FastHelpers(SawyerXYZEnv):
     @property
     def tcp_center(self) -> np.ndarray:
         xpos: np.ndarray = self.data.site_xpos
-        right, left = self._ids.site("rightEndEffector"), self._ids.site("leftEndEffector")
-        center: np.ndarray = (xpos[right] + xpos[left]) / 2.0
+        center: np.ndarray = (xpos[self._ids.right_finger] + xpos[self._ids.left_finger]) / 2.0
         return center
 
     def get_body_com(self, body_name: str) -> np.ndarray:
@@ -132,17 +137,15 @@ class _FastHelpers(SawyerXYZEnv):
         return np.concatenate((quat, np.zeros(zeros))) if zeros else quat
 
     def _get_curr_obs_combined_no_goal(self) -> np.ndarray:
-        data, ids = self.data, self._ids
-        gripper = np.linalg.norm(data.xpos[ids.body("rightclaw")] - data.xpos[ids.body("leftclaw")])
+        xpos, ids = self.data.xpos, self._ids
+        gripper = np.linalg.norm(xpos[ids.right_claw] - xpos[ids.left_claw])
         position, quaternion = self._get_pos_objects(), self._get_quat_objects()
         n_objects = len(position) // 3
-        obs = np.zeros(4 + self._obs_obj_max_len)
-        obs[:3] = data.xpos[ids.body("hand")]
-        obs[3] = np.clip(gripper / 0.1, 0.0, 1.0)
-        objects = obs[4 : 4 + 7 * n_objects].reshape(n_objects, 7)
-        objects[:, :3] = np.reshape(position, (n_objects, 3))
-        objects[:, 3:] = np.reshape(quaternion, (n_objects, 4))
-        return obs
+        parts = [xpos[ids.hand], (min(max(gripper / 0.1, 0.0), 1.0),)]
+        for i in range(n_objects):  # each object's position, then its quaternion
+            parts += (position[3 * i : 3 * i + 3], quaternion[4 * i : 4 * i + 4])
+        parts.append(np.zeros(self._obs_obj_max_len - 7 * n_objects))
+        return np.concatenate(parts)
 
     def touching_object(self, object_geom_id: int) -> bool:
         data = self.data
@@ -150,8 +153,7 @@ class _FastHelpers(SawyerXYZEnv):
         geom1, geom2 = contacts.geom1, contacts.geom2
         with_object = (geom1 == object_geom_id) | (geom2 == object_geom_id)
         force = data.efc_force[contacts.efc_address]
-        pads = self._ids.geom("leftpad_geom"), self._ids.geom("rightpad_geom")
-        left, right = ((with_object & ((geom1 == pad) | (geom2 == pad))) for pad in pads)
+        left, right = ((with_object & ((geom1 == pad) | (geom2 == pad))) for pad in self._ids.pads)
         return bool(force[left].sum() > 0 and force[right].sum() > 0)
 
 

@@ -171,9 +171,16 @@ class ExperimentSpec(BaseModel):
         None,
         ge=1,
         le=100,
-        description="episodes after adaptation per held-out task in the meta-tests (the K "
-        "before it adapt, as in training); unset: K. 3 is Meta-World's protocol: about a third "
-        "fewer meta-test env steps at K = 10, for a noisier score (docs/ALGORITHM.md)",
+        description="episodes after adaptation per held-out task in the periodic meta-tests "
+        "(the K before them adapt, as in training); unset: K. 3 is Meta-World's protocol: "
+        "35 % fewer meta-test env steps at K = 10, for a noisier score (docs/ALGORITHM.md)",
+    )
+    final_test_episodes: Int | None = Field(
+        None,
+        ge=1,
+        le=100,
+        description="the same for the final meta-test; unset: K. A study's primary score "
+        "should keep K: 3 episodes add as much noise as ~1.7x fewer seeds (docs/ALGORITHM.md)",
     )
 
     # Policy.
@@ -357,7 +364,7 @@ class ExperimentSpec(BaseModel):
     def _known_task(cls, value: str) -> str:
         return canonical_task_name(value)
 
-    @field_validator("test_episodes")
+    @field_validator("test_episodes", "final_test_episodes")
     @classmethod
     def _test_episodes_within_k(cls, value: int | None, info: ValidationInfo) -> int | None:
         k = info.data.get("episodes_per_task")

@@ -1,4 +1,5 @@
-"""A cheaper meta-test (`test_episodes`): fewer episodes after adapting, training untouched."""
+"""Cheaper meta-tests (`test_episodes`, `final_test_episodes`): fewer episodes after
+adapting, training untouched."""
 
 import pytest
 from pydantic import ValidationError
@@ -18,30 +19,32 @@ def values(rows):
 
 
 def test_only_the_meta_tests_episodes_after_adapting_are_fewer():
-    spec = tiny_spec(episodes_per_task=3, test_episodes=1)
+    spec = tiny_spec(episodes_per_task=3, test_episodes=1, final_test_episodes=2)
     theta = to_numpy(init_params(spec.policy_config(), spec.seed))
     task = TaskRef("test", 0)
     sampler = local_sampler(spec)
     for phase in Phase:
         request = rollout_request(spec, task, theta, 0, phase, 0)
         (batch,) = sampler.sample([request])
-        shorter = phase in (Phase.TEST_POST, Phase.FINAL_POST)
-        assert batch.n_episodes == (1 if shorter else 3), phase
+        expected = {Phase.TEST_POST: 1, Phase.FINAL_POST: 2}.get(phase, 3)
+        assert batch.n_episodes == expected, phase
 
 
 def test_a_run_with_fewer_test_episodes_trains_the_same_and_scores_on_fewer():
     full = values(run_in_process(tiny_spec(episodes_per_task=3)))
-    all_k = values(run_in_process(tiny_spec(episodes_per_task=3, test_episodes=3)))
+    all_k = run_in_process(tiny_spec(episodes_per_task=3, test_episodes=3, final_test_episodes=3))
     short = values(run_in_process(tiny_spec(episodes_per_task=3, test_episodes=1)))
-    assert all_k == full  # test_episodes = K is today's meta-test, bit for bit
+    assert values(all_k) == full  # K episodes is today's meta-test, bit for bit
     for row, reference in zip(short, full, strict=True):
         assert {k: v for k, v in row.items() if k not in TEST_COLUMNS} == {
             k: v for k, v in reference.items() if k not in TEST_COLUMNS
         }
     assert [r["test_return"] for r in short] != [r["test_return"] for r in full]
+    assert short[-1]["final_test_return"] == full[-1]["final_test_return"]  # the final: K
 
 
-def test_more_test_episodes_than_k_is_refused_naming_the_field():
-    with pytest.raises(ValidationError, match="test_episodes") as refused:
-        tiny_spec(episodes_per_task=2, test_episodes=3)
+@pytest.mark.parametrize("field", ["test_episodes", "final_test_episodes"])
+def test_more_test_episodes_than_k_is_refused_naming_the_field(field):
+    with pytest.raises(ValidationError, match=field) as refused:
+        tiny_spec(episodes_per_task=2, **{field: 3})
     assert "at most 2 episodes" in str(refused.value)
