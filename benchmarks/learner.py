@@ -109,13 +109,20 @@ def hardware_share(spec: ExperimentSpec, pre, post, update_seconds: float) -> No
     )
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+def batch_arguments(description: str) -> argparse.Namespace:
+    """--rounds and the synthetic batch's size (the standard one by default)."""
+    p = argparse.ArgumentParser(
+        description=description, formatter_class=argparse.RawTextHelpFormatter
+    )
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--tasks", type=int, default=10)
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--steps", type=int, default=500)
-    args = p.parse_args()
+    return p.parse_args()
+
+
+def main() -> None:
+    args = batch_arguments(__doc__ or "")
     torch.set_num_threads(LEARNER_THREADS)
     pre, post = synthetic_batch(np.random.default_rng(0), args.tasks, args.episodes, args.steps)
     seconds: dict[str, list[float]] = {m: [] for m in MODES}

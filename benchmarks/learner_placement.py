@@ -19,7 +19,6 @@ differ from the driver's: what could make one place slower than another.
 
 from __future__ import annotations
 
-import argparse
 import multiprocessing as mp
 import os
 import statistics
@@ -70,12 +69,10 @@ def in_spawned_process(size: tuple[int, int, int], env: dict[str, str]) -> float
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--rounds", type=int, default=3)
-    p.add_argument("--tasks", type=int, default=10)
-    p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--steps", type=int, default=500)
-    args = p.parse_args()
+    sys.path.insert(0, ROOT)
+    from benchmarks.learner import batch_arguments, synthetic_batch
+
+    args = batch_arguments(__doc__ or "")
     size = (args.tasks, args.episodes, args.steps)
 
     import ray
@@ -100,9 +97,6 @@ def main() -> None:
     actor_env: dict[str, str] = ray.get(actor.surroundings.remote())["env"]
     missing = {k: v for k, v in driver["env"].items() if actor_env.get(k) != v}
     patched = Place.options(runtime_env={"env_vars": missing}).remote()
-
-    sys.path.insert(0, ROOT)
-    from benchmarks.learner import synthetic_batch
 
     batch_ref = ray.put(synthetic_batch(np.random.default_rng(0), *size))
     here = surroundings()
