@@ -117,18 +117,18 @@ class EpisodeEnvs:
         self._pools: OrderedDict[str, list[Any]] = OrderedDict()
 
     def for_task(self, ref: TaskRef, episodes: int | None = None) -> tuple[list[Any], Task]:
-        """The first `episodes` (default: all K) envs of the task's class, and the task to
-        `set_task` them to."""
+        """`episodes` (default: K) envs of the task's class, and the task to `set_task` them
+        to. A pool grows to the most episodes asked of it (a meta-test's, when more than K)."""
         task = self.benchmark.task(ref)
-        pool = self._pools.pop(task.env_name, None)
-        if pool is None:
-            pool = [self.benchmark.make_env(task.env_name) for _ in range(self.k)]
+        wanted = self.k if episodes is None else episodes
+        pool = self._pools.pop(task.env_name, [])
+        pool += [self.benchmark.make_env(task.env_name) for _ in range(wanted - len(pool))]
         self._pools[task.env_name] = pool
         while len(self._pools) > self.classes_kept:
             _, dropped = self._pools.popitem(last=False)
             for env in dropped:
                 env.close()
-        return pool[:episodes], task
+        return pool[:wanted], task
 
 
 def sample_train_tasks(task: str, meta_batch_size: int, seed: int, epoch: int) -> list[TaskRef]:

@@ -47,6 +47,9 @@ def _json_number(value: Any) -> Any:
 # What the OpenAPI schema promises is what is accepted: no strings for numbers, only
 # true/false for booleans.
 Int = Annotated[int, BeforeValidator(_json_number)]
+# An optional count of meta-test episodes; the bounds go before the validator, or the
+# OpenAPI schema of the union carries pydantic's "ge"/"le" instead of minimum/maximum.
+MetaTestEpisodes = Annotated[int, Field(ge=1, le=50), BeforeValidator(_json_number)]
 # One definition of a valid seed, for a spec and for each seed of a sweep.
 Seed = Annotated[int, Field(ge=0, le=2**31 - 1), BeforeValidator(_json_number)]
 Float = Annotated[float, BeforeValidator(_json_number)]
@@ -167,18 +170,14 @@ class ExperimentSpec(BaseModel):
         "ML1's by default: the score a reviewer accepts; 10 of each held-out class of a task "
         "set); 0 = none",
     )
-    test_episodes: Int | None = Field(
+    test_episodes: MetaTestEpisodes | None = Field(
         None,
-        ge=1,
-        le=100,
         description="episodes after adaptation per held-out task in the periodic meta-tests "
         "(the K before them adapt, as in training); unset: K. 3 is Meta-World's protocol: "
         "35 % fewer meta-test env steps at K = 10, for a noisier score (docs/ALGORITHM.md)",
     )
-    final_test_episodes: Int | None = Field(
+    final_test_episodes: MetaTestEpisodes | None = Field(
         None,
-        ge=1,
-        le=100,
         description="the same for the final meta-test; unset: K. A study's primary score "
         "should keep K: 3 episodes add as much noise as ~1.7x fewer seeds (docs/ALGORITHM.md)",
     )
@@ -363,16 +362,6 @@ class ExperimentSpec(BaseModel):
     @classmethod
     def _known_task(cls, value: str) -> str:
         return canonical_task_name(value)
-
-    @field_validator("test_episodes", "final_test_episodes")
-    @classmethod
-    def _test_episodes_within_k(cls, value: int | None, info: ValidationInfo) -> int | None:
-        k = info.data.get("episodes_per_task")
-        if value is not None and k is not None and value > k:
-            raise ValueError(
-                f"the meta-tests reuse the K = {k} envs of each class: at most {k} episodes"
-            )
-        return value
 
     @field_validator("curvature")
     @classmethod

@@ -43,8 +43,21 @@ def test_a_run_with_fewer_test_episodes_trains_the_same_and_scores_on_fewer():
     assert short[-1]["final_test_return"] == full[-1]["final_test_return"]  # the final: K
 
 
+def test_more_test_episodes_than_k_grow_the_envs_and_leave_training_alone():
+    more = values(run_in_process(tiny_spec(episodes_per_task=2, final_test_episodes=5)))
+    full = values(run_in_process(tiny_spec(episodes_per_task=2)))
+    for row, reference in zip(more, full, strict=True):
+        assert {k: v for k, v in row.items() if k not in TEST_COLUMNS} == {
+            k: v for k, v in reference.items() if k not in TEST_COLUMNS
+        }
+    spec = tiny_spec(episodes_per_task=2, test_episodes=5)
+    theta = to_numpy(init_params(spec.policy_config(), spec.seed))
+    request = rollout_request(spec, TaskRef("test", 0), theta, 0, Phase.TEST_POST, 0)
+    assert local_sampler(spec).sample([request])[0].n_episodes == 5
+
+
 @pytest.mark.parametrize("field", ["test_episodes", "final_test_episodes"])
-def test_more_test_episodes_than_k_is_refused_naming_the_field(field):
-    with pytest.raises(ValidationError, match=field) as refused:
-        tiny_spec(episodes_per_task=2, **{field: 3})
-    assert "at most 2 episodes" in str(refused.value)
+@pytest.mark.parametrize("value", [0, 51, "3"])
+def test_a_bad_count_is_refused_naming_the_field(field, value):
+    with pytest.raises(ValidationError, match=field):
+        tiny_spec(**{field: value})
