@@ -94,13 +94,13 @@ def main() -> None:
 
     driver = surroundings()
     actor = Place.remote()
-    actor_env: dict[str, str] = ray.get(actor.surroundings.remote())["env"]
+    actor_seen = ray.get(actor.surroundings.remote())
+    actor_env: dict[str, str] = actor_seen["env"]
     missing = {k: v for k, v in driver["env"].items() if actor_env.get(k) != v}
     patched = Place.options(runtime_env={"env_vars": missing}).remote()
 
     batch_ref = ray.put(synthetic_batch(np.random.default_rng(0), *size))
-    here = surroundings()
-    for name, seen in (("driver", here), ("actor", ray.get(actor.surroundings.remote()))):
+    for name, seen in (("driver", driver), ("actor", actor_seen)):
         print(f"{name}: nice {seen['nice']}, affinity {seen['affinity']}")
     only_actor = sorted(set(actor_env) - set(driver["env"]))
     changed = sorted(

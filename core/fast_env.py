@@ -7,7 +7,7 @@ numbers without Python-level overhead:
 
 - the 18-number observation of hand, gripper and objects (`_get_curr_obs_combined_no_goal`):
   ids resolved once instead of looked up by name every step, and the objects' positions and
-  quaternions interleaved in place instead of through `np.split` / `np.hstack` chains. The
+  quaternions interleaved in one `np.concatenate` instead of `np.split` / `np.hstack` chains. The
   positions and quaternions are still the task's own `_get_pos_objects` and
   `_get_quat_objects`, except where Meta-World builds a SciPy `Rotation` from a frame's
   matrix (22 tasks, `SCIPY_FRAMES`): there MuJoCo's `mju_mat2Quat` gives the quaternion;
@@ -176,5 +176,5 @@ def accelerate(env: Any, env_class: str) -> Any:
     if env_class in SCIPY_FRAMES:
         kind, name, zeros = SCIPY_FRAMES[env_class]
         matrices = {"geom": "geom_xmat", "site": "site_xmat", "body": "xmat"}[kind]
-        env._scipy_frame = (matrices, env._ids._id(kind, name), zeros)
+        env._scipy_frame = (matrices, getattr(env._ids, kind)(name), zeros)
     return env

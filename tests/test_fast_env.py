@@ -24,6 +24,13 @@ CI_SAMPLE = {
     "reach-v3", "push-v3", "pick-place-v3", "hammer-v3", "stick-pull-v3",
     "peg-insert-side-v3", "soccer-v3", "door-open-v3", "dial-turn-v3",
 }  # fmt: skip
+# Tasks whose noisy experts grasp the main object in these episodes (observed: 59-551 touching
+# steps each), so the contact test is exercised, not only its "no" answer.
+TOUCHED = {
+    "hand-insert-v3", "pick-place-v3", "pick-place-wall-v3", "push-back-v3", "push-v3",
+    "push-wall-v3", "shelf-place-v3", "stick-pull-v3", "stick-push-v3", "sweep-into-v3",
+    "sweep-v3",
+}  # fmt: skip
 OBS_TOLERANCE = 1e-12  # observed: <= 9e-16, in SciPy-built quaternion entries only
 QUATERNIONS = np.r_[7:11, 14:18, 25:29, 32:36]  # both objects', this and the previous frame
 
@@ -89,7 +96,8 @@ def test_replayed_episodes_give_the_same_rewards_success_and_observations(task):
         assert seen["max_obs_diff"] == 0.0
     assert seen["max_other_diff"] == 0.0
     assert seen["successes"] > 0  # the success check was exercised, not only failures
-    print(task, seen)
+    if task in TOUCHED:
+        assert seen["touches"] > 0  # and the gripper-object contact test
 
 
 def test_the_quaternion_takes_scipys_sign_on_every_branch():
