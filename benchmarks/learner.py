@@ -8,7 +8,7 @@ the meta-update with `curvature: exact`, `gauss-newton`, and `gauss-newton` with
 `curvature_subsample: 5`. Prints the median seconds, the ratio to exact, and how far each
 step is from the exact one (relative L2 distance of the parameter change).
 
-Then, how close the exact update is to the hardware: every matrix product it runs (mm,
+Then, how close each update is to the hardware: every matrix product it runs (mm,
 addmm, bmm, forward and backward) is recorded with its shapes, counted in FLOPs and
 replayed alone, back to back, on the same threads. The replay is what those products cost
 at this machine's matmul speed; its ratio to the update's time is the share of the
@@ -95,14 +95,14 @@ def replay_seconds(calls: list[tuple[Any, list[torch.Size], torch.dtype]], repea
     return best
 
 
-def hardware_share(spec: ExperimentSpec, pre, post, update_seconds: float) -> None:
+def hardware_share(mode: str, spec: ExperimentSpec, pre, post, update_seconds: float) -> None:
     learner = MetaLearner(spec)
     with MatmulRecorder() as recorder:
         learner.meta_update(post, 0, list(range(len(pre))), pre=pre)
     flops = sum(matmul_flops(func, shapes) for func, shapes, _ in recorder.calls)
     alone = replay_seconds(recorder.calls, repeats=3)
     print(
-        f"exact update: {len(recorder.calls)} matrix products, {flops / 1e9:.1f} GFLOP; "
+        f"{mode}: {len(recorder.calls)} matrix products, {flops / 1e9:.1f} GFLOP; "
         f"{flops / update_seconds / 1e9:.1f} GFLOP/s in the update, "
         f"{flops / alone / 1e9:.1f} GFLOP/s replayed alone ({alone:.2f} s): "
         f"the update runs at {alone / update_seconds:.0%} of this machine's matmul speed"
@@ -138,7 +138,9 @@ def main() -> None:
         median = statistics.median(seconds[mode])
         gap = float((steps[mode] - steps["exact"]).norm() / steps["exact"].norm())
         print(f"{mode:<16} median {median:6.2f} s  x{exact / median:4.2f}  step gap {gap:.1e}")
-    hardware_share(ExperimentSpec(task="reach-v3", meta_batch_size=args.tasks), pre, post, exact)
+    for mode, fields in MODES.items():
+        spec = ExperimentSpec(task="reach-v3", meta_batch_size=args.tasks, **fields)
+        hardware_share(mode, spec, pre, post, statistics.median(seconds[mode]))
 
 
 if __name__ == "__main__":

@@ -10,11 +10,11 @@ import numpy as np
 import torch
 
 from core import weighting
+from core.curvature import gauss_newton_kl_product
 from core.maml import (
     OuterTask,
     TaskData,
     adapt,
-    gauss_newton_kl_product,
     outer_losses_and_kls,
     task_data,
 )

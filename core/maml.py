@@ -10,13 +10,12 @@ the outer gradient is the full second-order MAML gradient.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 
 from core.advantages import AdvantageConfig, compute_advantages
-from core.policy import Params, PolicyConfig, flat, kl_divergence, log_prob
+from core.policy import Params, PolicyConfig, kl_divergence, log_prob
 from core.sampling import EpisodeBatch
 
 
@@ -117,55 +116,3 @@ def every(data: TaskData, k: int) -> TaskData:
     if k == 1:
         return data
     return TaskData(data.observations[::k], data.actions[::k], data.advantages[::k])
-
-
-def gauss_newton_kl_product(
-    policy: PolicyConfig,
-    theta: Params,
-    tasks: list[OuterTask],
-    inner: InnerStep,
-    damping: float,
-    subsample: int = 1,
-) -> Callable[[torch.Tensor], torch.Tensor]:
-    """v -> (H + damping I) v, H the Hessian of mean_i KL_i(theta) at theta, as J^T F J.
-
-    At the current theta, theta'_i(theta) is the policy that collected D'_i, so KL_i and its
-    gradient in theta' vanish there, and the term with the curvature of theta'(theta) drops
-    out: exactly
-
-        H = (1/T) sum_i J_i^T F_i J_i,   J_i = I - inner.lr * Hess L_in_i(theta)  (I if first
-        order),   F_i = Hess_phi mean_t KL(pi_old_i || pi_phi) at phi = theta'_i (the Fisher
-        matrix on the states of D'_i).
-
-    A product costs two Hessian-vector products of the inner loss and one of the KL, each on
-    the plain policy, instead of differentiating twice through the adaptation step. One inner
-    step only (J of several steps is a product of such factors). With `subsample` k, both
-    Hessians are estimated on every k-th step of D_i and D'_i (the curvature only shapes the
-    step; the line search still checks the KL on every step).
-    """
-    leaves = list(theta.values())
-    first_order = inner.first_order
-    inner_grads, kl_grads, kl_leaves = [], [], []
-    for task in tasks:
-        if not first_order:
-            loss = inner_loss(policy, theta, every(task.pre, subsample))
-            inner_grads.append(flat(torch.autograd.grad(loss, leaves, create_graph=True)))
-        adapted = {n: p.detach().requires_grad_() for n, p in task.old_params.items()}
-        kl = mean_kl(policy, task.old_params, adapted, every(task.post, subsample))
-        kl_leaves.append(list(adapted.values()))
-        kl_grads.append(flat(torch.autograd.grad(kl, kl_leaves[-1], create_graph=True)))
-
-    def inner_hvp(grad: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        """J u = u - inner.lr * Hess L_in u (J is symmetric, so also J^T u)."""
-        hu = torch.autograd.grad(grad @ u, leaves, retain_graph=True)
-        return u - inner.lr * flat(hu).detach()
-
-    def product(v: torch.Tensor) -> torch.Tensor:
-        total = torch.zeros_like(v)
-        for i in range(len(tasks)):
-            jv = v if first_order else inner_hvp(inner_grads[i], v)
-            fjv = flat(torch.autograd.grad(kl_grads[i] @ jv, kl_leaves[i], retain_graph=True))
-            total += fjv.detach() if first_order else inner_hvp(inner_grads[i], fjv.detach())
-        return total / len(tasks) + damping * v
-
-    return product

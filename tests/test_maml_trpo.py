@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from core.maml import InnerStep, OuterTask, TaskData, adapt, outer_losses_and_kls
@@ -17,9 +18,11 @@ def inner(first_order: bool) -> InnerStep:
     return InnerStep(INNER.lr, INNER.steps, first_order)
 
 
-def tiny_tasks(n_tasks: int = 2, n_steps: int = 6) -> tuple[dict, list[OuterTask]]:
+def tiny_tasks(
+    n_tasks: int = 2, n_steps: int = 6, policy: PolicyConfig = TINY
+) -> tuple[dict, list[OuterTask]]:
     torch.manual_seed(0)
-    theta = init_params(TINY, seed=0, dtype=torch.float64)
+    theta = init_params(policy, seed=0, dtype=torch.float64)
     theta["log_std"] = torch.tensor([-0.3, 0.2], dtype=torch.float64)
     tasks = []
     for _ in range(n_tasks):
@@ -34,9 +37,9 @@ def tiny_tasks(n_tasks: int = 2, n_steps: int = 6) -> tuple[dict, list[OuterTask
             torch.randn(n_steps, dtype=torch.float64),
         )
         leaves = {k: v.clone().requires_grad_() for k, v in theta.items()}
-        old = {k: v.detach() for k, v in adapt(TINY, leaves, pre, INNER, False).items()}
+        old = {k: v.detach() for k, v in adapt(policy, leaves, pre, INNER, False).items()}
         with torch.no_grad():
-            old_lp = log_prob(TINY, old, post.observations, post.actions)
+            old_lp = log_prob(policy, old, post.observations, post.actions)
         tasks.append(OuterTask(pre, post, old, old_lp))
     return theta, tasks
 
@@ -166,20 +169,33 @@ def test_line_search_keeps_theta_when_nothing_fits():
     assert far.step == -1 and torch.equal(far.theta, torch.zeros(2))
 
 
-def test_the_gauss_newton_curvature_equals_pearlmutters_product_and_subsampling_is_close():
-    from core.maml import gauss_newton_kl_product
+@pytest.mark.parametrize(
+    "policy",
+    [
+        TINY,
+        PolicyConfig(hidden_sizes=(4, 3), obs_dim=2, action_dim=2, output_tanh=True),
+        PolicyConfig(hidden_sizes=(3,), obs_dim=2, action_dim=2, log_prob_reduction="mean"),
+    ],
+    ids=["one-layer", "two-layers-tanh-out", "mean-reduction"],
+)
+def test_the_gauss_newton_curvature_equals_pearlmutters_product_and_subsampling_is_close(
+    policy: PolicyConfig,
+):
+    """J^T F J multiplied out by hand (core/curvature.py) is the Hessian that autograd gets
+    by differentiating the KL twice through the adaptation step, to float64 rounding."""
+    from core.curvature import gauss_newton_kl_product
 
-    theta, tasks = tiny_tasks(n_tasks=3, n_steps=40)
+    theta, tasks = tiny_tasks(n_tasks=3, n_steps=400, policy=policy)
     for first_order in (False, True):
         leaves = {k: v.clone().requires_grad_() for k, v in theta.items()}
-        _, kls = outer_losses_and_kls(TINY, leaves, tasks, inner(first_order))
+        _, kls = outer_losses_and_kls(policy, leaves, tasks, inner(first_order))
         exact = hessian_vector_product(kls.mean(), list(leaves.values()), 1e-5)
-        gn = gauss_newton_kl_product(TINY, leaves, tasks, inner(first_order), 1e-5)
+        gn = gauss_newton_kl_product(policy, leaves, tasks, inner(first_order), 1e-5)
         for seed in range(3):
             v = torch.randn(flatten(theta).numel(), generator=torch.Generator().manual_seed(seed))
             v = v.double()
             assert torch.allclose(gn(v), exact(v), rtol=1e-9, atol=1e-12)
-        half = gauss_newton_kl_product(TINY, leaves, tasks, inner(first_order), 1e-5, 2)
+        half = gauss_newton_kl_product(policy, leaves, tasks, inner(first_order), 1e-5, 2)
         v = torch.ones(flatten(theta).numel(), dtype=torch.float64)
         gap = float((half(v) - exact(v)).norm() / exact(v).norm())
         assert 0 < gap < 0.5  # an estimate of the same matrix, not the matrix

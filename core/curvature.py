@@ -1,0 +1,241 @@
+"""The curvature of MAML's KL, H = (1/T) sum_i J_i^T F_i J_i, multiplied out by hand.
+
+At the current theta the adapted policy theta'_i is the one that collected D'_i, so KL_i and
+its gradient in theta' vanish there and its Hessian in theta is exactly J_i^T F_i J_i
+(docs/ALGORITHM.md, step 6):
+
+    J_i = I - inner_lr * Hess L_in_i(theta)       (I for first-order MAML)
+    F_i = Hess_phi mean_t KL(pi_old_i || pi_phi) at phi = theta'_i
+        = mean_t  J_mu(s_t)^T diag(c / sigma^2) J_mu(s_t)   and  2c I  on the log stds
+
+(c = 1 when log-probabilities sum over action dimensions, 1 / action_dim when they average.)
+Both products are written out for the tanh MLP of core/policy.py as forward tangents
+(the R-operator, `jvp`) and reverse cotangents (`vjp`): a product is a handful of matrix
+products per layer on activations cached once per meta-update, with no autograd graph, no
+double backward through tanh, and none of the third-order terms that Pearlmutter's product
+through the adaptation step computes and that vanish at this theta.
+
+Every function is pure; `tests/test_maml_trpo.py` checks each against autograd.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from core.maml import InnerStep, OuterTask, every
+from core.policy import MIN_LOG_STD, Params, PolicyConfig, flat, unflatten
+
+
+def _activated(config: PolicyConfig, layer: int) -> bool:
+    return layer < len(config.hidden_sizes) or config.output_tanh
+
+
+@dataclass(frozen=True)
+class Forward:
+    """The MLP's activations at fixed parameters and states: x_0 = s, ..., x_L = mu, and the
+    tanh slopes 1 - x_{l+1}^2 (None where a layer is linear)."""
+
+    params: Params
+    xs: list[torch.Tensor]
+    slopes: list[torch.Tensor | None]
+
+
+def forward(config: PolicyConfig, params: Params, obs: torch.Tensor) -> Forward:
+    xs, slopes = [obs], []
+    for layer in range(len(config.hidden_sizes) + 1):
+        z = xs[-1] @ params[f"w{layer}"].T + params[f"b{layer}"]
+        if _activated(config, layer):
+            x = torch.tanh(z)
+            xs.append(x)
+            slopes.append(1 - x * x)
+        else:
+            xs.append(z)
+            slopes.append(None)
+    return Forward(params, xs, slopes)
+
+
+def jvp(fwd: Forward, tangent: Params) -> list[torch.Tensor | None]:
+    """The tangents x_dot_l of every activation along a parameter direction (x_dot_0 = None:
+    the states do not move); the last is J_mu v."""
+    dots: list[torch.Tensor | None] = [None]
+    for layer, slope in enumerate(fwd.slopes):
+        z_dot = fwd.xs[layer] @ tangent[f"w{layer}"].T + tangent[f"b{layer}"]
+        previous = dots[-1]
+        if previous is not None:
+            z_dot = z_dot + previous @ fwd.params[f"w{layer}"].T
+        dots.append(z_dot if slope is None else slope * z_dot)
+    return dots
+
+
+def vjp(fwd: Forward, cotangent: torch.Tensor) -> Params:
+    """J_mu^T g: the network parameters' gradient of sum_t g_t . mu(s_t) (backpropagation)."""
+    out: Params = {}
+    g = cotangent
+    for layer in reversed(range(len(fwd.slopes))):
+        slope = fwd.slopes[layer]
+        if slope is not None:
+            g = g * slope
+        out[f"w{layer}"] = g.T @ fwd.xs[layer]
+        out[f"b{layer}"] = g.sum(0)
+        if layer > 0:
+            g = g @ fwd.params[f"w{layer}"]
+    return out
+
+
+def vjp_tangent(
+    fwd: Forward,
+    cotangent: torch.Tensor,
+    cotangent_dot: torch.Tensor,
+    tangent: Params,
+    dots: list[torch.Tensor | None],
+) -> Params:
+    """The derivative of `vjp(fwd, cotangent)` along a direction (its parameters `tangent`,
+    its activation tangents `dots` from `jvp`), the cotangent moving by `cotangent_dot`:
+    backpropagation differentiated once more, by hand. With the cotangent a loss's gradient
+    in mu, this is the loss's Hessian-vector product on the network parameters."""
+    out: Params = {}
+    g, g_dot = cotangent, cotangent_dot
+    for layer in reversed(range(len(fwd.slopes))):
+        slope, x_below = fwd.slopes[layer], dots[layer]
+        if slope is not None:
+            x_dot = dots[layer + 1]
+            assert x_dot is not None
+            # d(1 - x^2) = -2 x x_dot
+            g_dot = g_dot * slope - 2 * g * fwd.xs[layer + 1] * x_dot
+            g = g * slope
+        weight_dot = g_dot.T @ fwd.xs[layer]
+        out[f"w{layer}"] = weight_dot if x_below is None else weight_dot + g.T @ x_below
+        out[f"b{layer}"] = g_dot.sum(0)
+        if layer > 0:
+            w = fwd.params[f"w{layer}"]
+            g_dot = g_dot @ w + g @ tangent[f"w{layer}"]
+            g = g @ w
+    return out
+
+
+def _reduction_scale(config: PolicyConfig) -> float:
+    return 1.0 if config.log_prob_reduction == "sum" else 1.0 / config.action_dim
+
+
+def _log_std_free(params: Params) -> torch.Tensor:
+    """1 where the log std is above its clamp (it moves the policy), 0 where it is held."""
+    return (params["log_std"] >= MIN_LOG_STD).to(params["log_std"].dtype)
+
+
+def fisher_product(config: PolicyConfig, fwd: Forward, v: Params) -> Params:
+    """F v for F the Hessian of mean_t KL(pi_old || pi_phi) at phi = old (`fwd` at old):
+    J_mu^T diag(c / (N sigma^2)) J_mu v on the network, 2c v on the log stds."""
+    c = _reduction_scale(config)
+    free = _log_std_free(fwd.params)
+    ls = fwd.params["log_std"].clamp(min=MIN_LOG_STD)
+    n = fwd.xs[0].shape[0]
+    mu_dot = jvp(fwd, v)[-1]
+    assert mu_dot is not None
+    out = vjp(fwd, mu_dot * (c / n) * torch.exp(-2 * ls))
+    out["log_std"] = 2 * c * free * v["log_std"]
+    return out
+
+
+@dataclass(frozen=True)
+class InnerLoss:
+    """What the inner loss's Hessian needs on D_i at theta: L_in = -mean_t A_t log pi(a_t|s_t),
+    with per-step residuals e = a - mu and precisions 1 / sigma^2."""
+
+    fwd: Forward
+    weights: torch.Tensor  # c A_t / N, [N, 1]
+    residuals: torch.Tensor  # e = a - mu(s), [N, action_dim]
+    precision: torch.Tensor  # exp(-2 log_std), [action_dim]
+    free: torch.Tensor  # the log stds' clamp mask
+
+    @property
+    def mean_cotangent(self) -> torch.Tensor:
+        """dL_in / dmu = -(c A / N) e / sigma^2."""
+        return -self.weights * self.residuals * self.precision
+
+
+def inner_loss_terms(
+    config: PolicyConfig,
+    params: Params,
+    observations: torch.Tensor,
+    actions: torch.Tensor,
+    advantages: torch.Tensor,
+) -> InnerLoss:
+    fwd = forward(config, params, observations)
+    n = observations.shape[0]
+    ls = params["log_std"].clamp(min=MIN_LOG_STD)
+    return InnerLoss(
+        fwd=fwd,
+        weights=(_reduction_scale(config) / n) * advantages[:, None],
+        residuals=actions - fwd.xs[-1],
+        precision=torch.exp(-2 * ls),
+        free=_log_std_free(params),
+    )
+
+
+def inner_hessian_product(terms: InnerLoss, u: Params) -> Params:
+    """Hess L_in u, the network and the log stds together:
+
+    d(dL/dmu) = (c A / N)(mu_dot + 2 e ls_dot) / sigma^2,
+    (Hu)_ls   = (2c / N) sum_t A_t (e mu_dot + e^2 ls_dot) / sigma^2.
+    """
+    dots = jvp(terms.fwd, u)
+    mu_dot = dots[-1]
+    assert mu_dot is not None
+    ls_dot = terms.free * u["log_std"]
+    e, weighted = terms.residuals, terms.weights * terms.precision
+    cotangent_dot = weighted * (mu_dot + 2 * e * ls_dot)
+    out = vjp_tangent(terms.fwd, terms.mean_cotangent, cotangent_dot, u, dots)
+    out["log_std"] = terms.free * (2 * weighted * e * (mu_dot + e * ls_dot)).sum(0)
+    return out
+
+
+def _flat_like(product: Params, like: Params) -> torch.Tensor:
+    return flat(product[name] for name in like)
+
+
+def gauss_newton_kl_product(
+    policy: PolicyConfig,
+    theta: Params,
+    tasks: list[OuterTask],
+    inner: InnerStep,
+    damping: float,
+    subsample: int = 1,
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """v -> (H + damping I) v with H = (1/T) sum_i J_i^T F_i J_i, the Hessian of
+    mean_i KL_i(theta) at theta. J is symmetric, so J^T u = J u.
+
+    One inner step only (J of several steps is a product of such factors). With `subsample`
+    k, both Hessians are estimated on every k-th step of D_i and D'_i (the curvature only
+    shapes the step; the line search still checks the KL on every step).
+    """
+    with torch.no_grad():
+        plain = {name: p.detach() for name, p in theta.items()}
+        inner_terms: list[InnerLoss | None] = [None] * len(tasks)
+        if not inner.first_order:
+            inner_terms = [
+                inner_loss_terms(policy, plain, d.observations, d.actions, d.advantages)
+                for d in (every(task.pre, subsample) for task in tasks)
+            ]
+        fishers = [
+            forward(policy, task.old_params, every(task.post, subsample).observations)
+            for task in tasks
+        ]
+
+    def j(terms: InnerLoss | None, u: torch.Tensor) -> torch.Tensor:
+        """J u = u - inner_lr Hess L_in u."""
+        if terms is None:
+            return u
+        return u - inner.lr * _flat_like(inner_hessian_product(terms, unflatten(u, plain)), plain)
+
+    @torch.no_grad()
+    def product(v: torch.Tensor) -> torch.Tensor:
+        total = torch.zeros_like(v)
+        for terms, fwd in zip(inner_terms, fishers, strict=True):
+            fjv = _flat_like(fisher_product(policy, fwd, unflatten(j(terms, v), plain)), plain)
+            total += j(terms, fjv)
+        return total / len(tasks) + damping * v
+
+    return product
