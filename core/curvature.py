@@ -44,9 +44,10 @@ class Forward:
 
 
 def forward(config: PolicyConfig, params: Params, obs: torch.Tensor) -> Forward:
-    xs, slopes = [obs], []
+    xs: list[torch.Tensor] = [obs]
+    slopes: list[torch.Tensor | None] = []
     for layer in range(len(config.hidden_sizes) + 1):
-        z = xs[-1] @ params[f"w{layer}"].T + params[f"b{layer}"]
+        z = torch.addmm(params[f"b{layer}"], xs[-1], params[f"w{layer}"].T)
         if _activated(config, layer):
             x = torch.tanh(z)
             xs.append(x)
@@ -62,10 +63,10 @@ def jvp(fwd: Forward, tangent: Params) -> list[torch.Tensor | None]:
     the states do not move); the last is J_mu v."""
     dots: list[torch.Tensor | None] = [None]
     for layer, slope in enumerate(fwd.slopes):
-        z_dot = fwd.xs[layer] @ tangent[f"w{layer}"].T + tangent[f"b{layer}"]
-        previous = dots[-1]
-        if previous is not None:
-            z_dot = z_dot + previous @ fwd.params[f"w{layer}"].T
+        z_dot = torch.addmm(tangent[f"b{layer}"], fwd.xs[layer], tangent[f"w{layer}"].T)
+        below = dots[-1]
+        if below is not None:
+            z_dot = torch.addmm(z_dot, below, fwd.params[f"w{layer}"].T)
         dots.append(z_dot if slope is None else slope * z_dot)
     return dots
 
@@ -85,34 +86,61 @@ def vjp(fwd: Forward, cotangent: torch.Tensor) -> Params:
     return out
 
 
+@dataclass(frozen=True)
+class Backprop:
+    """Backpropagation of one fixed cotangent g on mu, kept per layer: delta_l = dL/dz_l,
+    and for a tanh layer bend_l = 2 (dL/dx_{l+1}) x_{l+1}, the cotangent times the slope's
+    derivative (d(1 - x^2) = -2 x x_dot)."""
+
+    fwd: Forward
+    deltas: list[torch.Tensor]
+    bends: list[torch.Tensor | None]
+
+
+def backprop(fwd: Forward, cotangent: torch.Tensor) -> Backprop:
+    deltas: list[torch.Tensor] = []
+    bends: list[torch.Tensor | None] = []
+    g = cotangent
+    for layer in reversed(range(len(fwd.slopes))):
+        slope = fwd.slopes[layer]
+        bends.insert(0, None if slope is None else 2 * g * fwd.xs[layer + 1])
+        if slope is not None:
+            g = g * slope
+        deltas.insert(0, g)
+        if layer > 0:
+            g = g @ fwd.params[f"w{layer}"]
+    return Backprop(fwd, deltas, bends)
+
+
 def vjp_tangent(
-    fwd: Forward,
-    cotangent: torch.Tensor,
+    bp: Backprop,
     cotangent_dot: torch.Tensor,
     tangent: Params,
     dots: list[torch.Tensor | None],
 ) -> Params:
-    """The derivative of `vjp(fwd, cotangent)` along a direction (its parameters `tangent`,
-    its activation tangents `dots` from `jvp`), the cotangent moving by `cotangent_dot`:
-    backpropagation differentiated once more, by hand. With the cotangent a loss's gradient
-    in mu, this is the loss's Hessian-vector product on the network parameters."""
+    """The derivative of backpropagation's gradient (`bp`, of the cotangent g) along a
+    direction (its parameters `tangent`, its activation tangents `dots` from `jvp`), g moving
+    by `cotangent_dot`: backpropagation differentiated once more, by hand. With g a loss's
+    gradient in mu, this is the loss's Hessian-vector product on the network parameters."""
+    fwd = bp.fwd
     out: Params = {}
-    g, g_dot = cotangent, cotangent_dot
+    g_dot = cotangent_dot
     for layer in reversed(range(len(fwd.slopes))):
-        slope, x_below = fwd.slopes[layer], dots[layer]
-        if slope is not None:
+        slope, bend, delta, below = (
+            fwd.slopes[layer],
+            bp.bends[layer],
+            bp.deltas[layer],
+            dots[layer],
+        )
+        if slope is not None and bend is not None:
             x_dot = dots[layer + 1]
             assert x_dot is not None
-            # d(1 - x^2) = -2 x x_dot
-            g_dot = g_dot * slope - 2 * g * fwd.xs[layer + 1] * x_dot
-            g = g * slope
+            g_dot = g_dot * slope - bend * x_dot
         weight_dot = g_dot.T @ fwd.xs[layer]
-        out[f"w{layer}"] = weight_dot if x_below is None else weight_dot + g.T @ x_below
+        out[f"w{layer}"] = weight_dot if below is None else torch.addmm(weight_dot, delta.T, below)
         out[f"b{layer}"] = g_dot.sum(0)
         if layer > 0:
-            w = fwd.params[f"w{layer}"]
-            g_dot = g_dot @ w + g @ tangent[f"w{layer}"]
-            g = g @ w
+            g_dot = torch.addmm(g_dot @ fwd.params[f"w{layer}"], delta, tangent[f"w{layer}"])
     return out
 
 
@@ -144,16 +172,11 @@ class InnerLoss:
     """What the inner loss's Hessian needs on D_i at theta: L_in = -mean_t A_t log pi(a_t|s_t),
     with per-step residuals e = a - mu and precisions 1 / sigma^2."""
 
-    fwd: Forward
+    backprop: Backprop  # of dL_in / dmu
     weights: torch.Tensor  # c A_t / N, [N, 1]
     residuals: torch.Tensor  # e = a - mu(s), [N, action_dim]
     precision: torch.Tensor  # exp(-2 log_std), [action_dim]
     free: torch.Tensor  # the log stds' clamp mask
-
-    @property
-    def mean_cotangent(self) -> torch.Tensor:
-        """dL_in / dmu = -(c A / N) e / sigma^2."""
-        return -self.weights * self.residuals * self.precision
 
 
 def inner_loss_terms(
@@ -164,14 +187,13 @@ def inner_loss_terms(
     advantages: torch.Tensor,
 ) -> InnerLoss:
     fwd = forward(config, params, observations)
-    n = observations.shape[0]
-    ls = params["log_std"].clamp(min=MIN_LOG_STD)
+    weights = (_reduction_scale(config) / observations.shape[0]) * advantages[:, None]
+    residuals = actions - fwd.xs[-1]
+    precision = torch.exp(-2 * params["log_std"].clamp(min=MIN_LOG_STD))
+    # dL_in / dmu = -(c A / N) e / sigma^2
+    mean_gradient = -weights * residuals * precision
     return InnerLoss(
-        fwd=fwd,
-        weights=(_reduction_scale(config) / n) * advantages[:, None],
-        residuals=actions - fwd.xs[-1],
-        precision=torch.exp(-2 * ls),
-        free=_log_std_free(params),
+        backprop(fwd, mean_gradient), weights, residuals, precision, _log_std_free(params)
     )
 
 
@@ -181,13 +203,13 @@ def inner_hessian_product(terms: InnerLoss, u: Params) -> Params:
     d(dL/dmu) = (c A / N)(mu_dot + 2 e ls_dot) / sigma^2,
     (Hu)_ls   = (2c / N) sum_t A_t (e mu_dot + e^2 ls_dot) / sigma^2.
     """
-    dots = jvp(terms.fwd, u)
+    dots = jvp(terms.backprop.fwd, u)
     mu_dot = dots[-1]
     assert mu_dot is not None
     ls_dot = terms.free * u["log_std"]
     e, weighted = terms.residuals, terms.weights * terms.precision
     cotangent_dot = weighted * (mu_dot + 2 * e * ls_dot)
-    out = vjp_tangent(terms.fwd, terms.mean_cotangent, cotangent_dot, u, dots)
+    out = vjp_tangent(terms.backprop, cotangent_dot, u, dots)
     out["log_std"] = terms.free * (2 * weighted * e * (mu_dot + e * ls_dot)).sum(0)
     return out
 
