@@ -32,7 +32,7 @@ from core.sampling import EpisodeBatch
 from core.spec import ExperimentSpec
 
 MODES = {
-    "exact": {},
+    "exact": {"curvature": "exact"},
     "gauss-newton": {"curvature": "gauss-newton"},
     "gauss-newton/5": {"curvature": "gauss-newton", "curvature_subsample": 5},
 }

@@ -42,7 +42,7 @@ def batch():
         np.zeros(K, bool),
     )
 pre, post = [batch() for _ in range(T)], [batch() for _ in range(T)]
-learner = MetaLearner(ExperimentSpec(task="reach-v3", meta_batch_size=T))
+learner = MetaLearner(ExperimentSpec(task="reach-v3", meta_batch_size=T, curvature="exact"))
 started = time.perf_counter()
 learner.meta_update(post, 0, list(range(T)), pre=pre)
 seconds = time.perf_counter() - started

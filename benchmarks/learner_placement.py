@@ -49,7 +49,7 @@ def timed_update(
 
     torch.set_num_threads(LEARNER_THREADS)
     pre, post = batches or synthetic_batch(np.random.default_rng(0), tasks, episodes, steps)
-    learner = MetaLearner(ExperimentSpec(task="reach-v3", meta_batch_size=tasks))
+    learner = MetaLearner(ExperimentSpec(task="reach-v3", meta_batch_size=tasks, curvature="exact"))
     started = time.perf_counter()
     learner.meta_update(post, 0, list(range(tasks)), pre=pre)
     return time.perf_counter() - started

@@ -47,7 +47,7 @@ sys.path.insert(0, str(ROOT))
 
 from core.metrics import CSV_COLUMNS, parse_csv_row, write_csv  # noqa: E402
 from core.report import Run, build_report, to_html, to_markdown  # noqa: E402
-from core.spec import ExperimentSpec  # noqa: E402
+from core.spec import EARLIER_DEFAULTS, ExperimentSpec  # noqa: E402
 from service.cli.client import ApiClient  # noqa: E402
 from service.cli.local import LocalService  # noqa: E402
 from workers.versions import bit_deciding_versions  # noqa: E402
@@ -93,10 +93,12 @@ TILTED_DIRECT = {**DIRECT, "weighting": "tilted", "tilt_temperature": 0.25}
 STUDY_2E6 = dict(
     preset="standard", epochs=20, eval_every=5, spsa_warmup_epochs=5, final_test_tasks=50
 )
+# The first two studies ran with the defaults before 0.3.0 (metaworld's envs, the exact
+# curvature), named so that today's defaults do not change what they mean.
 STUDIES = {
     "reach-v3-2e6": Study(
         name="reach-v3-2e6",
-        common=dict(task="reach-v3", **STUDY_2E6),
+        common=dict(task="reach-v3", **EARLIER_DEFAULTS, **STUDY_2E6),
         # And maml with the opt-in cheap curvature (Gauss-Newton on every 5th step): its
         # effect on learning, paired with maml's seeds like every weighting arm.
         arms={**WEIGHTING_ARMS, "maml-gn5": CHEAP_CURVATURE},
@@ -106,7 +108,7 @@ STUDIES = {
     # distribution to metaworld's, ~3x its raw step rate on push), so a run costs less.
     "push-v3-2e6": Study(
         name="push-v3-2e6",
-        common=dict(task="push-v3", env_backend="fast", **STUDY_2E6),
+        common=dict(task="push-v3", **{**EARLIER_DEFAULTS, "env_backend": "fast"}, **STUDY_2E6),
         arms=WEIGHTING_ARMS,
         seeds=(0, 1, 2, 3, 4),
     ),
@@ -154,7 +156,8 @@ def run_name(arm: str, seed: int) -> str:
 
 
 def spec_of(study: Study, arm: str, seed: int) -> ExperimentSpec:
-    return ExperimentSpec(**study.common, **study.arms[arm], seed=seed)
+    """The arm's fields over the study's common ones."""
+    return ExperimentSpec(**{**study.common, **study.arms[arm]}, seed=seed)
 
 
 def load_runs(study: Study, out: Path) -> list[Run]:
@@ -306,11 +309,12 @@ def adopt(candidates: list[dict[str, Any]], spec: ExperimentSpec) -> dict[str, A
     Idempotency keys expire (a day by default) and a study spans sessions, so the study
     looks for its runs by what they are before it submits anything.
     """
-    # Both resolved by today's spec: a run stored before a field was added still matches.
+    # Both resolved by today's spec, a stored one with the defaults of its day: a run stored
+    # before a field was added matches where it ran what the study asks for.
     found = [
         e
         for e in candidates
-        if e["status"] in ADOPTION_ORDER and ExperimentSpec.model_validate(e["spec"]) == spec
+        if e["status"] in ADOPTION_ORDER and ExperimentSpec.from_stored(e["spec"]) == spec
     ]
     # The newest of a status: an older copy is a leftover of an earlier study session.
     found.sort(key=lambda e: (ADOPTION_ORDER.index(e["status"]), -e["id"]))

@@ -179,8 +179,8 @@ def main() -> None:
         # T=10, K=10, 500 steps.
         cheap = {"curvature": "gauss-newton", "curvature_subsample": 5}
         columns = {
-            "metaworld": {"env_backend": "metaworld"},
-            "fast": {"env_backend": "fast"},
+            "metaworld": {"env_backend": "metaworld", "curvature": "exact"},
+            "fast": {"env_backend": "fast", "curvature": "exact"},
             "metaworld gn5": {"env_backend": "metaworld", **cheap},
             "fast gn5": {"env_backend": "fast", **cheap},
         }

@@ -1,8 +1,9 @@
 """The golden run: a seconds-long run of each paper algorithm whose every number is recorded.
 
-The numbers in golden_metrics.json were recorded once, before the weighting options were
-added, on Meta-World's own envs; the run now uses the fast env path, the default since 0.3.0,
-which gives the same numbers here (no SciPy-vs-MuJoCo quaternion rounding reaches them).
+The numbers in golden_metrics.json were recorded again for 0.3.0, whose default curvature
+(`gauss-newton`, J^T F J by hand, core/curvature.py) multiplies by the KL's Hessian with
+other rounding than Pearlmutter's product did; the run uses the defaults, the fast env
+path and that curvature, both named in SPEC.
 They pin every invariant that keeps runs reproducible: the random streams and their salts
 (core/streams.py), the learner's fixed thread count, episodes stepped as groups of K, the
 baseline's solver, and the paper's equations. A change that moves any of them, or a
@@ -37,8 +38,10 @@ SPEC: dict[str, Any] = dict(
     spsa_alpha=5.0,
     spsa_beta=0.05,
     spsa_min_weight=0.01,
-    # The default backend, named so that a later default does not move the numbers.
+    # The default backend and curvature, named so that a later default does not move the
+    # numbers.
     env_backend="fast",
+    curvature="gauss-newton",
 )
 
 

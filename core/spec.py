@@ -113,6 +113,11 @@ def task_set_epochs(task: str, data: dict[str, Any]) -> int:
     return max(1, -(-total // per_epoch))
 
 
+# Fields whose default has changed, with the default they had before. A stored spec that
+# lacks one was written by a release from before the field existed, so it ran with this.
+EARLIER_DEFAULTS: dict[str, Any] = {"env_backend": "metaworld", "curvature": "exact"}
+
+
 class ExperimentSpec(BaseModel):
     """One experiment: task, algorithm, seed and every hyper-parameter of docs/ALGORITHM.md."""
 
@@ -238,9 +243,12 @@ class ExperimentSpec(BaseModel):
         1e-5, ge=0.0, le=1.0, description="damping added to the KL's Hessian in CG"
     )
     curvature: Curvature = Field(
-        "exact",
-        description="how CG multiplies by the KL's Hessian: Pearlmutter's trick through the "
-        "adaptation step, or the equal J^T F J form (one inner step only)",
+        "gauss-newton",
+        description="how CG multiplies by the KL's Hessian H: gauss-newton (the default since "
+        "0.3.0; one inner step only, and the default exact where inner_steps > 1) multiplies "
+        "by its exact form at the current theta, J^T F J, written out by hand; exact applies "
+        "Pearlmutter's trick through the adaptation step, the same matrix to float rounding "
+        "at 1.8x the cost (docs/ALGORITHM.md, step 6)",
     )
     curvature_subsample: Int = Field(
         1,
@@ -345,6 +353,8 @@ class ExperimentSpec(BaseModel):
         if values is None:
             return data  # the Literal check on `preset` reports it
         filled = {**values, **data}
+        if "curvature" not in data and filled.get("inner_steps", 1) != 1:
+            filled["curvature"] = "exact"
         if not isinstance(data.get("task"), str):
             return filled
         try:
@@ -413,6 +423,12 @@ class ExperimentSpec(BaseModel):
         ]
         options = [o for o in options if o]
         return self.algorithm + (f"[{','.join(options)}]" if options else "")
+
+    @classmethod
+    def from_stored(cls, stored: dict[str, Any]) -> ExperimentSpec:
+        """A spec as stored (the whole spec since 0.2.0): a field it lacks gets the default
+        of the release that stored it, so an old run resumes and reports as it ran."""
+        return cls.model_validate({**EARLIER_DEFAULTS, **stored})
 
     def policy_config(self) -> PolicyConfig:
         return PolicyConfig(

@@ -72,3 +72,28 @@ def test_every_spec_field_is_described_in_the_schema_and_in_run_help():
         assert f"  {name} (" in help_text, name
     schema = ExperimentSpec.model_json_schema()["properties"]
     assert all(schema[name].get("description") for name in ExperimentSpec.model_fields)
+
+
+def test_a_spec_stored_by_an_earlier_release_resolves_to_what_it_ran():
+    """0.1.0 stored specs without `env_backend` and `curvature`; they ran on metaworld's envs
+    with the exact curvature, and must resume and report so under today's defaults."""
+    import json
+    import sqlite3
+    from pathlib import Path
+
+    fixture = Path(__file__).parent / "fixtures" / "release-0.1.0.sqlite"
+    with sqlite3.connect(fixture) as db:
+        stored = [json.loads(s) for (s,) in db.execute("SELECT spec FROM experiments")]
+    assert stored and all("env_backend" not in s and "curvature" not in s for s in stored)
+    for old in stored:
+        spec = ExperimentSpec.from_stored(old)
+        assert (spec.env_backend, spec.curvature) == ("metaworld", "exact")
+        assert spec.task == old["task"] and spec.seed == old["seed"]
+
+    today = ExperimentSpec(task="reach-v3")
+    assert (today.env_backend, today.curvature) == ("fast", "gauss-newton")
+    assert ExperimentSpec.from_stored(today.model_dump(mode="json")) == today
+    # The J^T F J form is written for one inner step: more take the exact product by default.
+    assert ExperimentSpec(task="reach-v3", inner_steps=2).curvature == "exact"
+    with pytest.raises(ValidationError, match="inner_steps = 1"):
+        ExperimentSpec(task="reach-v3", inner_steps=2, curvature="gauss-newton")

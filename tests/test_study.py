@@ -85,7 +85,7 @@ def test_a_run_stored_before_a_spec_field_existed_is_adopted():
 
     spec = spec_of(STUDIES["smoke"], "tilted", 1)
     stored = spec.model_dump(mode="json")
-    del stored["env_backend"]  # added after the study's first runs
+    del stored["test_episodes"]  # added after the study's first runs, its default unchanged
     older = {"id": 7, "status": "succeeded", "spec": stored}
     other = {"id": 8, "status": "succeeded", "spec": {**stored, "seed": 2}}
     assert adopt([other, older], spec) is older
@@ -93,6 +93,10 @@ def test_a_run_stored_before_a_spec_field_existed_is_adopted():
     leftover = {"id": 3, "status": "failed", "spec": stored}
     latest = {"id": 9, "status": "failed", "spec": stored}
     assert adopt([leftover, latest], spec) is latest  # the newest of equal status
+    # One stored before `env_backend` and `curvature` existed ran metaworld's envs and the
+    # exact curvature: not this run, whose spec takes today's defaults.
+    unnamed = {k: v for k, v in stored.items() if k not in ("env_backend", "curvature")}
+    assert adopt([{"id": 10, "status": "succeeded", "spec": unnamed}], spec) is None
 
 
 def test_a_pre_registered_study_runs_only_from_its_plans_commit():

@@ -137,9 +137,9 @@ class Experiment(Base):
     @property
     def resolved_spec(self) -> ExperimentSpec:
         """The stored spec as today's ExperimentSpec reads it: a spec stored before a field
-        existed gets that field's default, which keeps its old behaviour. The one place a
-        stored spec becomes a spec again."""
-        return ExperimentSpec.model_validate(self.spec)
+        existed gets the default that field had then (`ExperimentSpec.from_stored`), which
+        keeps its old behaviour. The one place a stored spec becomes a spec again."""
+        return ExperimentSpec.from_stored(self.spec)
 
 
 class StatusEvent(Base):
