@@ -1,4 +1,5 @@
-"""The curvature of MAML's KL, H = (1/T) sum_i J_i^T F_i J_i, multiplied out by hand.
+"""The curvature of MAML's KL, H = (1/T) sum_i J_i^T F_i J_i, and the meta-gradient
+sum_i w_i J_i^T grad L_i, multiplied out by hand.
 
 At the current theta the adapted policy theta'_i is the one that collected D'_i, so KL_i and
 its gradient in theta' vanish there and its Hessian in theta is exactly J_i^T F_i J_i
@@ -9,7 +10,9 @@ its gradient in theta' vanish there and its Hessian in theta is exactly J_i^T F_
         = mean_t  J_mu(s_t)^T diag(c / sigma^2) J_mu(s_t)   and  2c I  on the log stds
 
 (c = 1 when log-probabilities sum over action dimensions, 1 / action_dim when they average.)
-Both products are written out for the tanh MLP of core/policy.py as forward tangents
+The meta-gradient is MAML's chain rule through the same J_i: the surrogate's gradient at
+theta'_i (where its ratio is 1, the gradient of -mean_t A'_t log pi), times J_i.
+Every product is written out for the tanh MLP of core/policy.py as forward tangents
 (the R-operator, `jvp`) and reverse cotangents (`vjp`): a product is a handful of matrix
 products per layer on activations cached once per meta-update, with no autograd graph, no
 double backward through tanh, and none of the third-order terms that Pearlmutter's product
@@ -25,7 +28,7 @@ from dataclasses import dataclass
 
 import torch
 
-from core.maml import InnerStep, OuterTask, every
+from core.maml import InnerStep, OuterTask, TaskData, every
 from core.policy import MIN_LOG_STD, Params, PolicyConfig, flat, unflatten
 
 
@@ -168,49 +171,60 @@ def fisher_product(config: PolicyConfig, fwd: Forward, v: Params) -> Params:
 
 
 @dataclass(frozen=True)
-class InnerLoss:
-    """What the inner loss's Hessian needs on D_i at theta: L_in = -mean_t A_t log pi(a_t|s_t),
-    with per-step residuals e = a - mu and precisions 1 / sigma^2."""
+class PolicyGradientLoss:
+    """L = -mean_t A_t log pi(a_t|s_t) at fixed parameters and data, as its Hessian needs it:
+    residuals e = a - mu, precisions 1 / sigma^2, and backpropagation of dL/dmu.
 
-    backprop: Backprop  # of dL_in / dmu
+    On D_i at theta it is the inner loss L_in_i; on D'_i at theta'_i, the policy that
+    collected D'_i, it has the surrogate L_i's value and gradient there (the ratio is 1)."""
+
+    backprop: Backprop  # of dL / dmu = -(c A / N) e / sigma^2
     weights: torch.Tensor  # c A_t / N, [N, 1]
     residuals: torch.Tensor  # e = a - mu(s), [N, action_dim]
     precision: torch.Tensor  # exp(-2 log_std), [action_dim]
     free: torch.Tensor  # the log stds' clamp mask
 
 
-def inner_loss_terms(
-    config: PolicyConfig,
-    params: Params,
-    observations: torch.Tensor,
-    actions: torch.Tensor,
-    advantages: torch.Tensor,
-) -> InnerLoss:
-    fwd = forward(config, params, observations)
-    weights = (_reduction_scale(config) / observations.shape[0]) * advantages[:, None]
-    residuals = actions - fwd.xs[-1]
+def policy_gradient_loss(
+    config: PolicyConfig, params: Params, data: TaskData
+) -> PolicyGradientLoss:
+    fwd = forward(config, params, data.observations)
+    weights = (_reduction_scale(config) / data.observations.shape[0]) * data.advantages[:, None]
+    residuals = data.actions - fwd.xs[-1]
     precision = torch.exp(-2 * params["log_std"].clamp(min=MIN_LOG_STD))
-    # dL_in / dmu = -(c A / N) e / sigma^2
     mean_gradient = -weights * residuals * precision
-    return InnerLoss(
+    return PolicyGradientLoss(
         backprop(fwd, mean_gradient), weights, residuals, precision, _log_std_free(params)
     )
 
 
-def inner_hessian_product(terms: InnerLoss, u: Params) -> Params:
-    """Hess L_in u, the network and the log stds together:
+def loss_gradient(loss: PolicyGradientLoss) -> Params:
+    """dL / dparams: backpropagation's weight gradients, and on the log stds
+    -(c / N) sum_t A_t (e^2 / sigma^2 - 1)."""
+    fwd, bp = loss.backprop.fwd, loss.backprop
+    out: Params = {}
+    for layer, delta in enumerate(bp.deltas):
+        out[f"w{layer}"] = delta.T @ fwd.xs[layer]
+        out[f"b{layer}"] = delta.sum(0)
+    e = loss.residuals
+    out["log_std"] = -loss.free * (loss.weights * (e * e * loss.precision - 1)).sum(0)
+    return out
+
+
+def hessian_product(loss: PolicyGradientLoss, u: Params) -> Params:
+    """Hess L u, the network and the log stds together:
 
     d(dL/dmu) = (c A / N)(mu_dot + 2 e ls_dot) / sigma^2,
     (Hu)_ls   = (2c / N) sum_t A_t (e mu_dot + e^2 ls_dot) / sigma^2.
     """
-    dots = jvp(terms.backprop.fwd, u)
+    dots = jvp(loss.backprop.fwd, u)
     mu_dot = dots[-1]
     assert mu_dot is not None
-    ls_dot = terms.free * u["log_std"]
-    e, weighted = terms.residuals, terms.weights * terms.precision
+    ls_dot = loss.free * u["log_std"]
+    e, weighted = loss.residuals, loss.weights * loss.precision
     cotangent_dot = weighted * (mu_dot + 2 * e * ls_dot)
-    out = vjp_tangent(terms.backprop, cotangent_dot, u, dots)
-    out["log_std"] = terms.free * (2 * weighted * e * (mu_dot + e * ls_dot)).sum(0)
+    out = vjp_tangent(loss.backprop, cotangent_dot, u, dots)
+    out["log_std"] = loss.free * (2 * weighted * e * (mu_dot + e * ls_dot)).sum(0)
     return out
 
 
@@ -218,46 +232,83 @@ def _flat_like(product: Params, like: Params) -> torch.Tensor:
     return flat(product[name] for name in like)
 
 
-def gauss_newton_kl_product(
+@dataclass(frozen=True)
+class MetaTerms:
+    """What the meta-gradient and the curvature need of one meta-update, computed once at
+    theta. `inner` and `surrogates` are on every step; `inner_estimate` and `fishers` on every
+    k-th (the curvature's estimate; the same objects where k = 1)."""
+
+    theta: Params  # detached
+    inner_lr: float
+    inner: list[PolicyGradientLoss] | None  # L_in_i on D_i at theta; None: first order
+    inner_estimate: list[PolicyGradientLoss] | None
+    surrogates: list[PolicyGradientLoss]  # L_i on D'_i at theta'_i
+    fishers: list[Forward]  # the policy at theta'_i on D'_i
+
+    def j(self, loss: PolicyGradientLoss | None, u: torch.Tensor) -> torch.Tensor:
+        """J u = u - inner_lr Hess L_in u (u where first order). J is symmetric: J^T u = J u."""
+        if loss is None:
+            return u
+        hu = hessian_product(loss, unflatten(u, self.theta))
+        return u - self.inner_lr * _flat_like(hu, self.theta)
+
+
+def meta_terms(
     policy: PolicyConfig,
     theta: Params,
     tasks: list[OuterTask],
     inner: InnerStep,
-    damping: float,
     subsample: int = 1,
-) -> Callable[[torch.Tensor], torch.Tensor]:
-    """v -> (H + damping I) v with H = (1/T) sum_i J_i^T F_i J_i, the Hessian of
-    mean_i KL_i(theta) at theta. J is symmetric, so J^T u = J u.
-
-    One inner step only (J of several steps is a product of such factors). With `subsample`
-    k, both Hessians are estimated on every k-th step of D_i and D'_i (the curvature only
-    shapes the step; the line search still checks the KL on every step).
-    """
+) -> MetaTerms:
+    """One inner step only (J of several steps is a product of such factors)."""
     with torch.no_grad():
         plain = {name: p.detach() for name, p in theta.items()}
-        inner_terms: list[InnerLoss | None] = [None] * len(tasks)
-        if not inner.first_order:
-            inner_terms = [
-                inner_loss_terms(policy, plain, d.observations, d.actions, d.advantages)
-                for d in (every(task.pre, subsample) for task in tasks)
+        surrogates = [policy_gradient_loss(policy, t.old_params, t.post) for t in tasks]
+        if subsample == 1:
+            fishers = [loss.backprop.fwd for loss in surrogates]
+        else:
+            fishers = [
+                forward(policy, t.old_params, every(t.post, subsample).observations) for t in tasks
             ]
-        fishers = [
-            forward(policy, task.old_params, every(task.post, subsample).observations)
-            for task in tasks
-        ]
+        if inner.first_order:
+            return MetaTerms(plain, inner.lr, None, None, surrogates, fishers)
+        full = [policy_gradient_loss(policy, plain, t.pre) for t in tasks]
+        estimate = (
+            full
+            if subsample == 1
+            else [policy_gradient_loss(policy, plain, every(t.pre, subsample)) for t in tasks]
+        )
+        return MetaTerms(plain, inner.lr, full, estimate, surrogates, fishers)
 
-    def j(terms: InnerLoss | None, u: torch.Tensor) -> torch.Tensor:
-        """J u = u - inner_lr Hess L_in u."""
-        if terms is None:
-            return u
-        return u - inner.lr * _flat_like(inner_hessian_product(terms, unflatten(u, plain)), plain)
+
+@torch.no_grad()
+def meta_gradient(terms: MetaTerms, loss_weights: torch.Tensor) -> torch.Tensor:
+    """grad_theta sum_i w_i L_i(theta'_i(theta)) = sum_i w_i J_i^T grad_phi L_i(phi) at
+    phi = theta'_i: MAML's chain rule, with w_i = dJ/dL_i of the (weighted) objective."""
+    total = torch.zeros_like(flat(terms.theta.values()))
+    for i, surrogate in enumerate(terms.surrogates):
+        g = _flat_like(loss_gradient(surrogate), terms.theta)
+        total += loss_weights[i] * terms.j(None if terms.inner is None else terms.inner[i], g)
+    return total
+
+
+def kl_curvature_product(
+    policy: PolicyConfig, terms: MetaTerms, damping: float
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """v -> (H + damping I) v with H = (1/T) sum_i J_i^T F_i J_i, the Hessian of
+    mean_i KL_i(theta) at theta; with a subsample k, both Hessians estimated on every k-th
+    step of D_i and D'_i (the curvature only shapes the step; the line search still checks
+    the KL on every step)."""
+    inner: list[PolicyGradientLoss | None] = (
+        [None] * len(terms.fishers) if terms.inner_estimate is None else [*terms.inner_estimate]
+    )
 
     @torch.no_grad()
     def product(v: torch.Tensor) -> torch.Tensor:
         total = torch.zeros_like(v)
-        for terms, fwd in zip(inner_terms, fishers, strict=True):
-            fjv = _flat_like(fisher_product(policy, fwd, unflatten(j(terms, v), plain)), plain)
-            total += j(terms, fjv)
-        return total / len(tasks) + damping * v
+        for loss, fwd in zip(inner, terms.fishers, strict=True):
+            jv = unflatten(terms.j(loss, v), terms.theta)
+            total += terms.j(loss, _flat_like(fisher_product(policy, fwd, jv), terms.theta))
+        return total / len(terms.fishers) + damping * v
 
     return product

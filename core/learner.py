@@ -10,12 +10,13 @@ import numpy as np
 import torch
 
 from core import weighting
-from core.curvature import gauss_newton_kl_product
+from core.curvature import kl_curvature_product, meta_gradient, meta_terms
 from core.maml import (
     OuterTask,
     TaskData,
     adapt,
     outer_losses_and_kls,
+    surrogate_loss,
     task_data,
 )
 from core.policy import (
@@ -132,8 +133,8 @@ class MetaLearner:
         tasks = self._outer_tasks(post, epoch, pre)
         weights = self._epoch_weights(epoch, len(tasks), task_indices)
         leaves = {k: v.detach().requires_grad_() for k, v in self.theta.items()}
-        losses, kls = outer_losses_and_kls(self.policy, leaves, tasks, self.inner)
-        result = self._trpo_step(leaves, tasks, losses, kls, weights.objective)
+        losses, gradient, curvature = self._gradient_and_curvature(leaves, tasks, weights.objective)
+        result = self._trpo_step(leaves, tasks, losses, gradient, curvature, weights.objective)
         self.theta = {k: v.detach().clone() for k, v in unflatten(result.theta, leaves).items()}
         surrogate: torch.Tensor = result.extras  # type: ignore[assignment]
         stats = UpdateStats(
@@ -188,38 +189,52 @@ class MetaLearner:
 
         return EpochWeights(index, applied, active, objective)
 
-    def _curvature(
+    def _gradient_and_curvature(
         self,
         leaves: Params,
         tasks: list[OuterTask],
-        kls: torch.Tensor,
-    ) -> Callable[[torch.Tensor], torch.Tensor]:
-        """v -> (H + damping I) v, H the Hessian of the mean KL_i at theta."""
+        objective: Callable[[torch.Tensor], torch.Tensor],
+    ) -> tuple[torch.Tensor, torch.Tensor, Callable[[torch.Tensor], torch.Tensor]]:
+        """The L_i at theta, g = grad J, and v -> (H + damping I) v, H the Hessian of the mean
+        KL_i at theta: by hand (`gauss-newton`, core/curvature.py) or by autograd through
+        the adaptation step (`exact`)."""
         t = self.trpo
         if t.curvature == "gauss-newton":
-            return gauss_newton_kl_product(
-                self.policy, leaves, tasks, self.inner, t.cg_damping, t.curvature_subsample
+            terms = meta_terms(self.policy, leaves, tasks, self.inner, t.curvature_subsample)
+            with torch.no_grad():
+                losses = torch.stack(
+                    [
+                        surrogate_loss(self.policy, x.old_params, x.post, x.old_log_prob)
+                        for x in tasks
+                    ]
+                )
+            at = losses.clone().requires_grad_()
+            (loss_weights,) = torch.autograd.grad(objective(at), at)
+            return (
+                losses,
+                meta_gradient(terms, loss_weights),
+                kl_curvature_product(self.policy, terms, t.cg_damping),
             )
-        return hessian_vector_product(kls.mean(), list(leaves.values()), t.cg_damping)
+        losses, kls = outer_losses_and_kls(self.policy, leaves, tasks, self.inner)
+        gradient = flat(
+            torch.autograd.grad(objective(losses), list(leaves.values()), retain_graph=True)
+        )
+        curvature = hessian_vector_product(kls.mean(), list(leaves.values()), t.cg_damping)
+        return losses.detach(), gradient, curvature
 
     def _trpo_step(
         self,
         leaves: Params,
         tasks: list[OuterTask],
         losses: torch.Tensor,
-        kls: torch.Tensor,
+        gradient: torch.Tensor,
+        curvature: Callable[[torch.Tensor], torch.Tensor],
         objective: Callable[[torch.Tensor], torch.Tensor],
     ) -> LineSearchResult:
         """The natural-gradient step on J, then the line search; its extras: the L_i at the
         accepted theta."""
         t = self.trpo
-        objective_before = objective(losses)
-        gradient = flat(
-            torch.autograd.grad(objective_before, list(leaves.values()), retain_graph=True)
-        )
-        full_step = natural_gradient_step(
-            gradient, self._curvature(leaves, tasks, kls), t.max_kl, t.cg_iters
-        )
+        full_step = natural_gradient_step(gradient, curvature, t.max_kl, t.cg_iters)
         # Values only: the first-order path gives the same numbers without the inner graph.
         values_only = replace(self.inner, first_order=True)
 
@@ -235,8 +250,8 @@ class MetaLearner:
             evaluate,
             flatten(leaves).detach(),
             full_step,
-            loss_before=float(objective_before.detach()),
-            extras_before=losses.detach(),
+            loss_before=float(objective(losses)),
+            extras_before=losses,
             max_kl=t.max_kl,
             step_scale=t.step_scale,
             backtrack_ratio=t.backtrack_ratio,

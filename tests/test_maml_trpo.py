@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from core.maml import InnerStep, OuterTask, TaskData, adapt, outer_losses_and_kls
-from core.policy import PolicyConfig, flatten, init_params, log_prob, unflatten
+from core.policy import PolicyConfig, flat, flatten, init_params, log_prob, unflatten
 from core.trpo import (
     backtracking_line_search,
     conjugate_gradient,
@@ -169,7 +169,7 @@ def test_line_search_keeps_theta_when_nothing_fits():
     assert far.step == -1 and torch.equal(far.theta, torch.zeros(2))
 
 
-@pytest.mark.parametrize(
+POLICY_SHAPES = pytest.mark.parametrize(
     "policy",
     [
         TINY,
@@ -178,24 +178,53 @@ def test_line_search_keeps_theta_when_nothing_fits():
     ],
     ids=["one-layer", "two-layers-tanh-out", "mean-reduction"],
 )
+
+
+@POLICY_SHAPES
 def test_the_gauss_newton_curvature_equals_pearlmutters_product_and_subsampling_is_close(
     policy: PolicyConfig,
 ):
     """J^T F J multiplied out by hand (core/curvature.py) is the Hessian that autograd gets
     by differentiating the KL twice through the adaptation step, to float64 rounding."""
-    from core.curvature import gauss_newton_kl_product
+    from core.curvature import kl_curvature_product, meta_terms
 
     theta, tasks = tiny_tasks(n_tasks=3, n_steps=400, policy=policy)
     for first_order in (False, True):
         leaves = {k: v.clone().requires_grad_() for k, v in theta.items()}
         _, kls = outer_losses_and_kls(policy, leaves, tasks, inner(first_order))
         exact = hessian_vector_product(kls.mean(), list(leaves.values()), 1e-5)
-        gn = gauss_newton_kl_product(policy, leaves, tasks, inner(first_order), 1e-5)
+        terms = meta_terms(policy, leaves, tasks, inner(first_order))
+        gn = kl_curvature_product(policy, terms, 1e-5)
         for seed in range(3):
             v = torch.randn(flatten(theta).numel(), generator=torch.Generator().manual_seed(seed))
             v = v.double()
             assert torch.allclose(gn(v), exact(v), rtol=1e-9, atol=1e-12)
-        half = gauss_newton_kl_product(policy, leaves, tasks, inner(first_order), 1e-5, 2)
+        half = kl_curvature_product(
+            policy, meta_terms(policy, leaves, tasks, inner(first_order), 2), 1e-5
+        )
         v = torch.ones(flatten(theta).numel(), dtype=torch.float64)
         gap = float((half(v) - exact(v)).norm() / exact(v).norm())
         assert 0 < gap < 0.5  # an estimate of the same matrix, not the matrix
+
+
+@POLICY_SHAPES
+def test_the_meta_gradient_by_hand_equals_autograds_through_the_adaptation(
+    policy: PolicyConfig,
+):
+    """sum_i w_i J_i grad L_i(theta'_i) is the gradient of the weighted objective that
+    autograd takes through the inner step (second order) or past it (first order), whatever
+    the subsample of the curvature's estimate."""
+    from core.curvature import meta_gradient, meta_terms
+
+    theta, tasks = tiny_tasks(n_tasks=3, n_steps=50, policy=policy)
+    w = torch.tensor([0.5, 0.2, 0.3], dtype=torch.float64)
+    for first_order in (False, True):
+        leaves = {k: v.clone().requires_grad_() for k, v in theta.items()}
+        losses, _ = outer_losses_and_kls(policy, leaves, tasks, inner(first_order))
+        want = flat(torch.autograd.grad(w @ losses, list(leaves.values())))
+        for subsample in (1, 3):
+            got = meta_gradient(meta_terms(policy, leaves, tasks, inner(first_order), subsample), w)
+            assert torch.allclose(got, want, rtol=1e-9, atol=1e-12)
+        if not first_order:
+            first = meta_gradient(meta_terms(policy, leaves, tasks, inner(True)), w)
+            assert not torch.allclose(first, want, rtol=1e-3)  # the chain rule matters
