@@ -248,7 +248,7 @@ class ExperimentSpec(BaseModel):
         "0.3.0; one inner step only, and the default exact where inner_steps > 1) multiplies "
         "by its exact form at the current theta, J^T F J, written out by hand; exact applies "
         "Pearlmutter's trick through the adaptation step, the same matrix to float rounding "
-        "at 1.8x the cost (docs/ALGORITHM.md, step 6)",
+        "at 1.9x the update's cost (docs/ALGORITHM.md, step 6)",
     )
     curvature_subsample: Int = Field(
         1,
