@@ -15,9 +15,13 @@ For each task, in alternating rounds (the machine is shared; medians are quoted)
             D'_i), as before the phases were pipelined;
   4. epoch: the same plus the meta-update (no meta-test), and the learner's share of it;
   4f. the epoch on the fast env path;
-  4g, 4fg. the epoch with the opt-in cheap curvature (Gauss-Newton products on every 5th
+  4g, 4fg. the epoch with the cheap curvature (Gauss-Newton products on every 5th
             step, `curvature: gauss-newton`, `curvature_subsample: 5`), on metaworld and on
-            the fast env path.
+            the fast env path;
+  4d. the default epoch since 0.3.0: the fast env path and `curvature: gauss-newton`.
+Columns 4 and 4f name `curvature: exact` (Pearlmutter's product, the default before 0.3.0).
+Each column's actors build their envs before they are timed, as in an experiment's epochs
+after the first.
 Each epoch column has its own learner (its own theta, updated once a round).
 Every rate is also given as a ratio to 1, the raw metaworld limit of the same round.
 """
@@ -172,7 +176,7 @@ def main() -> None:
         f"{'task':<16}{'1 limit':>9}{'1f fast':>9}{'1e pool':>9}{'2 paper':>9}{'3 sample':>10}"
         f"{'3b':>7}{'4 epoch':>9}{'4f fast':>9}{'1f/1':>6}{'1e/1':>6}{'3b/1':>6}{'3/1':>6}"
         f"{'4/1':>6}{'4f/1':>6}"
-        f"{'4g/1':>6}{'4fg/1':>6}{'learn':>7}{'learn g':>8}{'epoch s':>9}"
+        f"{'4g/1':>6}{'4fg/1':>6}{'4d/1':>6}{'learn':>7}{'learn g':>8}{'learn d':>8}{'epoch s':>9}"
     )
     lines = []
     for task in args.tasks:
@@ -183,6 +187,7 @@ def main() -> None:
             "fast": {"env_backend": "fast", "curvature": "exact"},
             "metaworld gn5": {"env_backend": "metaworld", **cheap},
             "fast gn5": {"env_backend": "fast", **cheap},
+            "default": {},  # the fast env path and the gauss-newton curvature, since 0.3.0
         }
         specs = {name: ExperimentSpec(task=task, **fields) for name, fields in columns.items()}
         learners = {name: RemoteLearner(spec) for name, spec in specs.items()}
@@ -198,7 +203,7 @@ def main() -> None:
                 spec, learner = specs[name], learners[name]
                 # One column's actors at a time: each holds a core.
                 sampler = RaySampler(spec, cpus)
-                sampler.node_ids()  # wait until the actors are up (not timed)
+                sampler.prepare(TaskRef("train", 0))  # the actors up, their envs built (not timed)
                 # The barrier variant before the epoch in even rounds, after it in odd ones.
                 if name == "metaworld" and r % 2 == 0:
                     figures["barrier sample"].append(barrier_sampling(spec, sampler, learner, r))
@@ -223,15 +228,18 @@ def main() -> None:
             f"{m['metaworld sample'] / base:>6.2f}"
             f"{m['metaworld epoch'] / base:>6.2f}{m['fast epoch'] / base:>6.2f}"
             f"{m['metaworld gn5 epoch'] / base:>6.2f}{m['fast gn5 epoch'] / base:>6.2f}"
+            f"{m['default epoch'] / base:>6.2f}"
             f"{m['metaworld share']:>7.2f}{m['metaworld gn5 share']:>8.2f}"
+            f"{m['default share']:>8.2f}"
             f"{m['metaworld seconds']:>9.1f}"
         )
         print(header, *lines, sep="\n", flush=True)
         print()
     ray.shutdown()
     print("env steps per second; 'epoch s' = two sampling phases + one meta-update (no meta-test)")
-    print("'learn', 'learn g' = the meta-update's share of a metaworld epoch, exact and gn5")
-    print("rounds are epochs 0, 1, ... of one run: the first includes the actors' warm-up")
+    print("'learn', 'learn g' = the meta-update's share of a metaworld epoch, exact and gn5;")
+    print("'learn d' = its share of a default epoch (fast env path, gauss-newton curvature)")
+    print("rounds are epochs 0, 1, ... of one run, on actors whose envs are built beforehand")
 
 
 if __name__ == "__main__":

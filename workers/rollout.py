@@ -49,6 +49,10 @@ class RolloutActor:
         self.spans.append((seed, start, time.monotonic()))
         return batch
 
+    def prepare(self, task: TaskRef) -> None:
+        """Build the K envs of the task's class now, so that no timed group pays for them."""
+        self.envs.for_task(task)
+
     def recent_spans(self) -> list[tuple[SeedKey, float, float]]:
         return list(self.spans)
 
@@ -147,6 +151,11 @@ class RaySampler:
                 pending.append(n + job)
                 dispatch()
         return results  # type: ignore[return-value]
+
+    def prepare(self, task: TaskRef) -> None:
+        """Every actor builds the envs of the task's class (benchmarks time warm actors, as
+        an experiment's epochs after its first run on them)."""
+        ray.get([w.prepare.remote(task) for w in self.workers])
 
     def node_ids(self) -> list[str]:
         return ray.get([w.node_id.remote() for w in self.workers])
