@@ -109,7 +109,7 @@ def hardware_share(mode: str, spec: ExperimentSpec, pre, post, update_seconds: f
     )
 
 
-def batch_arguments(description: str) -> argparse.Namespace:
+def batch_parser(description: str) -> argparse.ArgumentParser:
     """--rounds and the synthetic batch's size (the standard one by default)."""
     p = argparse.ArgumentParser(
         description=description, formatter_class=argparse.RawTextHelpFormatter
@@ -118,11 +118,11 @@ def batch_arguments(description: str) -> argparse.Namespace:
     p.add_argument("--tasks", type=int, default=10)
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--steps", type=int, default=500)
-    return p.parse_args()
+    return p
 
 
 def main() -> None:
-    args = batch_arguments(__doc__ or "")
+    args = batch_parser(__doc__ or "").parse_args()
     torch.set_num_threads(LEARNER_THREADS)
     pre, post = synthetic_batch(np.random.default_rng(0), args.tasks, args.episodes, args.steps)
     seconds: dict[str, list[float]] = {m: [] for m in MODES}

@@ -1,10 +1,11 @@
 """Where the learner runs: the same meta-update in this process, in a Ray actor, and in plain
 subprocesses, to find why the learner actor's update is slower than the in-process one.
 
-    python benchmarks/learner_placement.py --rounds 3
+    python benchmarks/learner_placement.py --rounds 3 [--curvature gauss-newton]
 
 Every place builds the same synthetic batch (benchmarks/learner.py's, from seed 0) and times
-one `meta_update` on it, LEARNER_THREADS threads, in alternating rounds:
+one `meta_update` on it (`exact` curvature unless told), LEARNER_THREADS threads, in
+alternating rounds:
   driver      this process;
   actor       a Ray actor (num_cpus=0, the learner actor's options);
   spawn       a fresh process started by multiprocessing, with this process's environment;
@@ -33,9 +34,14 @@ ROOT = str(Path(__file__).resolve().parents[1])  # benchmarks.learner, from any 
 
 
 def timed_update(
-    tasks: int, episodes: int, steps: int, env: dict[str, str] | None, batches: Any = None
+    tasks: int,
+    episodes: int,
+    steps: int,
+    curvature: str,
+    env: dict[str, str] | None,
+    batches: Any = None,
 ) -> float:
-    """One exact meta-update of the synthetic batch (built here, or `batches` as given), in
+    """One meta-update of the synthetic batch (built here, or `batches` as given), in
     seconds (after `env`, if given, replaced this process's environment; before torch loads)."""
     if env is not None:
         os.environ.clear()
@@ -49,7 +55,8 @@ def timed_update(
 
     torch.set_num_threads(LEARNER_THREADS)
     pre, post = batches or synthetic_batch(np.random.default_rng(0), tasks, episodes, steps)
-    learner = MetaLearner(ExperimentSpec(task="reach-v3", meta_batch_size=tasks, curvature="exact"))
+    spec = ExperimentSpec(task="reach-v3", meta_batch_size=tasks, curvature=curvature)
+    learner = MetaLearner(spec)
     started = time.perf_counter()
     learner.meta_update(post, 0, list(range(tasks)), pre=pre)
     return time.perf_counter() - started
@@ -63,17 +70,19 @@ def surroundings() -> dict[str, Any]:
     }
 
 
-def in_spawned_process(size: tuple[int, int, int], env: dict[str, str]) -> float:
+def in_spawned_process(size: tuple[int, int, int, str], env: dict[str, str]) -> float:
     with mp.get_context("spawn").Pool(1) as pool:
         return pool.apply(timed_update, (*size, env))
 
 
 def main() -> None:
     sys.path.insert(0, ROOT)
-    from benchmarks.learner import batch_arguments, synthetic_batch
+    from benchmarks.learner import batch_parser, synthetic_batch
 
-    args = batch_arguments(__doc__ or "")
-    size = (args.tasks, args.episodes, args.steps)
+    parser = batch_parser(__doc__ or "")
+    parser.add_argument("--curvature", choices=("exact", "gauss-newton"), default="exact")
+    args = parser.parse_args()
+    size = (args.tasks, args.episodes, args.steps, args.curvature)
 
     import ray
 
@@ -99,7 +108,7 @@ def main() -> None:
     missing = {k: v for k, v in driver["env"].items() if actor_env.get(k) != v}
     patched = Place.options(runtime_env={"env_vars": missing}).remote()
 
-    batch_ref = ray.put(synthetic_batch(np.random.default_rng(0), *size))
+    batch_ref = ray.put(synthetic_batch(np.random.default_rng(0), *size[:3]))
     for name, seen in (("driver", driver), ("actor", actor_seen)):
         print(f"{name}: nice {seen['nice']}, affinity {seen['affinity']}")
     only_actor = sorted(set(actor_env) - set(driver["env"]))

@@ -74,45 +74,45 @@ def jvp(fwd: Forward, tangent: Params) -> list[torch.Tensor | None]:
     return dots
 
 
-def vjp(fwd: Forward, cotangent: torch.Tensor) -> Params:
-    """J_mu^T g: the network parameters' gradient of sum_t g_t . mu(s_t) (backpropagation)."""
-    out: Params = {}
-    g = cotangent
-    for layer in reversed(range(len(fwd.slopes))):
-        slope = fwd.slopes[layer]
-        if slope is not None:
-            g = g * slope
-        out[f"w{layer}"] = g.T @ fwd.xs[layer]
-        out[f"b{layer}"] = g.sum(0)
-        if layer > 0:
-            g = g @ fwd.params[f"w{layer}"]
-    return out
-
-
 @dataclass(frozen=True)
 class Backprop:
-    """Backpropagation of one fixed cotangent g on mu, kept per layer: delta_l = dL/dz_l,
-    and for a tanh layer bend_l = 2 (dL/dx_{l+1}) x_{l+1}, the cotangent times the slope's
-    derivative (d(1 - x^2) = -2 x x_dot)."""
+    """Backpropagation of one cotangent g on mu, kept per layer: delta_l = dL/dz_l, and for
+    a tanh layer bend_l = 2 (dL/dx_{l+1}) x_{l+1}, the cotangent times the slope's
+    derivative (d(1 - x^2) = -2 x x_dot), which `vjp_tangent` needs."""
 
     fwd: Forward
     deltas: list[torch.Tensor]
-    bends: list[torch.Tensor | None]
+    bends: list[torch.Tensor | None] | None
 
 
-def backprop(fwd: Forward, cotangent: torch.Tensor) -> Backprop:
+def backprop(fwd: Forward, cotangent: torch.Tensor, keep_bends: bool = True) -> Backprop:
     deltas: list[torch.Tensor] = []
     bends: list[torch.Tensor | None] = []
     g = cotangent
     for layer in reversed(range(len(fwd.slopes))):
         slope = fwd.slopes[layer]
-        bends.insert(0, None if slope is None else 2 * g * fwd.xs[layer + 1])
+        if keep_bends:
+            bends.insert(0, None if slope is None else 2 * g * fwd.xs[layer + 1])
         if slope is not None:
             g = g * slope
         deltas.insert(0, g)
         if layer > 0:
             g = g @ fwd.params[f"w{layer}"]
-    return Backprop(fwd, deltas, bends)
+    return Backprop(fwd, deltas, bends if keep_bends else None)
+
+
+def parameter_gradient(bp: Backprop) -> Params:
+    """The network parameters' gradient: dL/dW_l = delta_l^T x_l, dL/db_l = sum_t delta_l."""
+    out: Params = {}
+    for layer, delta in enumerate(bp.deltas):
+        out[f"w{layer}"] = delta.T @ bp.fwd.xs[layer]
+        out[f"b{layer}"] = delta.sum(0)
+    return out
+
+
+def vjp(fwd: Forward, cotangent: torch.Tensor) -> Params:
+    """J_mu^T g: the network parameters' gradient of sum_t g_t . mu(s_t)."""
+    return parameter_gradient(backprop(fwd, cotangent, keep_bends=False))
 
 
 def vjp_tangent(
@@ -125,16 +125,12 @@ def vjp_tangent(
     direction (its parameters `tangent`, its activation tangents `dots` from `jvp`), g moving
     by `cotangent_dot`: backpropagation differentiated once more, by hand. With g a loss's
     gradient in mu, this is the loss's Hessian-vector product on the network parameters."""
-    fwd = bp.fwd
+    fwd, bends = bp.fwd, bp.bends
+    assert bends is not None, "backprop(..., keep_bends=True) keeps what this needs"
     out: Params = {}
     g_dot = cotangent_dot
     for layer in reversed(range(len(fwd.slopes))):
-        slope, bend, delta, below = (
-            fwd.slopes[layer],
-            bp.bends[layer],
-            bp.deltas[layer],
-            dots[layer],
-        )
+        slope, bend, delta, below = fwd.slopes[layer], bends[layer], bp.deltas[layer], dots[layer]
         if slope is not None and bend is not None:
             x_dot = dots[layer + 1]
             assert x_dot is not None
@@ -201,11 +197,7 @@ def policy_gradient_loss(
 def loss_gradient(loss: PolicyGradientLoss) -> Params:
     """dL / dparams: backpropagation's weight gradients, and on the log stds
     -(c / N) sum_t A_t (e^2 / sigma^2 - 1)."""
-    fwd, bp = loss.backprop.fwd, loss.backprop
-    out: Params = {}
-    for layer, delta in enumerate(bp.deltas):
-        out[f"w{layer}"] = delta.T @ fwd.xs[layer]
-        out[f"b{layer}"] = delta.sum(0)
+    out = parameter_gradient(loss.backprop)
     e = loss.residuals
     out["log_std"] = -loss.free * (loss.weights * (e * e * loss.precision - 1)).sum(0)
     return out
