@@ -70,9 +70,9 @@ def surroundings() -> dict[str, Any]:
     }
 
 
-def in_spawned_process(size: tuple[int, int, int, str], env: dict[str, str]) -> float:
+def in_spawned_process(update: tuple[int, int, int, str], env: dict[str, str]) -> float:
     with mp.get_context("spawn").Pool(1) as pool:
-        return pool.apply(timed_update, (*size, env))
+        return pool.apply(timed_update, (*update, env))
 
 
 def main() -> None:
@@ -82,7 +82,8 @@ def main() -> None:
     parser = batch_parser(__doc__ or "")
     parser.add_argument("--curvature", choices=("exact", "gauss-newton"), default="exact")
     args = parser.parse_args()
-    size = (args.tasks, args.episodes, args.steps, args.curvature)
+    # The batch's size and the curvature: what every place is handed.
+    update = (args.tasks, args.episodes, args.steps, args.curvature)
 
     import ray
 
@@ -96,10 +97,10 @@ def main() -> None:
             return surroundings()
 
         def update(self) -> float:
-            return timed_update(*size, None)
+            return timed_update(*update, None)
 
         def update_on(self, batches: Any) -> float:
-            return timed_update(*size, None, batches)
+            return timed_update(*update, None, batches)
 
     driver = surroundings()
     actor = Place.remote()
@@ -108,7 +109,7 @@ def main() -> None:
     missing = {k: v for k, v in driver["env"].items() if actor_env.get(k) != v}
     patched = Place.options(runtime_env={"env_vars": missing}).remote()
 
-    batch_ref = ray.put(synthetic_batch(np.random.default_rng(0), *size[:3]))
+    batch_ref = ray.put(synthetic_batch(np.random.default_rng(0), *update[:3]))
     for name, seen in (("driver", driver), ("actor", actor_seen)):
         print(f"{name}: nice {seen['nice']}, affinity {seen['affinity']}")
     only_actor = sorted(set(actor_env) - set(driver["env"]))
@@ -123,10 +124,10 @@ def main() -> None:
     print("driver's the actor lacks:", ", ".join(sorted(set(driver["env"]) - set(actor_env)))[:600])
 
     places = {
-        "driver": lambda: timed_update(*size, None),
+        "driver": lambda: timed_update(*update, None),
         "actor": lambda: ray.get(actor.update.remote()),
-        "spawn": lambda: in_spawned_process(size, dict(driver["env"])),
-        "spawn+ray": lambda: in_spawned_process(size, actor_env),
+        "spawn": lambda: in_spawned_process(update, dict(driver["env"])),
+        "spawn+ray": lambda: in_spawned_process(update, actor_env),
         "actor+env": lambda: ray.get(patched.update.remote()),
         "actor+ref": lambda: ray.get(actor.update_on.remote(batch_ref)),
     }
