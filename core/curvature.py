@@ -5,7 +5,8 @@ At the current theta the adapted policy theta'_i is the one that collected D'_i,
 its gradient in theta' vanish there and its Hessian in theta is exactly J_i^T F_i J_i
 (docs/ALGORITHM.md, step 6):
 
-    J_i = I - inner_lr * Hess L_in_i(theta)       (I for first-order MAML)
+    J_i = I - inner_lr * Hess L_in_i(theta)       (I for first-order MAML; with K inner
+                                                   steps the product of K such factors)
     F_i = Hess_phi mean_t KL(pi_old_i || pi_phi) at phi = theta'_i
         = mean_t  J_mu(s_t)^T diag(c / sigma^2) J_mu(s_t)   and  2c I  on the log stds
 
@@ -227,22 +228,41 @@ def _flat_like(product: Params, like: Params) -> torch.Tensor:
 @dataclass(frozen=True)
 class MetaTerms:
     """What the meta-gradient and the curvature need of one meta-update, computed once at
-    theta. `inner` and `surrogates` are on every step; `inner_estimate` and `fishers` on every
-    k-th (the curvature's estimate; the same objects where k = 1)."""
+    theta. Per task: the inner loss at each inner step's parameters theta_0 = theta, ...,
+    theta_{K-1} on D_i (None: first order, J = I), the same on every k-th step of D_i (the
+    curvature's estimate; the same objects where k = 1), the surrogate L_i on D'_i at
+    theta'_i = theta_K, and the policy there on (every k-th step of) D'_i."""
 
     theta: Params  # detached
     inner_lr: float
-    inner: list[PolicyGradientLoss] | None  # L_in_i on D_i at theta; None: first order
-    inner_estimate: list[PolicyGradientLoss] | None
-    surrogates: list[PolicyGradientLoss]  # L_i on D'_i at theta'_i
-    fishers: list[Forward]  # the policy at theta'_i on D'_i
+    inner: list[list[PolicyGradientLoss]] | None
+    inner_estimate: list[list[PolicyGradientLoss]] | None
+    surrogates: list[PolicyGradientLoss]
+    fishers: list[Forward]
 
-    def j(self, loss: PolicyGradientLoss | None, u: torch.Tensor) -> torch.Tensor:
-        """J u = u - inner_lr Hess L_in u (u where first order). J is symmetric: J^T u = J u."""
-        if loss is None:
+    def j(
+        self, steps: list[PolicyGradientLoss] | None, u: torch.Tensor, transpose: bool = False
+    ) -> torch.Tensor:
+        """J u for J = d theta' / d theta = (I - lr Hess L_in(theta_{K-1})) ... (I - lr Hess
+        L_in(theta_0)): the factors first to last; J^T u: last to first (each is symmetric).
+        u itself where first order."""
+        if steps is None:
             return u
-        hu = hessian_product(loss, unflatten(u, self.theta))
-        return u - self.inner_lr * _flat_like(hu, self.theta)
+        for loss in reversed(steps) if transpose else steps:
+            hu = hessian_product(loss, unflatten(u, self.theta))
+            u = u - self.inner_lr * _flat_like(hu, self.theta)
+        return u
+
+
+def _inner_steps(
+    policy: PolicyConfig, theta: Params, data: TaskData, inner: InnerStep
+) -> list[Params]:
+    """theta_0 = theta, ..., theta_{K-1}: the parameters each inner step starts from."""
+    starts = [theta]
+    for _ in range(inner.steps - 1):
+        grad = loss_gradient(policy_gradient_loss(policy, starts[-1], data))
+        starts.append({name: p - inner.lr * grad[name] for name, p in starts[-1].items()})
+    return starts
 
 
 def meta_terms(
@@ -252,7 +272,6 @@ def meta_terms(
     inner: InnerStep,
     subsample: int = 1,
 ) -> MetaTerms:
-    """One inner step only (J of several steps is a product of such factors)."""
     with torch.no_grad():
         plain = {name: p.detach() for name, p in theta.items()}
         surrogates = [policy_gradient_loss(policy, t.old_params, t.post) for t in tasks]
@@ -264,11 +283,18 @@ def meta_terms(
             ]
         if inner.first_order:
             return MetaTerms(plain, inner.lr, None, None, surrogates, fishers)
-        full = [policy_gradient_loss(policy, plain, t.pre) for t in tasks]
+        starts = [_inner_steps(policy, plain, t.pre, inner) for t in tasks]
+        full = [
+            [policy_gradient_loss(policy, start, t.pre) for start in task_starts]
+            for t, task_starts in zip(tasks, starts, strict=True)
+        ]
         estimate = (
             full
             if subsample == 1
-            else [policy_gradient_loss(policy, plain, every(t.pre, subsample)) for t in tasks]
+            else [
+                [policy_gradient_loss(policy, start, every(t.pre, subsample)) for start in ts]
+                for t, ts in zip(tasks, starts, strict=True)
+            ]
         )
         return MetaTerms(plain, inner.lr, full, estimate, surrogates, fishers)
 
@@ -280,7 +306,8 @@ def meta_gradient(terms: MetaTerms, loss_weights: torch.Tensor) -> torch.Tensor:
     total = torch.zeros_like(flat(terms.theta.values()))
     for i, surrogate in enumerate(terms.surrogates):
         g = _flat_like(loss_gradient(surrogate), terms.theta)
-        total += loss_weights[i] * terms.j(None if terms.inner is None else terms.inner[i], g)
+        steps = None if terms.inner is None else terms.inner[i]
+        total += loss_weights[i] * terms.j(steps, g, transpose=True)
     return total
 
 
@@ -291,16 +318,17 @@ def kl_curvature_product(
     mean_i KL_i(theta) at theta; with a subsample k, both Hessians estimated on every k-th
     step of D_i and D'_i (the curvature only shapes the step; the line search still checks
     the KL on every step)."""
-    inner: list[PolicyGradientLoss | None] = (
+    inner: list[list[PolicyGradientLoss] | None] = (
         [None] * len(terms.fishers) if terms.inner_estimate is None else [*terms.inner_estimate]
     )
 
     @torch.no_grad()
     def product(v: torch.Tensor) -> torch.Tensor:
         total = torch.zeros_like(v)
-        for loss, fwd in zip(inner, terms.fishers, strict=True):
-            jv = unflatten(terms.j(loss, v), terms.theta)
-            total += terms.j(loss, _flat_like(fisher_product(policy, fwd, jv), terms.theta))
+        for steps, fwd in zip(inner, terms.fishers, strict=True):
+            jv = unflatten(terms.j(steps, v), terms.theta)
+            fjv = _flat_like(fisher_product(policy, fwd, jv), terms.theta)
+            total += terms.j(steps, fjv, transpose=True)
         return total / len(terms.fishers) + damping * v
 
     return product

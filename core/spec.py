@@ -245,10 +245,10 @@ class ExperimentSpec(BaseModel):
     curvature: Curvature = Field(
         "gauss-newton",
         description="how CG multiplies by the KL's Hessian H: gauss-newton (the default since "
-        "0.3.0; one inner step only, and the default exact where inner_steps > 1) multiplies "
-        "by its exact form at the current theta, J^T F J, written out by hand; exact applies "
-        "Pearlmutter's trick through the adaptation step, the same matrix to float rounding "
-        "at 1.9x the update's cost (docs/ALGORITHM.md, step 6)",
+        "0.3.0) multiplies by its exact form at the current theta, J^T F J, written out by "
+        "hand with the meta-gradient; exact applies Pearlmutter's trick through the "
+        "adaptation step, the same matrix to float rounding at 1.9x the update's cost "
+        "(docs/ALGORITHM.md, step 6)",
     )
     curvature_subsample: Int = Field(
         1,
@@ -353,8 +353,6 @@ class ExperimentSpec(BaseModel):
         if values is None:
             return data  # the Literal check on `preset` reports it
         filled = {**values, **data}
-        if "curvature" not in data and filled.get("inner_steps", 1) != 1:
-            filled["curvature"] = "exact"
         if not isinstance(data.get("task"), str):
             return filled
         try:
@@ -372,13 +370,6 @@ class ExperimentSpec(BaseModel):
     @classmethod
     def _known_task(cls, value: str) -> str:
         return canonical_task_name(value)
-
-    @field_validator("curvature")
-    @classmethod
-    def _gauss_newton_needs_one_inner_step(cls, value: str, info: ValidationInfo) -> str:
-        if value == "gauss-newton" and info.data.get("inner_steps", 1) != 1:
-            raise ValueError("the gauss-newton curvature is written for inner_steps = 1")
-        return value
 
     @field_validator("weights_by")
     @classmethod

@@ -14,12 +14,12 @@ TINY = PolicyConfig(hidden_sizes=(3,), obs_dim=2, action_dim=2)
 INNER = InnerStep(lr=0.5, steps=1, first_order=False)
 
 
-def inner(first_order: bool) -> InnerStep:
-    return InnerStep(INNER.lr, INNER.steps, first_order)
+def inner(first_order: bool, steps: int = INNER.steps) -> InnerStep:
+    return InnerStep(INNER.lr, steps, first_order)
 
 
 def tiny_tasks(
-    n_tasks: int = 2, n_steps: int = 6, policy: PolicyConfig = TINY
+    n_tasks: int = 2, n_steps: int = 6, policy: PolicyConfig = TINY, inner_steps: int = 1
 ) -> tuple[dict, list[OuterTask]]:
     torch.manual_seed(0)
     theta = init_params(policy, seed=0, dtype=torch.float64)
@@ -37,7 +37,8 @@ def tiny_tasks(
             torch.randn(n_steps, dtype=torch.float64),
         )
         leaves = {k: v.clone().requires_grad_() for k, v in theta.items()}
-        old = {k: v.detach() for k, v in adapt(policy, leaves, pre, INNER, False).items()}
+        adapted = adapt(policy, leaves, pre, inner(False, inner_steps), False)
+        old = {k: v.detach() for k, v in adapted.items()}
         with torch.no_grad():
             old_lp = log_prob(policy, old, post.observations, post.actions)
         tasks.append(OuterTask(pre, post, old, old_lp))
@@ -170,61 +171,66 @@ def test_line_search_keeps_theta_when_nothing_fits():
 
 
 POLICY_SHAPES = pytest.mark.parametrize(
-    "policy",
+    ("policy", "steps"),
     [
-        TINY,
-        PolicyConfig(hidden_sizes=(4, 3), obs_dim=2, action_dim=2, output_tanh=True),
-        PolicyConfig(hidden_sizes=(3,), obs_dim=2, action_dim=2, log_prob_reduction="mean"),
+        (TINY, 1),
+        (PolicyConfig(hidden_sizes=(4, 3), obs_dim=2, action_dim=2, output_tanh=True), 1),
+        (PolicyConfig(hidden_sizes=(3,), obs_dim=2, action_dim=2, log_prob_reduction="mean"), 1),
+        (PolicyConfig(hidden_sizes=(4, 3), obs_dim=2, action_dim=2), 3),
     ],
-    ids=["one-layer", "two-layers-tanh-out", "mean-reduction"],
+    ids=["one-layer", "two-layers-tanh-out", "mean-reduction", "three-inner-steps"],
 )
 
 
 @POLICY_SHAPES
 def test_the_gauss_newton_curvature_equals_pearlmutters_product_and_subsampling_is_close(
-    policy: PolicyConfig,
+    policy: PolicyConfig, steps: int
 ):
     """J^T F J multiplied out by hand (core/curvature.py) is the Hessian that autograd gets
-    by differentiating the KL twice through the adaptation step, to float64 rounding."""
+    by differentiating the KL twice through the adaptation steps, to float64 rounding."""
     from core.curvature import kl_curvature_product, meta_terms
 
-    theta, tasks = tiny_tasks(n_tasks=3, n_steps=400, policy=policy)
+    theta, tasks = tiny_tasks(n_tasks=3, n_steps=400, policy=policy, inner_steps=steps)
     for first_order in (False, True):
         leaves = {k: v.clone().requires_grad_() for k, v in theta.items()}
-        _, kls = outer_losses_and_kls(policy, leaves, tasks, inner(first_order))
+        _, kls = outer_losses_and_kls(policy, leaves, tasks, inner(first_order, steps))
         exact = hessian_vector_product(kls.mean(), list(leaves.values()), 1e-5)
-        terms = meta_terms(policy, leaves, tasks, inner(first_order))
+        terms = meta_terms(policy, leaves, tasks, inner(first_order, steps))
         gn = kl_curvature_product(policy, terms, 1e-5)
         for seed in range(3):
             v = torch.randn(flatten(theta).numel(), generator=torch.Generator().manual_seed(seed))
             v = v.double()
             assert torch.allclose(gn(v), exact(v), rtol=1e-9, atol=1e-12)
         half = kl_curvature_product(
-            policy, meta_terms(policy, leaves, tasks, inner(first_order), 2), 1e-5
+            policy, meta_terms(policy, leaves, tasks, inner(first_order, steps), 2), 1e-5
         )
         v = torch.ones(flatten(theta).numel(), dtype=torch.float64)
         gap = float((half(v) - exact(v)).norm() / exact(v).norm())
-        assert 0 < gap < 0.5  # an estimate of the same matrix, not the matrix
+        # An estimate of the same matrix, not the matrix; each inner step's factor adds to
+        # the estimate's noise.
+        assert 0 < gap < 0.5 * steps
 
 
 @POLICY_SHAPES
 def test_the_meta_gradient_by_hand_equals_autograds_through_the_adaptation(
-    policy: PolicyConfig,
+    policy: PolicyConfig, steps: int
 ):
     """sum_i w_i J_i grad L_i(theta'_i) is the gradient of the weighted objective that
     autograd takes through the inner step (second order) or past it (first order), whatever
     the subsample of the curvature's estimate."""
     from core.curvature import meta_gradient, meta_terms
 
-    theta, tasks = tiny_tasks(n_tasks=3, n_steps=50, policy=policy)
+    theta, tasks = tiny_tasks(n_tasks=3, n_steps=50, policy=policy, inner_steps=steps)
     w = torch.tensor([0.5, 0.2, 0.3], dtype=torch.float64)
     for first_order in (False, True):
         leaves = {k: v.clone().requires_grad_() for k, v in theta.items()}
-        losses, _ = outer_losses_and_kls(policy, leaves, tasks, inner(first_order))
+        losses, _ = outer_losses_and_kls(policy, leaves, tasks, inner(first_order, steps))
         want = flat(torch.autograd.grad(w @ losses, list(leaves.values())))
         for subsample in (1, 3):
-            got = meta_gradient(meta_terms(policy, leaves, tasks, inner(first_order), subsample), w)
+            got = meta_gradient(
+                meta_terms(policy, leaves, tasks, inner(first_order, steps), subsample), w
+            )
             assert torch.allclose(got, want, rtol=1e-9, atol=1e-12)
         if not first_order:
-            first = meta_gradient(meta_terms(policy, leaves, tasks, inner(True)), w)
+            first = meta_gradient(meta_terms(policy, leaves, tasks, inner(True, steps)), w)
             assert not torch.allclose(first, want, rtol=1e-3)  # the chain rule matters

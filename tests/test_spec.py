@@ -93,7 +93,5 @@ def test_a_spec_stored_by_an_earlier_release_resolves_to_what_it_ran():
     today = ExperimentSpec(task="reach-v3")
     assert (today.env_backend, today.curvature) == ("fast", "gauss-newton")
     assert ExperimentSpec.from_stored(today.model_dump(mode="json")) == today
-    # The J^T F J form is written for one inner step: more take the exact product by default.
-    assert ExperimentSpec(task="reach-v3", inner_steps=2).curvature == "exact"
-    with pytest.raises(ValidationError, match="inner_steps = 1"):
-        ExperimentSpec(task="reach-v3", inner_steps=2, curvature="gauss-newton")
+    # J^T F J by hand takes any number of inner steps (J is a product of their factors).
+    assert ExperimentSpec(task="reach-v3", inner_steps=3).curvature == "gauss-newton"
