@@ -254,15 +254,17 @@ class MetaTerms:
         return u
 
 
-def _inner_steps(
+def _inner_losses(
     policy: PolicyConfig, theta: Params, data: TaskData, inner: InnerStep
-) -> list[Params]:
-    """theta_0 = theta, ..., theta_{K-1}: the parameters each inner step starts from."""
-    starts = [theta]
+) -> tuple[list[Params], list[PolicyGradientLoss]]:
+    """theta_0 = theta, ..., theta_{K-1}, the parameters each inner step starts from, and the
+    inner loss on D_i at each of them (whose gradient takes the step)."""
+    starts, losses = [theta], [policy_gradient_loss(policy, theta, data)]
     for _ in range(inner.steps - 1):
-        grad = loss_gradient(policy_gradient_loss(policy, starts[-1], data))
+        grad = loss_gradient(losses[-1])
         starts.append({name: p - inner.lr * grad[name] for name, p in starts[-1].items()})
-    return starts
+        losses.append(policy_gradient_loss(policy, starts[-1], data))
+    return starts, losses
 
 
 def meta_terms(
@@ -283,11 +285,9 @@ def meta_terms(
             ]
         if inner.first_order:
             return MetaTerms(plain, inner.lr, None, None, surrogates, fishers)
-        starts = [_inner_steps(policy, plain, t.pre, inner) for t in tasks]
-        full = [
-            [policy_gradient_loss(policy, start, t.pre) for start in task_starts]
-            for t, task_starts in zip(tasks, starts, strict=True)
-        ]
+        chains = [_inner_losses(policy, plain, t.pre, inner) for t in tasks]
+        starts = [task_starts for task_starts, _ in chains]
+        full = [losses for _, losses in chains]
         estimate = (
             full
             if subsample == 1

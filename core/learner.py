@@ -16,7 +16,6 @@ from core.maml import (
     TaskData,
     adapt,
     outer_losses_and_kls,
-    surrogate_loss,
     task_data,
 )
 from core.policy import (
@@ -201,13 +200,9 @@ class MetaLearner:
         t = self.trpo
         if t.curvature == "gauss-newton":
             terms = meta_terms(self.policy, leaves, tasks, self.inner, t.curvature_subsample)
-            with torch.no_grad():
-                losses = torch.stack(
-                    [
-                        surrogate_loss(self.policy, x.old_params, x.post, x.old_log_prob)
-                        for x in tasks
-                    ]
-                )
+            # At theta, theta'_i is the policy that collected D'_i: every ratio is 1, so
+            # L_i = -mean_t A'_t, with no forward pass.
+            losses = torch.stack([-x.post.advantages.mean() for x in tasks])
             at = losses.clone().requires_grad_()
             (loss_weights,) = torch.autograd.grad(objective(at), at)
             return (
