@@ -13,6 +13,8 @@ its gradient in theta' vanish there and its Hessian in theta is exactly J_i^T F_
 (c = 1 when log-probabilities sum over action dimensions, 1 / action_dim when they average.)
 The meta-gradient is MAML's chain rule through the same J_i: the surrogate's gradient at
 theta'_i (where its ratio is 1, the gradient of -mean_t A'_t log pi), times J_i.
+The line search's trial values, L_i and KL_i at a candidate theta, are taken the same way
+(`outer_values`): the inner steps' gradients by backpropagation, one forward on D'_i.
 Every product is written out for the tanh MLP of core/policy.py as forward tangents
 (the R-operator, `jvp`) and reverse cotangents (`vjp`): a product is a handful of matrix
 products per layer on activations cached once per meta-update, with no autograd graph, no
@@ -29,8 +31,17 @@ from dataclasses import dataclass
 
 import torch
 
-from core.maml import InnerStep, OuterTask, TaskData, every
-from core.policy import MIN_LOG_STD, Params, PolicyConfig, flat, unflatten
+from core.maml import InnerStep, OuterTask, TaskData, every, surrogate
+from core.policy import (
+    MIN_LOG_STD,
+    Params,
+    PolicyConfig,
+    flat,
+    gaussian_kl,
+    gaussian_log_prob,
+    log_std,
+    unflatten,
+)
 
 
 def _activated(config: PolicyConfig, layer: int) -> bool:
@@ -183,16 +194,16 @@ class PolicyGradientLoss:
 
 
 def policy_gradient_loss(
-    config: PolicyConfig, params: Params, data: TaskData
+    config: PolicyConfig, params: Params, data: TaskData, keep_bends: bool = True
 ) -> PolicyGradientLoss:
+    """keep_bends=False: for its gradient only (`hessian_product` needs the bends)."""
     fwd = forward(config, params, data.observations)
     weights = (_reduction_scale(config) / data.observations.shape[0]) * data.advantages[:, None]
     residuals = data.actions - fwd.xs[-1]
     precision = torch.exp(-2 * params["log_std"].clamp(min=MIN_LOG_STD))
     mean_gradient = -weights * residuals * precision
-    return PolicyGradientLoss(
-        backprop(fwd, mean_gradient), weights, residuals, precision, _log_std_free(params)
-    )
+    bp = backprop(fwd, mean_gradient, keep_bends)
+    return PolicyGradientLoss(bp, weights, residuals, precision, _log_std_free(params))
 
 
 def loss_gradient(loss: PolicyGradientLoss) -> Params:
@@ -261,10 +272,15 @@ def _inner_losses(
     inner loss on D_i at each of them (whose gradient takes the step)."""
     starts, losses = [theta], [policy_gradient_loss(policy, theta, data)]
     for _ in range(inner.steps - 1):
-        grad = loss_gradient(losses[-1])
-        starts.append({name: p - inner.lr * grad[name] for name, p in starts[-1].items()})
+        starts.append(_inner_step(starts[-1], losses[-1], inner.lr))
         losses.append(policy_gradient_loss(policy, starts[-1], data))
     return starts, losses
+
+
+def _inner_step(params: Params, loss: PolicyGradientLoss, lr: float) -> Params:
+    """params - lr * grad L_in(params), the loss at params given."""
+    grad = loss_gradient(loss)
+    return {name: p - lr * grad[name] for name, p in params.items()}
 
 
 def meta_terms(
@@ -304,8 +320,8 @@ def meta_gradient(terms: MetaTerms, loss_weights: torch.Tensor) -> torch.Tensor:
     """grad_theta sum_i w_i L_i(theta'_i(theta)) = sum_i w_i J_i^T grad_phi L_i(phi) at
     phi = theta'_i: MAML's chain rule, with w_i = dJ/dL_i of the (weighted) objective."""
     total = torch.zeros_like(flat(terms.theta.values()))
-    for i, surrogate in enumerate(terms.surrogates):
-        g = _flat_like(loss_gradient(surrogate), terms.theta)
+    for i, outer_loss in enumerate(terms.surrogates):
+        g = _flat_like(loss_gradient(outer_loss), terms.theta)
         steps = None if terms.inner is None else terms.inner[i]
         total += loss_weights[i] * terms.j(steps, g, transpose=True)
     return total
@@ -332,3 +348,23 @@ def kl_curvature_product(
         return total / len(terms.fishers) + damping * v
 
     return product
+
+
+@torch.no_grad()
+def outer_values(
+    policy: PolicyConfig, theta: Params, tasks: list[OuterTask], inner: InnerStep
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """L_i(theta) and KL_i(theta) of every task, [T] each, as values (the line search's):
+    theta'_i by the inner steps' gradients by hand, then one forward on D'_i for both."""
+    losses, kls = [], []
+    for task in tasks:
+        adapted = theta
+        for _ in range(inner.steps):
+            loss = policy_gradient_loss(policy, adapted, task.pre, keep_bends=False)
+            adapted = _inner_step(adapted, loss, inner.lr)
+        mean, ls = forward(policy, adapted, task.post.observations).xs[-1], log_std(adapted)
+        new_log_prob = gaussian_log_prob(policy, mean, ls, task.post.actions)
+        losses.append(surrogate(new_log_prob, task.old_log_prob, task.post.advantages))
+        kl = gaussian_kl(policy, task.old_mean, log_std(task.old_params), mean, ls)
+        kls.append(kl.mean())
+    return torch.stack(losses), torch.stack(kls)

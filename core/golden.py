@@ -1,8 +1,9 @@
 """The golden run: a seconds-long run of each paper algorithm whose every number is recorded.
 
 The numbers in golden_metrics.json were recorded again for 0.3.0, whose default curvature
-(`gauss-newton`, J^T F J by hand, core/curvature.py) multiplies by the KL's Hessian with
-other rounding than Pearlmutter's product did; the run uses the defaults, the fast env
+(`gauss-newton`, J^T F J by hand, core/curvature.py) multiplies by the KL's Hessian, takes
+the meta-gradient and values the line search's trial points with other rounding than
+autograd did; the run uses the defaults, the fast env
 path and that curvature, both named in SPEC.
 They pin every invariant that keeps runs reproducible: the random streams and their salts
 (core/streams.py), the learner's fixed thread count, episodes stepped as groups of K, the

@@ -10,12 +10,13 @@ import numpy as np
 import torch
 
 from core import weighting
-from core.curvature import kl_curvature_product, meta_gradient, meta_terms
+from core.curvature import kl_curvature_product, meta_gradient, meta_terms, outer_values
 from core.maml import (
     OuterTask,
     TaskData,
     adapt,
     outer_losses_and_kls,
+    outer_task,
     task_data,
 )
 from core.policy import (
@@ -25,7 +26,6 @@ from core.policy import (
     flatten,
     from_numpy,
     init_params,
-    log_prob,
     to_numpy,
     unflatten,
 )
@@ -166,13 +166,10 @@ class MetaLearner:
         else:
             raise RuntimeError(f"epoch {epoch}: its meta-batch was not adapted by this learner")
         self._kept = None
-        tasks = []
-        for (pre_data, old), post_batch in zip(adapted, post, strict=True):
-            post_data = task_data(post_batch, self.advantages)
-            with torch.no_grad():
-                old_lp = log_prob(self.policy, old, post_data.observations, post_data.actions)
-            tasks.append(OuterTask(pre_data, post_data, old, old_lp))
-        return tasks
+        return [
+            outer_task(self.policy, pre_data, task_data(post_batch, self.advantages), old)
+            for (pre_data, old), post_batch in zip(adapted, post, strict=True)
+        ]
 
     def _epoch_weights(self, epoch: int, slots: int, task_indices: list[int]) -> EpochWeights:
         """The entries of x the slots use, the values applied, and J over the L_i."""
@@ -233,12 +230,15 @@ class MetaLearner:
         # Values only: the first-order path gives the same numbers without the inner graph.
         values_only = replace(self.inner, first_order=True)
 
+        def values(candidate: Params) -> tuple[torch.Tensor, torch.Tensor]:
+            if t.curvature == "gauss-newton":
+                return outer_values(self.policy, candidate, tasks, self.inner)
+            graph = {k: v.detach().requires_grad_() for k, v in candidate.items()}
+            new_losses, new_kls = outer_losses_and_kls(self.policy, graph, tasks, values_only)
+            return new_losses.detach(), new_kls.detach()
+
         def evaluate(vector: torch.Tensor) -> tuple[float, float, torch.Tensor]:
-            candidate = {
-                k: v.detach().requires_grad_() for k, v in unflatten(vector, leaves).items()
-            }
-            new_losses, new_kls = outer_losses_and_kls(self.policy, candidate, tasks, values_only)
-            new_losses, new_kls = new_losses.detach(), new_kls.detach()
+            new_losses, new_kls = values(unflatten(vector.detach(), leaves))
             return float(objective(new_losses)), float(new_kls.mean()), new_losses
 
         return backtracking_line_search(

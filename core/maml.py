@@ -15,7 +15,15 @@ from dataclasses import dataclass
 import torch
 
 from core.advantages import AdvantageConfig, compute_advantages
-from core.policy import Params, PolicyConfig, kl_divergence, log_prob
+from core.policy import (
+    Params,
+    PolicyConfig,
+    action_mean,
+    gaussian_log_prob,
+    kl_divergence,
+    log_prob,
+    log_std,
+)
 from core.sampling import EpisodeBatch
 
 
@@ -70,11 +78,18 @@ def adapt(
     return adapted
 
 
+def surrogate(
+    new_log_prob: torch.Tensor, old_log_prob: torch.Tensor, advantages: torch.Tensor
+) -> torch.Tensor:
+    """L = -mean_t exp(log pi_new(a|s) - log pi_old(a|s)) A_t."""
+    return -(torch.exp(new_log_prob - old_log_prob) * advantages).mean()
+
+
 def surrogate_loss(
     policy: PolicyConfig, adapted: Params, data: TaskData, old_log_prob: torch.Tensor
 ) -> torch.Tensor:
-    ratio = torch.exp(log_prob(policy, adapted, data.observations, data.actions) - old_log_prob)
-    return -(ratio * data.advantages).mean()
+    new_log_prob = log_prob(policy, adapted, data.observations, data.actions)
+    return surrogate(new_log_prob, old_log_prob, data.advantages)
 
 
 def mean_kl(policy: PolicyConfig, old: Params, adapted: Params, data: TaskData) -> torch.Tensor:
@@ -88,7 +103,16 @@ class OuterTask:
     pre: TaskData
     post: TaskData
     old_params: Params  # theta'_i at the current theta, detached
+    old_mean: torch.Tensor  # pi_old_i's action mean on D'_i
     old_log_prob: torch.Tensor  # log pi_old_i(a|s) on D'_i
+
+
+@torch.no_grad()
+def outer_task(policy: PolicyConfig, pre: TaskData, post: TaskData, old: Params) -> OuterTask:
+    mean = action_mean(policy, old, post.observations)
+    return OuterTask(
+        pre, post, old, mean, gaussian_log_prob(policy, mean, log_std(old), post.actions)
+    )
 
 
 def outer_losses_and_kls(

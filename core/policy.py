@@ -69,26 +69,42 @@ def reduce_action_dims(config: PolicyConfig, per_dim: torch.Tensor) -> torch.Ten
     return per_dim.sum(-1) if config.log_prob_reduction == "sum" else per_dim.mean(-1)
 
 
+def gaussian_log_prob(
+    config: PolicyConfig, mean: torch.Tensor, ls: torch.Tensor, actions: torch.Tensor
+) -> torch.Tensor:
+    """log N(a; mean, exp(ls)^2) of a diagonal Gaussian, reduced over action dimensions."""
+    per_dim = -0.5 * ((actions - mean) / ls.exp()) ** 2 - ls - 0.5 * math.log(2 * math.pi)
+    return reduce_action_dims(config, per_dim)
+
+
 def log_prob(
     config: PolicyConfig, params: Params, obs: torch.Tensor, actions: torch.Tensor
 ) -> torch.Tensor:
-    """log pi_theta(a|s) of a diagonal Gaussian, reduced over action dimensions."""
-    mean = action_mean(config, params, obs)
-    ls = log_std(params)
-    per_dim = -0.5 * ((actions - mean) / ls.exp()) ** 2 - ls - 0.5 * math.log(2 * math.pi)
+    """log pi_theta(a|s), reduced over action dimensions."""
+    return gaussian_log_prob(config, action_mean(config, params, obs), log_std(params), actions)
+
+
+def gaussian_kl(
+    config: PolicyConfig,
+    mean_old: torch.Tensor,
+    ls_old: torch.Tensor,
+    mean_new: torch.Tensor,
+    ls_new: torch.Tensor,
+) -> torch.Tensor:
+    """Per-state KL(N_old || N_new) of diagonal Gaussians, reduced over action dimensions as
+    the log-probabilities are (summed: the exact KL; averaged: the authors' per-dimension
+    scale)."""
+    var_old, var_new = (2 * ls_old).exp(), (2 * ls_new).exp()
+    per_dim = ls_new - ls_old + (var_old + (mean_old - mean_new) ** 2) / (2 * var_new) - 0.5
     return reduce_action_dims(config, per_dim)
 
 
 def kl_divergence(
     config: PolicyConfig, old: Params, new: Params, obs: torch.Tensor
 ) -> torch.Tensor:
-    """Per-state KL(pi_old || pi_new) of diagonal Gaussians, reduced over action dimensions
-    as `log_prob` is (summed: the exact KL; averaged: the authors' per-dimension scale)."""
+    """Per-state KL(pi_old || pi_new)."""
     mean_old, mean_new = action_mean(config, old, obs), action_mean(config, new, obs)
-    ls_old, ls_new = log_std(old), log_std(new)
-    var_old, var_new = (2 * ls_old).exp(), (2 * ls_new).exp()
-    per_dim = ls_new - ls_old + (var_old + (mean_old - mean_new) ** 2) / (2 * var_new) - 0.5
-    return reduce_action_dims(config, per_dim)
+    return gaussian_kl(config, mean_old, log_std(old), mean_new, log_std(new))
 
 
 def to_numpy(params: Params) -> NumpyParams:

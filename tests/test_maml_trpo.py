@@ -1,8 +1,15 @@
 import pytest
 import torch
 
-from core.maml import InnerStep, OuterTask, TaskData, adapt, outer_losses_and_kls
-from core.policy import PolicyConfig, flat, flatten, init_params, log_prob, unflatten
+from core.maml import (
+    InnerStep,
+    OuterTask,
+    TaskData,
+    adapt,
+    outer_losses_and_kls,
+    outer_task,
+)
+from core.policy import PolicyConfig, flat, flatten, init_params, unflatten
 from core.trpo import (
     backtracking_line_search,
     conjugate_gradient,
@@ -15,7 +22,9 @@ INNER = InnerStep(lr=0.5, steps=1, first_order=False)
 
 
 def inner(first_order: bool, steps: int = INNER.steps) -> InnerStep:
-    return InnerStep(INNER.lr, steps, first_order)
+    """K steps of lr / K: about as far as one step goes (at 0.5 each, three steps on this
+    random data drive a log std to -1e7 and the log-probabilities to -1e24)."""
+    return InnerStep(INNER.lr / steps, steps, first_order)
 
 
 def tiny_tasks(
@@ -39,9 +48,7 @@ def tiny_tasks(
         leaves = {k: v.clone().requires_grad_() for k, v in theta.items()}
         adapted = adapt(policy, leaves, pre, inner(False, inner_steps), False)
         old = {k: v.detach() for k, v in adapted.items()}
-        with torch.no_grad():
-            old_lp = log_prob(policy, old, post.observations, post.actions)
-        tasks.append(OuterTask(pre, post, old, old_lp))
+        tasks.append(outer_task(policy, pre, post, old))
     return theta, tasks
 
 
@@ -234,3 +241,21 @@ def test_the_meta_gradient_by_hand_equals_autograds_through_the_adaptation(
         if not first_order:
             first = meta_gradient(meta_terms(policy, leaves, tasks, inner(True, steps)), w)
             assert not torch.allclose(first, want, rtol=1e-3)  # the chain rule matters
+
+
+@POLICY_SHAPES
+def test_the_line_searchs_values_by_hand_equal_autograds(policy: PolicyConfig, steps: int):
+    """L_i and KL_i at a trial theta (`outer_values`, no autograd) are the values autograd
+    computes through the adaptation, at theta (KL 0) and away from it."""
+    from core.curvature import outer_values
+
+    theta, tasks = tiny_tasks(n_tasks=3, n_steps=400, policy=policy, inner_steps=steps)
+    direction = torch.randn(flatten(theta).numel(), generator=torch.Generator().manual_seed(1))
+    for scale in (0.0, 0.01):
+        trial = unflatten(flatten(theta) + scale * direction.double(), theta)
+        leaves = {k: v.clone().requires_grad_() for k, v in trial.items()}
+        want_losses, want_kls = outer_losses_and_kls(policy, leaves, tasks, inner(True, steps))
+        losses, kls = outer_values(policy, trial, tasks, inner(False, steps))
+        assert torch.allclose(losses, want_losses.detach(), rtol=1e-9, atol=1e-12)
+        assert torch.allclose(kls, want_kls.detach(), rtol=1e-9, atol=1e-14)
+        assert (kls.abs().max() < 1e-14) == (scale == 0.0)
