@@ -169,7 +169,7 @@ def fisher_product(config: PolicyConfig, fwd: Forward, v: Params) -> Params:
     J_mu^T diag(c / (N sigma^2)) J_mu v on the network, 2c v on the log stds."""
     c = _reduction_scale(config)
     free = _log_std_free(fwd.params)
-    ls = fwd.params["log_std"].clamp(min=MIN_LOG_STD)
+    ls = log_std(fwd.params)
     n = fwd.xs[0].shape[0]
     mu_dot = jvp(fwd, v)[-1]
     assert mu_dot is not None
@@ -200,7 +200,7 @@ def policy_gradient_loss(
     fwd = forward(config, params, data.observations)
     weights = (_reduction_scale(config) / data.observations.shape[0]) * data.advantages[:, None]
     residuals = data.actions - fwd.xs[-1]
-    precision = torch.exp(-2 * params["log_std"].clamp(min=MIN_LOG_STD))
+    precision = torch.exp(-2 * log_std(params))
     mean_gradient = -weights * residuals * precision
     bp = backprop(fwd, mean_gradient, keep_bends)
     return PolicyGradientLoss(bp, weights, residuals, precision, _log_std_free(params))

@@ -231,7 +231,7 @@ class MetaLearner:
         values_only = replace(self.inner, first_order=True)
 
         def values(candidate: Params) -> tuple[torch.Tensor, torch.Tensor]:
-            if t.curvature == "gauss-newton":
+            if t.curvature == "gauss-newton":  # by hand, no graph at all
                 return outer_values(self.policy, candidate, tasks, self.inner)
             graph = {k: v.detach().requires_grad_() for k, v in candidate.items()}
             new_losses, new_kls = outer_losses_and_kls(self.policy, graph, tasks, values_only)
