@@ -9,7 +9,8 @@ bit-identical (they must be: the policy changes scheduling, not the work split).
 policies: ACTIVE spins at a barrier without end, PASSIVE sleeps at once, `unset` (no
 OMP_WAIT_POLICY) spins GOMP_SPINCOUNT = 300,000 rounds, then sleeps, and `spin:N` spins N.
 `--threads 1 2` times each policy with each torch thread count (the project fixes 2: the
-count decides the bits, so digests are compared within a count).
+count decides the bits, so digests are compared within a count); `--curvature gauss-newton`
+times the default update in place of `exact`.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def batch():
         np.zeros(K, bool),
     )
 pre, post = [batch() for _ in range(T)], [batch() for _ in range(T)]
-learner = MetaLearner(ExperimentSpec(task="reach-v3", meta_batch_size=T, curvature="exact"))
+learner = MetaLearner(ExperimentSpec(task="reach-v3", meta_batch_size=T, curvature="{curvature}"))
 started = time.perf_counter()
 learner.meta_update(post, 0, list(range(T)), pre=pre)
 seconds = time.perf_counter() - started
@@ -57,7 +58,11 @@ def hog() -> None:
 
 def one_update(policy: str, threads: int, args: argparse.Namespace) -> tuple[float, str]:
     code = UPDATE.format(
-        tasks=args.tasks, episodes=args.episodes, steps=args.steps, threads=threads
+        tasks=args.tasks,
+        episodes=args.episodes,
+        steps=args.steps,
+        threads=threads,
+        curvature=args.curvature,
     )
     env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
     env["PYTHONPATH"] = str(ROOT)
@@ -94,6 +99,7 @@ def main() -> None:
         type=wait_policy,
         metavar="P",
     )
+    p.add_argument("--curvature", choices=("exact", "gauss-newton"), default="exact")
     p.add_argument(
         "--threads", type=int, nargs="+", default=[2], help="torch threads (the project: 2)"
     )

@@ -13,7 +13,11 @@ alternating rounds:
   actor+env   a Ray actor given the driver's environment variables that it lacks or sets
               differently;
   actor+ref   the first actor, handed the batch through Ray's object store (read-only
-              arrays in shared memory), as the learner actor gets its episodes.
+              arrays in shared memory), as the learner actor gets its episodes;
+  spawn+spin  a fresh process whose environment sets no OpenMP wait policy, so that its
+              threads spin at barriers as libgomp's default does (300,000 rounds).
+Every place but the last runs under the project's wait policy (core/__init__.py): the driver
+imports `core` before torch loads. Until it did, its threads spun and it alone ran fast.
 Also prints, per place, the niceness, the CPU affinity and the environment variables that
 differ from the driver's: what could make one place slower than another.
 """
@@ -31,6 +35,7 @@ from typing import Any
 import numpy as np
 
 ROOT = str(Path(__file__).resolve().parents[1])  # benchmarks.learner, from any process
+OPENMP_WAIT = ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")  # how libgomp's threads wait at a barrier
 
 
 def timed_update(
@@ -77,6 +82,9 @@ def in_spawned_process(update: tuple[int, int, int, str], env: dict[str, str]) -
 
 def main() -> None:
     sys.path.insert(0, ROOT)
+    # Before torch loads (benchmarks.learner imports it): libgomp reads its wait policy once,
+    # when it is loaded, and the driver must run under the one every other place inherits.
+    import core  # noqa: F401
     from benchmarks.learner import batch_parser, synthetic_batch
 
     parser = batch_parser(__doc__ or "")
@@ -111,7 +119,8 @@ def main() -> None:
 
     batch_ref = ray.put(synthetic_batch(np.random.default_rng(0), *update[:3]))
     for name, seen in (("driver", driver), ("actor", actor_seen)):
-        print(f"{name}: nice {seen['nice']}, affinity {seen['affinity']}")
+        policy = {k: seen["env"].get(k, "unset") for k in OPENMP_WAIT}
+        print(f"{name}: nice {seen['nice']}, affinity {seen['affinity']}, {policy}")
     only_actor = sorted(set(actor_env) - set(driver["env"]))
     changed = sorted(
         k for k in set(actor_env) & set(driver["env"]) if actor_env[k] != driver["env"][k]
@@ -123,6 +132,7 @@ def main() -> None:
     print("set differently:", ", ".join(f"{k}={actor_env[k][:40]}" for k in changed)[:600])
     print("driver's the actor lacks:", ", ".join(sorted(set(driver["env"]) - set(actor_env)))[:600])
 
+    spinning = {k: v for k, v in driver["env"].items() if k not in OPENMP_WAIT}
     places = {
         "driver": lambda: timed_update(*update, None),
         "actor": lambda: ray.get(actor.update.remote()),
@@ -130,6 +140,7 @@ def main() -> None:
         "spawn+ray": lambda: in_spawned_process(update, actor_env),
         "actor+env": lambda: ray.get(patched.update.remote()),
         "actor+ref": lambda: ray.get(actor.update_on.remote(batch_ref)),
+        "spawn+spin": lambda: in_spawned_process(update, spinning),
     }
     seconds: dict[str, list[float]] = {name: [] for name in places}
     for r in range(args.rounds):
