@@ -17,6 +17,11 @@ update that is matmul work at that speed (the rest: elementwise ops, autograd, P
 
 from __future__ import annotations
 
+# First: `core` sets the project's OpenMP wait policy, which libgomp reads once, when torch
+# loads it. Imported after torch, the update here would spin at barriers as no learner does.
+import core  # noqa: F401
+
+# isort: split
 import argparse
 import statistics
 import time

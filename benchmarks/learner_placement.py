@@ -82,9 +82,7 @@ def in_spawned_process(update: tuple[int, int, int, str], env: dict[str, str]) -
 
 def main() -> None:
     sys.path.insert(0, ROOT)
-    # Before torch loads (benchmarks.learner imports it): libgomp reads its wait policy once,
-    # when it is loaded, and the driver must run under the one every other place inherits.
-    import core  # noqa: F401
+    # Imports `core` before torch: the driver runs under the wait policy every place inherits.
     from benchmarks.learner import batch_parser, synthetic_batch
 
     parser = batch_parser(__doc__ or "")
