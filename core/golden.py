@@ -11,6 +11,13 @@ baseline's solver, and the paper's equations. A change that moves any of them, o
 package version that computes differently, gives other numbers here. `tests/test_golden.py`
 checks them in CI and `metarl doctor` on any machine; if a change is meant, record the file
 again (`python -m core.golden --record`), say so in the commit and in CHANGELOG.md.
+
+The bits also depend on the CPU (core/machine.py), so the file holds one record per numeric
+platform, keyed `vendor capability` (`AuthenticAMD AVX2`). `--record` writes this machine's
+and keeps the others'; a change that moves the numbers on purpose records every platform
+that CI runs on. The record made before platforms were named (`UNNAMED`, from the machines
+of the sessions up to 0.3.0's curvature change; not an AMD AVX2 one, whose numbers differ)
+is what a platform without a record of its own is compared with, as every machine was then.
 """
 
 from __future__ import annotations
@@ -21,10 +28,13 @@ from pathlib import Path
 from typing import Any
 
 from core.experiment import run_in_process
+from core.machine import numeric_platform
 from core.metrics import TIMING_COLUMNS
 from core.spec import ALGORITHMS, ExperimentSpec
 
+Rows = dict[str, list[dict[str, Any]]]  # the golden run's rows, by algorithm
 RECORDED = Path(__file__).with_name("golden_metrics.json")
+UNNAMED = "platform not recorded"
 SPEC: dict[str, Any] = dict(
     task="reach-v3",
     epochs=3,
@@ -46,9 +56,16 @@ SPEC: dict[str, Any] = dict(
 )
 
 
-def recorded() -> dict[str, list[dict[str, Any]]]:
-    recorded: dict[str, list[dict[str, Any]]] = json.loads(RECORDED.read_text())
+def records() -> dict[str, Rows]:
+    """Every recorded platform's rows, by platform."""
+    recorded: dict[str, Rows] = json.loads(RECORDED.read_text())
     return recorded
+
+
+def recorded() -> Rows | None:
+    """The rows this machine must reproduce: its platform's, else the unnamed record's."""
+    platforms = records()
+    return platforms.get(numeric_platform(), platforms.get(UNNAMED))
 
 
 def golden_rows(algorithm: str, columns: list[str]) -> list[dict[str, Any]]:
@@ -59,8 +76,11 @@ def golden_rows(algorithm: str, columns: list[str]) -> list[dict[str, Any]]:
 
 def first_difference(algorithm: str) -> str | None:
     """None where this machine reproduces the recorded rows exactly; else where it first
-    departs (epoch, column, recorded value, value here)."""
-    expected = recorded()[algorithm]
+    departs (epoch, column, recorded value, value here), or that nothing is recorded."""
+    rows = recorded()
+    if rows is None:
+        return f"no golden run recorded for this platform ({numeric_platform()})"
+    expected = rows[algorithm]
     got = golden_rows(algorithm, list(expected[0]))
     for epoch, (want, have) in enumerate(zip(expected, got, strict=True)):
         for column, value in want.items():
@@ -70,13 +90,15 @@ def first_difference(algorithm: str) -> str | None:
 
 
 def record() -> None:
-    columns = [c for c in recorded()["maml"][0] if c not in TIMING_COLUMNS]
-    RECORDED.write_text(
-        json.dumps({a: golden_rows(a, columns) for a in ALGORITHMS}, indent=1) + "\n"
-    )
+    """This platform's rows, written beside the other platforms' (the columns as recorded)."""
+    platforms = records()
+    some = next(iter(platforms.values()))
+    columns = [c for c in some["maml"][0] if c not in TIMING_COLUMNS]
+    platforms[numeric_platform()] = {a: golden_rows(a, columns) for a in ALGORITHMS}
+    RECORDED.write_text(json.dumps(platforms, indent=1) + "\n")
 
 
 if __name__ == "__main__":
     if sys.argv[1:] != ["--record"]:
-        sys.exit("usage: python -m core.golden --record   (writes core/golden_metrics.json)")
+        sys.exit("usage: python -m core.golden --record   (this platform's rows, into the file)")
     record()

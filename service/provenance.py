@@ -1,5 +1,5 @@
-"""What ran an attempt: the checkout's commit, whether its tree was dirty, and the versions of
-the packages that decide the bits. A pool records it with every claim
+"""What ran an attempt: the checkout's commit, whether its tree was dirty, the CPU's numeric
+platform and the versions of the packages that decide the bits. A pool records it with every claim
 (service/storage/store.py), so a run resumed on other code says so."""
 
 from __future__ import annotations
@@ -32,13 +32,14 @@ def checkout_state(checkout: Path = CHECKOUT) -> tuple[str | None, bool | None]:
 
 
 def provenance(checkout: Path = CHECKOUT) -> dict[str, Any]:
-    """{commit, dirty, python, packages}."""
+    """{commit, dirty, python, cpu, packages}."""
     commit, dirty = checkout_state(checkout)
     packages = bit_deciding_versions()
     return {
         "commit": commit,
         "dirty": dirty,
         "python": packages.pop("python"),
+        "cpu": packages.pop("cpu"),
         "packages": packages,
     }
 

@@ -2,6 +2,7 @@
 
 import subprocess
 
+from core.machine import numeric_platform
 from service import provenance
 from service.storage import store
 from service.storage.db import make_engine, make_sessionmaker
@@ -29,6 +30,7 @@ def test_a_run_resumed_on_another_commit_records_both_and_a_dirty_tree(tmp_path)
     started = provenance.provenance(checkout)
     assert started["commit"] == first and started["dirty"] is False
     assert set(started["packages"]) == set(BIT_DECIDING)
+    assert started["cpu"] == numeric_platform()
 
     data = tmp_path / "data"
     data.mkdir()

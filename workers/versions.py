@@ -1,15 +1,17 @@
 """The versions that decide a run's bits, as one machine (a driver or a Ray node) has them.
 
 Every node of a cluster rolls out episodes and computes updates, so a node with another torch,
-mujoco or metaworld gives other numbers for the same spec and seed; Ray itself also needs the
-same Ray and Python on every node. This module imports no Ray, so the service's provenance and
-`metarl doctor` read the same list as the cluster check.
+mujoco or metaworld, or another kind of CPU, gives other numbers for the same spec and seed;
+Ray itself also needs the same Ray and Python on every node. This module imports no Ray, so
+the service's provenance and `metarl doctor` read the same list as the cluster check.
 """
 
 from __future__ import annotations
 
 import platform
 from importlib.metadata import PackageNotFoundError, version
+
+from core.machine import numeric_platform
 
 BIT_DECIDING = ("torch", "metaworld", "mujoco", "gymnasium", "numpy", "ray")
 
@@ -22,8 +24,12 @@ def package_version(package: str) -> str | None:
 
 
 def bit_deciding_versions() -> dict[str, str | None]:
-    """{"python": ..., "torch": ..., ...}; None for a package that is not installed."""
-    return {"python": platform.python_version()} | {p: package_version(p) for p in BIT_DECIDING}
+    """{"python": ..., "cpu": ..., "torch": ..., ...}; None for a package that is not installed.
+    `cpu` is the numeric platform (core/machine.py): the same packages on another CPU give
+    other last digits."""
+    return {"python": platform.python_version(), "cpu": numeric_platform()} | {
+        p: package_version(p) for p in BIT_DECIDING
+    }
 
 
 def version_differences(

@@ -20,8 +20,8 @@ class StatusEventOut(BaseModel):
     worker_id: str | None
     provenance: dict[str, Any] | None = Field(
         None,
-        description="claims only: the commit, whether the tree was dirty, and the package "
-        "versions of the pool that ran this attempt",
+        description="claims only: the commit, whether the tree was dirty, the CPU's numeric "
+        "platform and the package versions of the pool that ran this attempt",
     )
 
 
@@ -161,7 +161,8 @@ class Health(BaseModel):
     running: int
     version: str = Field(description="the release, and the commit where the service runs one")
     versions: dict[str, str | None] = Field(
-        description="Python and the packages that decide a run's bits, as installed here"
+        description="Python, the CPU's numeric platform (`cpu`) and the packages that decide "
+        "a run's bits, as installed here"
     )
     lock: str = Field(
         description="matches, or differs (N packages), or no lock file: the installed "
