@@ -15,9 +15,9 @@ again (`python -m core.golden --record`), say so in the commit and in CHANGELOG.
 The bits also depend on the CPU (core/machine.py), so the file holds one record per numeric
 platform, keyed `vendor capability` (`AuthenticAMD AVX2`). `--record` writes this machine's
 and keeps the others'; a change that moves the numbers on purpose records every platform
-that CI runs on. The record made before platforms were named (`UNNAMED`, from the machines
-of the sessions up to 0.3.0's curvature change; not an AMD AVX2 one, whose numbers differ)
-is what a platform without a record of its own is compared with, as every machine was then.
+that CI runs on. The record made before platforms were named (`UNNAMED`, on a machine whose
+CPU was not written down; not an AMD AVX2 one, whose numbers differ) is what a platform
+without a record of its own is compared with, as every machine was then.
 """
 
 from __future__ import annotations
