@@ -215,6 +215,29 @@ def code_of(claim: dict[str, Any] | None) -> str:
     return f"{(claim['commit'] or 'no git')[:12]}{'+dirty' if claim['dirty'] else ''}"
 
 
+def platforms_by_seed(out: Path, study: Study) -> dict[int, dict[str, list[str]]]:
+    """{seed: {run: the CPU platforms its claims name}} for the seeds whose arms' claims name
+    more than one platform (`not recorded`, a claim from before claims named it, counts as
+    one of its own): arms of a seed are paired, and only on one platform run bit for bit."""
+    spread: dict[int, dict[str, list[str]]] = {}
+    for seed in study.seeds:
+        runs = {}
+        for arm in study.arms:
+            path = out / "runs" / f"{run_name(arm, seed)}.json"
+            if path.exists():
+                claims = claims_of(json.loads(path.read_text())["experiment"])
+                runs[path.stem] = sorted({(c or {}).get("cpu") or "not recorded" for c in claims})
+        if len({platform for platforms in runs.values() for platform in platforms}) > 1:
+            spread[seed] = runs
+    return spread
+
+
+def platform_spread(seed: int, runs: dict[str, list[str]]) -> str:
+    """`14 (maml-s14: not recorded, tilted-s14: AuthenticAMD AVX2)`."""
+    named = ", ".join(f"{run}: {' + '.join(platforms)}" for run, platforms in runs.items())
+    return f"{seed} ({named})"
+
+
 def mixed_code(out: Path) -> tuple[dict[str, list[str]], list[str]]:
     """({run: its codes} for the runs whose claims did not all run one clean commit, the runs
     recorded before claims carried provenance)."""
@@ -243,7 +266,7 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
     done = {(r.arm, r.seed) for r in runs if r.finished}
     missing = [run_name(a, s) for s in study.seeds for a in study.arms if (a, s) not in done]
     installed = bit_deciding_versions()
-    python = installed.pop("python")
+    python, cpu = installed.pop("python"), installed.pop("cpu")
     versions = ", ".join(f"{p} {v}" for p, v in installed.items())
     state = "finished" if not missing else f"UNFINISHED: {len(missing)} runs missing"
     code = (
@@ -252,13 +275,17 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
         else f"written by commit {git('rev-parse', 'HEAD')}"
     )
     mixed, unrecorded = mixed_code(out)
+    spread = platforms_by_seed(out, study)
     lines = [
         f"# Study {study.name} ({state})",
         "",
         f"Command: `{command}`",
         "",
         f"Code: {code}; each run's claims record theirs in runs/*.json. This summary was "
-        f"written with {versions}; Python {python}",
+        f"written with {versions}; Python {python}, on a {cpu} CPU",
+        "",
+        "Seeds whose arms' claims ran on more than one CPU platform: "
+        + ("; ".join(platform_spread(seed, runs) for seed, runs in spread.items()) or "none"),
         "",
         "Runs whose claims did not all run one clean commit: "
         + (

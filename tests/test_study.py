@@ -1,12 +1,14 @@
 """benchmarks/study.py through a real service: results written per run, a rerun skips them."""
 
 import csv
+import json
 import os
 import subprocess
 import sys
 
 import pytest
 
+from core.machine import numeric_platform
 from tests.conftest import ROOT, Server
 
 pytestmark = [pytest.mark.subprocess, pytest.mark.ray]
@@ -35,7 +37,11 @@ def test_the_study_script_records_each_run_and_resumes_by_skipping_them(tmp_path
     assert first.returncode == 0, first.stderr
     out = results / "smoke"
     assert sorted(p.name for p in (out / "runs").glob("*.csv")) == ["maml-s0.csv", "tilted-s0.csv"]
-    assert "UNFINISHED" not in (out / "STUDY.md").read_text()
+    summary = (out / "STUDY.md").read_text()
+    assert "UNFINISHED" not in summary
+    # One machine ran every claim, and each claim names its CPU platform.
+    assert f"on a {numeric_platform()} CPU" in summary
+    assert "Seeds whose arms' claims ran on more than one CPU platform: none" in summary
     # Each recorded run was committed at once, with the study's files and nothing else.
     log = subprocess.run(["git", "log", "--format=%s"], cwd=results, capture_output=True, text=True)
     assert log.stdout.split("\n")[:2] == [
@@ -112,3 +118,31 @@ def test_a_pre_registered_study_runs_only_from_its_plans_commit():
     if git("rev-parse", "HEAD") != frozen:
         refusal = check_frozen(planned)
         assert refusal is not None and f"git worktree add ../frozen {frozen[:12]}" in refusal
+
+
+def test_a_seed_whose_arms_ran_on_two_cpu_platforms_is_named(tmp_path):
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from study import STUDIES, platform_spread, platforms_by_seed
+
+    def claimed(*cpus: str | None) -> dict:
+        history = [{"reason": "submitted", "provenance": None}]
+        history += [
+            {"reason": "claimed", "provenance": None if cpu is None else {"cpu": cpu}}
+            for cpu in cpus
+        ]
+        return {"experiment": {"history": history}}
+
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    written = {
+        "maml-s0": claimed("GenuineIntel AVX512"),
+        "tilted-s0": claimed("GenuineIntel AVX512", "GenuineIntel AVX512"),
+        "maml-s1": claimed(None),  # recorded before claims named their platform
+        "tilted-s1": claimed("AuthenticAMD AVX2"),
+    }
+    for name, run in written.items():
+        (runs / f"{name}.json").write_text(json.dumps(run))
+    spread = platforms_by_seed(tmp_path, STUDIES["smoke"])
+    assert spread == {1: {"maml-s1": ["not recorded"], "tilted-s1": ["AuthenticAMD AVX2"]}}
+    named = platform_spread(1, spread[1])
+    assert named == "1 (maml-s1: not recorded, tilted-s1: AuthenticAMD AVX2)"
