@@ -37,9 +37,8 @@ def cpu_ticks() -> dict[int, tuple[str, int]]:
             command = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
         except OSError:  # the process ended between listing and reading
             continue
-        fields = stat[
-            stat.rindex(")") + 2 :
-        ].split()  # after the command name, which may hold spaces
+        # The fields after the command name, which may hold spaces.
+        fields = stat[stat.rindex(")") + 2 :].split()
         out[int(entry.name)] = (command, int(fields[11]) + int(fields[12]))
     return out
 
@@ -80,16 +79,17 @@ def main() -> None:
         "sampling": [s for s in series if s["rollouts"] > args.sampling_above],
         "not sampling": [s for s in series if s["rollouts"] <= args.sampling_above],
     }
+    means = {
+        kind: {g: statistics.fmean(s[g] for s in intervals) for g in intervals[0]}
+        for kind, intervals in kinds.items()
+        if intervals
+    }
     print(f"{len(series)} intervals of {args.interval} s on {cores} cores")
-    for kind, intervals in kinds.items():
-        if not intervals:
-            continue
-        means = {g: statistics.fmean(s[g] for s in intervals) for g in intervals[0]}
-        shown = ", ".join(f"{g} {c:.2f}" for g, c in means.items())
-        print(f"{kind}: {len(intervals)} intervals; cores used: {shown}")
-    if kinds["sampling"]:
-        sampling = kinds["sampling"]
-        share = {g: statistics.fmean(s[g] for s in sampling) / cores for g in sampling[0]}
+    for kind, used in means.items():
+        shown = ", ".join(f"{g} {c:.2f}" for g, c in used.items())
+        print(f"{kind}: {len(kinds[kind])} intervals; cores used: {shown}")
+    if "sampling" in means:
+        share = {g: c / cores for g, c in means["sampling"].items()}
         print(
             f"sampling, shares of the node's cores: rollout actors {share['rollouts']:.1%}, "
             f"learner {share['learner']:.1%}, everything else {share['other']:.1%}, "
