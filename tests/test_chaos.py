@@ -1,4 +1,8 @@
-"""The chaos benchmark, short: repeated faults of every kind during a sweep lose nothing."""
+"""The chaos benchmark, short: repeated faults of every kind during a sweep lose nothing.
+
+Slow (left out of CI): each fault kind it draws from has its own test in CI, the actor and
+the learner in test_workers, the worker, the service, the Ray runtime and a frozen pool in
+test_faults; this one adds their combination, at 1.5-2 minutes."""
 
 import subprocess
 import sys
@@ -7,7 +11,7 @@ import pytest
 
 from tests.conftest import ROOT
 
-pytestmark = [pytest.mark.subprocess, pytest.mark.ray]
+pytestmark = [pytest.mark.subprocess, pytest.mark.ray, pytest.mark.slow]
 
 
 def test_a_sweep_under_repeated_faults_succeeds_with_every_epoch_once_and_equal_metrics():
