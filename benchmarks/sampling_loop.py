@@ -1,0 +1,117 @@
+"""What the sampling loop costs on top of the physics, in one process, on one core.
+
+    python benchmarks/sampling_loop.py --task reach-v3 --rounds 5 --profile 12
+
+In alternating rounds, one group of K episodes (500 steps) is collected by
+`core.sampling.collect_episodes` (a batched policy forward a step, the noise, the
+bookkeeping), then the very actions it took are replayed through `env.step` on the same K
+envs with nothing else in the loop. Both step the same states, so their ratio is the share of
+the env's own rate that the loop keeps: the ceiling of sampling on one core, before any
+scheduling (benchmarks/cpu_shares.py measures what the actors get of the cores). Then the
+same episodes on uniform random actions, as benchmarks/throughput.py's raw limit steps
+them: the physics' own cost of the policy's actions against those. With
+--profile N, the N functions of one collected group that take the most time of their own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from typing import Any, TypeVar
+
+import numpy as np
+import torch
+
+from core.envs import Benchmark, TaskRef
+from core.policy import init_params, to_numpy
+from core.sampling import EpisodeBatch, Phase, SeedKey, collect_episodes
+from core.spec import ExperimentSpec
+
+T = TypeVar("T")
+
+
+@dataclass
+class Loop:
+    """K envs of one task class and the policy that steps them."""
+
+    spec: ExperimentSpec
+    bench: Benchmark
+    envs: list[Any]
+
+    def task(self, round_: int) -> object:
+        return self.bench.task(TaskRef("train", round_ % 50))
+
+    def collect(self, round_: int) -> EpisodeBatch:
+        policy = self.spec.policy_config()
+        params = to_numpy(init_params(policy, self.spec.seed))
+        seed = SeedKey(self.spec.seed, round_, Phase.TRAIN_PRE, 0)
+        steps = self.spec.max_episode_steps
+        return collect_episodes(self.envs, self.task(round_), policy, params, seed, steps)
+
+    def replay(self, round_: int, actions: np.ndarray) -> None:
+        """Episodes of the round's task stepped by env.step alone, on the given actions
+        [K, H, action_dim]."""
+        task = self.task(round_)
+        for env in self.envs:
+            env.set_task(task)
+            env.reset()
+        for t in range(self.spec.max_episode_steps):
+            for e, env in enumerate(self.envs):
+                env.step(actions[e, t])
+
+
+def steps_per_second(n_steps: int, run: Callable[[], T]) -> tuple[float, T]:
+    started = time.perf_counter()
+    result = run()
+    return n_steps / (time.perf_counter() - started), result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", default="reach-v3")
+    parser.add_argument("--env-backend", default="metaworld", choices=("metaworld", "fast"))
+    parser.add_argument("--episodes", type=int, default=10, help="K, envs stepped side by side")
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--profile", type=int, default=0, metavar="N")
+    args = parser.parse_args()
+
+    torch.set_num_threads(1)  # as a rollout actor runs
+    spec = ExperimentSpec(
+        task=args.task, env_backend=args.env_backend, episodes_per_task=args.episodes
+    )
+    bench = Benchmark(spec.env_config())
+    loop = Loop(spec, bench, [bench.make_env(args.task) for _ in range(args.episodes)])
+    n_steps = args.episodes * spec.max_episode_steps
+    loop.collect(0)  # warm-up: first-call costs out of the rounds
+    rng = np.random.default_rng(0)
+    looped, raw, uniform = [], [], []
+    for r in range(args.rounds):
+        rate, batch = steps_per_second(n_steps, partial(loop.collect, r))
+        looped.append(rate)
+        taken = np.clip(batch.actions, -1.0, 1.0)
+        raw.append(steps_per_second(n_steps, partial(loop.replay, r, taken))[0])
+        random_actions = rng.uniform(-1, 1, size=taken.shape).astype(np.float32)
+        uniform.append(steps_per_second(n_steps, partial(loop.replay, r, random_actions))[0])
+    print(f"{args.task} ({args.env_backend}), K={args.episodes}, {args.rounds} rounds:")
+    print(f"  env.step, its actions    {statistics.median(raw):8.0f} steps/s")
+    print(f"  collect_episodes         {statistics.median(looped):8.0f} steps/s")
+    print(f"  env.step, uniform        {statistics.median(uniform):8.0f} steps/s")
+    ratios = [a / b for a, b in zip(looped, raw, strict=True)]
+    physics = [a / b for a, b in zip(uniform, raw, strict=True)]
+    for label, values in (("loop / its actions", ratios), ("uniform / its actions", physics)):
+        rounds = " ".join(f"{x:.3f}" for x in values)
+        print(f"  {label:23}  {statistics.median(values):8.3f} (rounds: {rounds})")
+    if args.profile:
+        profile = cProfile.Profile()
+        profile.runcall(loop.collect, args.rounds)
+        pstats.Stats(profile).sort_stats("tottime").print_stats(args.profile)
+
+
+if __name__ == "__main__":
+    main()
