@@ -3,6 +3,7 @@
     python benchmarks/study.py                      # the default study, reach-v3-2e6
     python benchmarks/study.py --url http://host:8000 --seeds 0 1 2 3 4 5 6
     python benchmarks/study.py --report-only        # rebuild report and curves from results/
+    python benchmarks/study.py --study S --versus tilted-permuted  # paired against that arm
 
 Whatever of the study is already in results/<study>/runs/ is skipped, so the study can be
 spread over many sessions: kill it at any time and start it again. Each finished run is
@@ -251,6 +252,14 @@ def mixed_code(out: Path) -> tuple[dict[str, list[str]], list[str]]:
     return mixed, unrecorded
 
 
+def write_versus(study: Study, out: Path, baseline: str) -> Path:
+    """The report with `baseline` in maml's place in every paired comparison (a study's
+    control, say): report-vs-<baseline>.md, beside report.md, and nothing else rewritten."""
+    path = out / f"report-vs-{baseline}.md"
+    path.write_text(to_markdown(build_report(load_runs(study, out), baseline=baseline)) + "\n")
+    return path
+
+
 def write_outputs(study: Study, out: Path, command: str) -> None:
     from service.api.plots import render
 
@@ -439,6 +448,9 @@ def main() -> None:
     p.add_argument("--results", type=Path, default=ROOT / "results")
     p.add_argument("--data", type=Path, help="the started service's data; default runs/study/NAME")
     p.add_argument("--report-only", action="store_true")
+    p.add_argument(
+        "--versus", metavar="ARM", help="only write report-vs-ARM.md: every arm paired against ARM"
+    )
     p.add_argument("--poll", type=float, default=10.0)
     p.add_argument("--retries", type=int, default=2, help="per failed run, in this invocation")
     p.add_argument("--commit", action="store_true", help="commit each recorded run (git)")
@@ -456,6 +468,11 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     # The command that runs (or resumes) this study, whatever this invocation was.
     command = shlex.join(["python", "benchmarks/study.py", "--study", study.name])
+    if args.versus:
+        if args.versus not in study.arms:
+            p.error(f"--versus: unknown arm {args.versus!r}; the study has {sorted(study.arms)}")
+        print(f"wrote {write_versus(study, out, args.versus)}")
+        return
     if args.report_only:
         write_outputs(study, out, command)
         return

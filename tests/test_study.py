@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -146,3 +147,42 @@ def test_a_seed_whose_arms_ran_on_two_cpu_platforms_is_named(tmp_path):
     assert spread == {1: {"maml-s1": ["not recorded"], "tilted-s1": ["AuthenticAMD AVX2"]}}
     named = platform_spread(1, spread[1])
     assert named == "1 (maml-s1: not recorded, tilted-s1: AuthenticAMD AVX2)"
+
+
+def test_a_study_is_reported_against_its_control_as_against_maml(tmp_path):
+    """--versus ARM pairs every arm with ARM: maml's difference to the control is the
+    control's difference to maml, negated; the committed report-vs file is what it writes,
+    and nothing else in the study's folder is rewritten."""
+    study_dir = tmp_path / "reach-v3-direct-2e6"
+    shutil.copytree(ROOT / "results" / "reach-v3-direct-2e6", study_dir)
+    written = study_dir / "report-vs-tilted-direct-permuted.md"
+    committed = written.read_text()
+    written.unlink()
+    before = {p.name: p.read_bytes() for p in study_dir.iterdir() if p.is_file()}
+    command = [sys.executable, "benchmarks/study.py", "--study", "reach-v3-direct-2e6"]
+    command += ["--results", str(tmp_path)]
+    refused = subprocess.run(
+        [*command, "--versus", "nope"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert refused.returncode == 2 and "--versus: unknown arm 'nope'" in refused.stderr
+    done = subprocess.run(
+        [*command, "--versus", "tilted-direct-permuted"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    after = {p.name: p.read_bytes() for p in study_dir.iterdir() if p.is_file()}
+    assert after.pop("report-vs-tilted-direct-permuted.md") and after == before
+
+    def final_difference(report: str, arm: str) -> float:
+        """The arm's paired difference on the final meta-test (the last column)."""
+        row = next(
+            line
+            for line in report.splitlines()
+            if line.startswith(f"| {arm} |") and "sign-flip" in line
+        )
+        return float(row.split("|")[-2].split()[0])
+
+    versus = written.read_text()
+    assert versus == committed
+    assert "minus tilted-direct-permuted: mean [95 % t CI]" in versus
+    control = final_difference(before["report.md"].decode(), "tilted-direct-permuted")
+    assert final_difference(versus, "maml") == -control != 0
