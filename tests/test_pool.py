@@ -55,6 +55,11 @@ def test_claims_are_atomic_across_connections(database_url):
         assert running == 30
 
 
+# On PostgreSQL, slow: test_claims_are_atomic_across_connections[postgresql] and
+# tests/test_postgres.py (two worker processes, one killed) cover it in CI.
+@pytest.mark.parametrize(
+    "database_url", ["sqlite", pytest.param("postgresql", marks=pytest.mark.slow)], indirect=True
+)
 def test_two_worker_pools_on_one_database_never_run_the_same_experiment(
     local_ray, database_url, tmp_path
 ):
