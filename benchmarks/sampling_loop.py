@@ -21,12 +21,12 @@ import pstats
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from functools import partial
-from typing import Any, TypeVar
+from typing import TypeVar
 
 import numpy as np
 import torch
+from metaworld.types import Task
 
 from core.envs import Benchmark, TaskRef
 from core.policy import init_params, to_numpy
@@ -36,23 +36,23 @@ from core.spec import ExperimentSpec
 T = TypeVar("T")
 
 
-@dataclass
 class Loop:
     """K envs of one task class and the policy that steps them."""
 
-    spec: ExperimentSpec
-    bench: Benchmark
-    envs: list[Any]
+    def __init__(self, spec: ExperimentSpec) -> None:
+        self.spec = spec
+        self.bench = Benchmark(spec.env_config())
+        self.envs = [self.bench.make_env(spec.task) for _ in range(spec.episodes_per_task)]
+        self.policy = spec.policy_config()
+        self.params = to_numpy(init_params(self.policy, spec.seed))
 
-    def task(self, round_: int) -> object:
+    def task(self, round_: int) -> Task:
         return self.bench.task(TaskRef("train", round_ % 50))
 
     def collect(self, round_: int) -> EpisodeBatch:
-        policy = self.spec.policy_config()
-        params = to_numpy(init_params(policy, self.spec.seed))
         seed = SeedKey(self.spec.seed, round_, Phase.TRAIN_PRE, 0)
         steps = self.spec.max_episode_steps
-        return collect_episodes(self.envs, self.task(round_), policy, params, seed, steps)
+        return collect_episodes(self.envs, self.task(round_), self.policy, self.params, seed, steps)
 
     def replay(self, round_: int, actions: np.ndarray) -> None:
         """Episodes of the round's task stepped by env.step alone, on the given actions
@@ -85,8 +85,7 @@ def main() -> None:
     spec = ExperimentSpec(
         task=args.task, env_backend=args.env_backend, episodes_per_task=args.episodes
     )
-    bench = Benchmark(spec.env_config())
-    loop = Loop(spec, bench, [bench.make_env(args.task) for _ in range(args.episodes)])
+    loop = Loop(spec)
     n_steps = args.episodes * spec.max_episode_steps
     loop.collect(0)  # warm-up: first-call costs out of the rounds
     rng = np.random.default_rng(0)
