@@ -216,18 +216,27 @@ def code_of(claim: dict[str, Any] | None) -> str:
     return f"{(claim['commit'] or 'no git')[:12]}{'+dirty' if claim['dirty'] else ''}"
 
 
-def platforms_by_seed(out: Path, study: Study) -> dict[int, dict[str, list[str]]]:
+def recorded_claims(out: Path) -> dict[str, list[dict[str, Any] | None]]:
+    """{run: the provenance of each of its claims} for every run recorded in results/."""
+    return {
+        path.stem: claims_of(json.loads(path.read_text())["experiment"])
+        for path in sorted((out / "runs").glob("*.json"))
+    }
+
+
+def platforms_by_seed(
+    claims: dict[str, list[dict[str, Any] | None]], study: Study
+) -> dict[int, dict[str, list[str]]]:
     """{seed: {run: the CPU platforms its claims name}} for the seeds whose arms' claims name
     more than one platform (`not recorded`, a claim from before claims named it, counts as
     one of its own): arms of a seed are paired, and only on one platform run bit for bit."""
     spread: dict[int, dict[str, list[str]]] = {}
     for seed in study.seeds:
-        runs = {}
-        for arm in study.arms:
-            path = out / "runs" / f"{run_name(arm, seed)}.json"
-            if path.exists():
-                claims = claims_of(json.loads(path.read_text())["experiment"])
-                runs[path.stem] = sorted({(c or {}).get("cpu") or "not recorded" for c in claims})
+        runs = {
+            name: sorted({(c or {}).get("cpu") or "not recorded" for c in claims[name]})
+            for arm in study.arms
+            if (name := run_name(arm, seed)) in claims
+        }
         if len({platform for platforms in runs.values() for platform in platforms}) > 1:
             spread[seed] = runs
     return spread
@@ -239,16 +248,18 @@ def platform_spread(seed: int, runs: dict[str, list[str]]) -> str:
     return f"{seed} ({named})"
 
 
-def mixed_code(out: Path) -> tuple[dict[str, list[str]], list[str]]:
+def mixed_code(
+    claims: dict[str, list[dict[str, Any] | None]],
+) -> tuple[dict[str, list[str]], list[str]]:
     """({run: its codes} for the runs whose claims did not all run one clean commit, the runs
     recorded before claims carried provenance)."""
     mixed, unrecorded = {}, []
-    for path in sorted((out / "runs").glob("*.json")):
-        codes = sorted({code_of(c) for c in claims_of(json.loads(path.read_text())["experiment"])})
+    for name, run_claims in claims.items():
+        codes = sorted({code_of(c) for c in run_claims})
         if codes == ["unrecorded"]:
-            unrecorded.append(path.stem)
+            unrecorded.append(name)
         elif len(codes) > 1 or any(c.endswith("+dirty") or c == "unrecorded" for c in codes):
-            mixed[path.stem] = codes
+            mixed[name] = codes
     return mixed, unrecorded
 
 
@@ -283,8 +294,9 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
         if study.pre_registered
         else f"written by commit {git('rev-parse', 'HEAD')}"
     )
-    mixed, unrecorded = mixed_code(out)
-    spread = platforms_by_seed(out, study)
+    claims = recorded_claims(out)
+    mixed, unrecorded = mixed_code(claims)
+    spread = platforms_by_seed(claims, study)
     lines = [
         f"# Study {study.name} ({state})",
         "",
