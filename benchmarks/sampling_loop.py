@@ -9,7 +9,9 @@ envs with nothing else in the loop. Both step the same states, so their ratio is
 the env's own rate that the loop keeps: the ceiling of sampling on one core, before any
 scheduling (benchmarks/cpu_shares.py measures what the actors get of the cores). Then the
 same episodes on uniform random actions, as benchmarks/throughput.py's raw limit steps
-them: the physics' own cost of the policy's actions against those. With
+them: the physics' own cost of the policy's actions against those. Last, the same actions
+on one env, episode after episode, as the raw limit steps its one env: what stepping K envs
+in turn costs the caches. With
 --profile N, the N functions of one collected group that take the most time of their own.
 """
 
@@ -65,6 +67,16 @@ class Loop:
             for e, env in enumerate(self.envs):
                 env.step(actions[e, t])
 
+    def replay_on_one_env(self, round_: int, actions: np.ndarray) -> None:
+        """The same episodes one after another on the first env alone, as the raw limit
+        steps its env: the K envs' states no longer take turns in the caches."""
+        task, env = self.task(round_), self.envs[0]
+        for episode in actions:
+            env.set_task(task)
+            env.reset()
+            for action in episode:
+                env.step(action)
+
 
 def steps_per_second(n_steps: int, run: Callable[[], T]) -> tuple[float, T]:
     started = time.perf_counter()
@@ -89,7 +101,7 @@ def main() -> None:
     n_steps = args.episodes * spec.max_episode_steps
     loop.collect(0)  # warm-up: first-call costs out of the rounds
     rng = np.random.default_rng(0)
-    looped, raw, uniform = [], [], []
+    looped, raw, uniform, one_env = [], [], [], []
     for r in range(args.rounds):
         rate, batch = steps_per_second(n_steps, partial(loop.collect, r))
         looped.append(rate)
@@ -97,13 +109,20 @@ def main() -> None:
         raw.append(steps_per_second(n_steps, partial(loop.replay, r, taken))[0])
         random_actions = rng.uniform(-1, 1, size=taken.shape).astype(np.float32)
         uniform.append(steps_per_second(n_steps, partial(loop.replay, r, random_actions))[0])
+        one_env.append(steps_per_second(n_steps, partial(loop.replay_on_one_env, r, taken))[0])
     print(f"{args.task} ({args.env_backend}), K={args.episodes}, {args.rounds} rounds:")
     print(f"  env.step, its actions    {statistics.median(raw):8.0f} steps/s")
     print(f"  collect_episodes         {statistics.median(looped):8.0f} steps/s")
     print(f"  env.step, uniform        {statistics.median(uniform):8.0f} steps/s")
+    print(f"  env.step, one env        {statistics.median(one_env):8.0f} steps/s")
     ratios = [a / b for a, b in zip(looped, raw, strict=True)]
     physics = [a / b for a, b in zip(uniform, raw, strict=True)]
-    for label, values in (("loop / its actions", ratios), ("uniform / its actions", physics)):
+    alone = [a / b for a, b in zip(one_env, raw, strict=True)]
+    for label, values in (
+        ("loop / its actions", ratios),
+        ("uniform / its actions", physics),
+        ("one env / K envs", alone),
+    ):
         rounds = " ".join(f"{x:.3f}" for x in values)
         print(f"  {label:23}  {statistics.median(values):8.3f} (rounds: {rounds})")
     if args.profile:

@@ -13,6 +13,9 @@ For each task, in alternating rounds (the machine is shared; medians are quoted)
             episodes x 500 steps each, adaptations included), on all cores;
   3b. the same with a barrier between the phases (all D_i, then all adaptations, then all
             D'_i), as before the phases were pipelined;
+  3n. the same sampler with no adaptation: D'_i collected with theta, no learner call
+            (--sampling-only), so 3n against 3 is what the adaptations and the learner's
+            traffic cost sampling;
   4. epoch: the same plus the meta-update (no meta-test), and the learner's share of it;
   4f. the epoch on the fast env path;
   4g, 4fg. the epoch with the cheap curvature (Gauss-Newton products on every 5th
@@ -94,18 +97,22 @@ def paper_runner(spec: ExperimentSpec, episodes: int) -> float:
     return episodes * HORIZON / (time.perf_counter() - started)
 
 
-def ray_epoch(spec: ExperimentSpec, sampler, learner, epoch: int) -> tuple[float, float, float]:
+def ray_epoch(
+    spec: ExperimentSpec, sampler, learner, epoch: int, update: bool = True
+) -> tuple[float, float, float]:
     """One training epoch on the real path: (env steps, sampling seconds, meta-update seconds).
 
     Sampling covers both phases and the adaptations between them, as an epoch runs them.
+    Without `update` the meta-update is skipped (0 seconds) and theta stays as it is.
     """
     tasks = sample_train_tasks(spec.task, spec.meta_batch_size, spec.seed, epoch)
     started = time.perf_counter()
     phases = (Phase.TRAIN_PRE, Phase.TRAIN_POST)
     pre, post = adapt_and_sample(spec, sampler, learner, tasks, epoch, phases)
     sampled = time.perf_counter()
-    learner.meta_update(post, epoch, [t.index for t in tasks])
-    learned = time.perf_counter()
+    if update:
+        learner.meta_update(post, epoch, [t.index for t in tasks])
+    learned = time.perf_counter() if update else sampled
     steps = sum(b.n_steps for b in pre + post)
     return steps, sampled - started, learned - sampled
 
@@ -126,6 +133,63 @@ def barrier_sampling(spec: ExperimentSpec, sampler, learner, epoch: int) -> floa
         ]
     )
     return sum(b.n_steps for b in pre + post) / (time.perf_counter() - started)
+
+
+def unadapted_sampling(spec: ExperimentSpec, sampler, learner, epoch: int) -> float:
+    """Env steps per second of both phases through the same sampler, D'_i collected with
+    theta instead of theta'_i: the learner is asked for theta once and for nothing else."""
+    tasks = sample_train_tasks(spec.task, spec.meta_batch_size, spec.seed, epoch)
+    started = time.perf_counter()
+    theta = learner.policy_params()
+    pre = [rollout_request(spec, t, theta, epoch, Phase.TRAIN_PRE, i) for i, t in enumerate(tasks)]
+    pre_batches, post_batches = sampler.sample_then(
+        pre,
+        lambda i, _: rollout_request(spec, tasks[i], theta, epoch, Phase.TRAIN_POST, i),
+    )
+    return sum(b.n_steps for b in pre_batches + post_batches) / (time.perf_counter() - started)
+
+
+def pipelined_sampling(spec: ExperimentSpec, sampler, learner, epoch: int) -> float:
+    """Env steps per second of both phases as an epoch samples them (column 3)."""
+    steps, sample_s, _ = ray_epoch(spec, sampler, learner, epoch, update=False)
+    return steps / sample_s
+
+
+SAMPLING_VARIANTS = {"3": pipelined_sampling, "3b": barrier_sampling, "3n": unadapted_sampling}
+
+
+def sampling_only(tasks: list[str], rounds: int, steps: int, cpus: int) -> None:
+    """Columns 1, 3, 3b and 3n on metaworld's envs, on one warm sampler and learner per
+    task; each round times the raw limit, then the three in a rotated order."""
+    from workers.learner import RemoteLearner
+    from workers.rollout import RaySampler
+
+    print(
+        f"{'task':<16}{'1 limit':>9}{'3 sample':>10}{'3b':>7}{'3n':>7}"
+        f"{'3/1':>6}{'3b/1':>6}{'3n/1':>6}{'3/3n':>6}   ({rounds} rounds, medians)"
+    )
+    for task in tasks:
+        spec = ExperimentSpec(task=task, env_backend="metaworld")
+        learner, sampler = RemoteLearner(spec), RaySampler(spec, cpus)
+        sampler.prepare(TaskRef("train", 0))
+
+        figures: dict[str, list[float]] = defaultdict(list)
+        for r in range(rounds):
+            figures["1"].append(limit(task, steps, cpus))
+            names = list(SAMPLING_VARIANTS)
+            for name in names[r % 3 :] + names[: r % 3]:
+                figures[name].append(SAMPLING_VARIANTS[name](spec, sampler, learner, r))
+        sampler.shutdown()
+        learner.shutdown()
+        m = {name: statistics.median(values) for name, values in figures.items()}
+        per_round = [a / b for a, b in zip(figures["3"], figures["3n"], strict=True)]
+        print(
+            f"{task:<16}{m['1']:>9.0f}{m['3']:>10.0f}{m['3b']:>7.0f}{m['3n']:>7.0f}"
+            f"{m['3'] / m['1']:>6.2f}{m['3b'] / m['1']:>6.2f}{m['3n'] / m['1']:>6.2f}"
+            f"{statistics.median(per_round):>6.2f}",
+            flush=True,
+        )
+        print("  3/3n by round: " + " ".join(f"{x:.3f}" for x in per_round))
 
 
 def raw_only(
@@ -156,6 +220,9 @@ def main() -> None:
     p.add_argument("--paper-episodes", type=int, default=10)
     p.add_argument("--cpus", type=int, default=None, help="default: all cores")
     p.add_argument("--raw-only", action="store_true", help="only 1, 1f, 1e (no Ray, no epochs)")
+    p.add_argument(
+        "--sampling-only", action="store_true", help="only 1, 3, 3b, 3n on metaworld's envs"
+    )
     p.add_argument("--envpool-python", help="an interpreter with envpool installed (column 1e)")
     args = p.parse_args()
     if args.raw_only:
@@ -171,6 +238,10 @@ def main() -> None:
 
     connect_ray(num_cpus=args.cpus)
     cpus = cluster_cpus()
+    if args.sampling_only:
+        sampling_only(args.tasks, args.rounds, args.raw_steps, cpus)
+        ray.shutdown()
+        return
     print(f"cores used: {cpus}; {args.rounds} alternating rounds, medians\n")
     header = (
         f"{'task':<16}{'1 limit':>9}{'1f fast':>9}{'1e pool':>9}{'2 paper':>9}{'3 sample':>10}"
