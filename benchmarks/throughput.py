@@ -109,10 +109,10 @@ def ray_epoch(
     started = time.perf_counter()
     phases = (Phase.TRAIN_PRE, Phase.TRAIN_POST)
     pre, post = adapt_and_sample(spec, sampler, learner, tasks, epoch, phases)
-    sampled = time.perf_counter()
+    sampled = learned = time.perf_counter()
     if update:
         learner.meta_update(post, epoch, [t.index for t in tasks])
-    learned = time.perf_counter() if update else sampled
+        learned = time.perf_counter()
     steps = sum(b.n_steps for b in pre + post)
     return steps, sampled - started, learned - sampled
 
@@ -172,7 +172,6 @@ def sampling_only(tasks: list[str], rounds: int, steps: int, cpus: int) -> None:
         spec = ExperimentSpec(task=task, env_backend="metaworld")
         learner, sampler = RemoteLearner(spec), RaySampler(spec, cpus)
         sampler.prepare(TaskRef("train", 0))
-
         figures: dict[str, list[float]] = defaultdict(list)
         for r in range(rounds):
             figures["1"].append(limit(task, steps, cpus))
