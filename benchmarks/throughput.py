@@ -173,9 +173,9 @@ def sampling_only(tasks: list[str], rounds: int, steps: int, cpus: int) -> None:
         learner, sampler = RemoteLearner(spec), RaySampler(spec, cpus)
         sampler.prepare(TaskRef("train", 0))
         figures: dict[str, list[float]] = defaultdict(list)
+        names = list(SAMPLING_VARIANTS)
         for r in range(rounds):
             figures["1"].append(limit(task, steps, cpus))
-            names = list(SAMPLING_VARIANTS)
             for name in names[r % 3 :] + names[: r % 3]:
                 figures[name].append(SAMPLING_VARIANTS[name](spec, sampler, learner, r))
         sampler.shutdown()
