@@ -18,6 +18,8 @@ For each task, in alternating rounds (the machine is shared; medians are quoted)
             traffic cost sampling;
   4. epoch: the same plus the meta-update (no meta-test), and the learner's share of it;
   4f. the epoch on the fast env path;
+  4m. the epoch on metaworld's envs with `curvature: gauss-newton` on every step (the
+            default curvature: the exact update's matrix and gradient to float rounding);
   4g, 4fg. the epoch with the cheap curvature (Gauss-Newton products on every 5th
             step, `curvature: gauss-newton`, `curvature_subsample: 5`), on metaworld and on
             the fast env path;
@@ -245,8 +247,8 @@ def main() -> None:
     header = (
         f"{'task':<16}{'1 limit':>9}{'1f fast':>9}{'1e pool':>9}{'2 paper':>9}{'3 sample':>10}"
         f"{'3b':>7}{'4 epoch':>9}{'4f fast':>9}{'1f/1':>6}{'1e/1':>6}{'3b/1':>6}{'3/1':>6}"
-        f"{'4/1':>6}{'4f/1':>6}"
-        f"{'4g/1':>6}{'4fg/1':>6}{'4d/1':>6}{'learn':>7}{'learn g':>8}{'learn d':>8}{'epoch s':>9}"
+        f"{'4/1':>6}{'4f/1':>6}{'4m/1':>6}{'4g/1':>6}{'4fg/1':>6}{'4d/1':>6}"
+        f"{'learn':>7}{'learn m':>8}{'learn g':>8}{'learn d':>8}{'epoch s':>9}"
     )
     lines = []
     for task in args.tasks:
@@ -255,6 +257,7 @@ def main() -> None:
         columns = {
             "metaworld": {"env_backend": "metaworld", "curvature": "exact"},
             "fast": {"env_backend": "fast", "curvature": "exact"},
+            "metaworld gn": {"env_backend": "metaworld", "curvature": "gauss-newton"},
             "metaworld gn5": {"env_backend": "metaworld", **cheap},
             "fast gn5": {"env_backend": "fast", **cheap},
             "default": {},  # the fast env path and the gauss-newton curvature, since 0.3.0
@@ -297,9 +300,11 @@ def main() -> None:
             f"{m['barrier sample'] / base:>6.2f}"
             f"{m['metaworld sample'] / base:>6.2f}"
             f"{m['metaworld epoch'] / base:>6.2f}{m['fast epoch'] / base:>6.2f}"
-            f"{m['metaworld gn5 epoch'] / base:>6.2f}{m['fast gn5 epoch'] / base:>6.2f}"
+            f"{m['metaworld gn epoch'] / base:>6.2f}{m['metaworld gn5 epoch'] / base:>6.2f}"
+            f"{m['fast gn5 epoch'] / base:>6.2f}"
             f"{m['default epoch'] / base:>6.2f}"
-            f"{m['metaworld share']:>7.2f}{m['metaworld gn5 share']:>8.2f}"
+            f"{m['metaworld share']:>7.2f}{m['metaworld gn share']:>8.2f}"
+            f"{m['metaworld gn5 share']:>8.2f}"
             f"{m['default share']:>8.2f}"
             f"{m['metaworld seconds']:>9.1f}"
         )
@@ -307,7 +312,8 @@ def main() -> None:
         print()
     ray.shutdown()
     print("env steps per second; 'epoch s' = two sampling phases + one meta-update (no meta-test)")
-    print("'learn', 'learn g' = the meta-update's share of a metaworld epoch, exact and gn5;")
+    print("'learn', 'learn m', 'learn g' = the meta-update's share of a metaworld epoch:")
+    print("exact, gauss-newton and gauss-newton on every 5th step;")
     print("'learn d' = its share of a default epoch (fast env path, gauss-newton curvature)")
     print("rounds are epochs 0, 1, ... of one run, on actors whose envs are built beforehand")
 
