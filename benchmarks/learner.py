@@ -36,7 +36,7 @@ from core.policy import flatten
 from core.sampling import EpisodeBatch
 from core.spec import ExperimentSpec
 
-MODES = {
+MODES: dict[str, dict[str, Any]] = {
     "exact": {"curvature": "exact"},
     "gauss-newton": {"curvature": "gauss-newton"},
     "gauss-newton/5": {"curvature": "gauss-newton", "curvature_subsample": 5},

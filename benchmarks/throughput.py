@@ -40,6 +40,7 @@ import subprocess
 import time
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -253,8 +254,8 @@ def main() -> None:
     lines = []
     for task in args.tasks:
         # T=10, K=10, 500 steps.
-        cheap = {"curvature": "gauss-newton", "curvature_subsample": 5}
-        columns = {
+        cheap: dict[str, Any] = {"curvature": "gauss-newton", "curvature_subsample": 5}
+        columns: dict[str, dict[str, Any]] = {
             "metaworld": {"env_backend": "metaworld", "curvature": "exact"},
             "fast": {"env_backend": "fast", "curvature": "exact"},
             "metaworld gn": {"env_backend": "metaworld", "curvature": "gauss-newton"},
