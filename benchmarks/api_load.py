@@ -128,7 +128,9 @@ def main() -> None:
             with httpx.Client(base_url=url, timeout=30) as api:
                 baseline = wait_done(api, train(api, spec))
                 experiment_id = train(api, spec)
-                stop, latencies, errors = threading.Event(), [], []
+                stop = threading.Event()
+                latencies: list[float] = []
+                errors: list[int] = []
                 threads = [
                     threading.Thread(
                         target=poll,

@@ -170,7 +170,7 @@ def main() -> int:
     doubled = sum(counts.get(i, 0) - distinct.get(i, 0) for i in ids)
 
     from service.storage.db import make_engine, make_sessionmaker
-    from service.storage.models import MetricRow
+    from service.storage.models import METRIC, MetricRow
 
     sessions = make_sessionmaker(make_engine(f"sqlite:///{data_dir / 'metarl.sqlite'}"))
     equal = 0
@@ -180,7 +180,7 @@ def main() -> int:
             stored = (
                 session.query(MetricRow)
                 .filter(MetricRow.experiment_id == experiment_id)
-                .order_by(MetricRow.epoch)
+                .order_by(METRIC.epoch)
                 .all()
             )
             reference = [m.to_row() for m in run_in_process(spec)]

@@ -163,7 +163,7 @@ def spec_of(study: Study, arm: str, seed: int) -> ExperimentSpec:
 
 def load_runs(study: Study, out: Path) -> list[Run]:
     """Every finished run of the study found in results/, grouped by arm."""
-    runs = []
+    runs: list[Run] = []
     for seed in study.seeds:
         for arm in study.arms:
             path = out / "runs" / f"{run_name(arm, seed)}.csv"
