@@ -45,6 +45,7 @@ class Loop:
         self.spec = spec
         self.bench = Benchmark(spec.env_config())
         self.envs = [self.bench.make_env(spec.task) for _ in range(spec.episodes_per_task)]
+        self.group = self.bench.group(self.envs, spec.task)
         self.policy = spec.policy_config()
         self.params = to_numpy(init_params(self.policy, spec.seed))
 
@@ -54,7 +55,9 @@ class Loop:
     def collect(self, round_: int) -> EpisodeBatch:
         seed = SeedKey(self.spec.seed, round_, Phase.TRAIN_PRE, 0)
         steps = self.spec.max_episode_steps
-        return collect_episodes(self.envs, self.task(round_), self.policy, self.params, seed, steps)
+        return collect_episodes(
+            self.group, self.task(round_), self.policy, self.params, seed, steps
+        )
 
     def replay(self, round_: int, actions: np.ndarray) -> None:
         """Episodes of the round's task stepped by env.step alone, on the given actions

@@ -96,7 +96,8 @@ def paper_runner(spec: ExperimentSpec, episodes: int) -> float:
     started = time.perf_counter()
     for e in range(episodes):
         seed = SeedKey(spec.seed, 0, Phase.TRAIN_PRE, e)
-        collect_episodes([env], bench.task(TaskRef("train", e)), policy, params, seed, HORIZON)
+        group = bench.group([env], spec.task)
+        collect_episodes(group, bench.task(TaskRef("train", e)), policy, params, seed, HORIZON)
     return episodes * HORIZON / (time.perf_counter() - started)
 
 

@@ -14,18 +14,20 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import metaworld
+import numpy as np
 from metaworld.env_dict import ML10_V3, ML45_V3
 from metaworld.sawyer_xyz_env import SawyerXYZEnv
 from metaworld.types import Task
 
 from core import streams
+from core.batched_env import BatchedEnvs, covered
 from core.fast_env import accelerate
 
 Split = Literal["train", "test"]
-EnvBackend = Literal["metaworld", "fast"]
+EnvBackend = Literal["metaworld", "fast", "batched"]
 GOALS_PER_CLASS = 50  # every class of ML1, ML10 and ML45 has 50 train and 50 test goals
 # The task sets by name: their train and held-out classes, in Meta-World's order.
 TASK_SETS: dict[str, dict[Split, tuple[str, ...]]] = {
@@ -40,6 +42,16 @@ CLASSES_KEPT = 10
 def set_classes(task: str, split: Split) -> tuple[str, ...]:
     """The env classes of a task set's split; ML1's one class for an ML1 task."""
     return TASK_SETS[task][split] if task in TASK_SETS else (task,)
+
+
+def batched_covers(task: str) -> bool:
+    """Whether the batched env path defines every class of an ML1 task or a task set."""
+    return all(covered(c) for split in ("train", "test") for c in set_classes(task, split))
+
+
+def default_backend(task: str) -> EnvBackend:
+    """A new experiment's env backend: batched where it covers every class, else fast."""
+    return "batched" if batched_covers(task) else "fast"
 
 
 def n_tasks(task: str, split: Split) -> int:
@@ -101,6 +113,47 @@ class Benchmark:
             accelerate(env, env_class)  # in place
         return env
 
+    def group(self, envs: list[Any], env_class: str) -> EnvGroup:
+        """These envs of one class as this backend steps them."""
+        if self.config.backend == "batched":
+            return BatchedEnvs(envs, env_class)
+        return StepEach(envs)
+
+
+class EnvGroup(Protocol):
+    """K envs of one class, reset to one task and stepped together."""
+
+    envs: list[Any]
+
+    def reset(self, task: object) -> np.ndarray:
+        """Set every env to `task` and reset it: the first observations, (K, obs_dim)."""
+        ...
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K, action_dim) actions: observations (K, obs_dim), rewards (K,), success (K,)."""
+        ...
+
+
+class StepEach:
+    """Meta-World's own `step`, one env after the other (backends metaworld and fast)."""
+
+    def __init__(self, envs: list[Any]) -> None:
+        self.envs = envs
+
+    def reset(self, task: object) -> np.ndarray:
+        observations = []
+        for env in self.envs:
+            env.set_task(task)
+            observations.append(env.reset()[0])
+        return np.array(observations)
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        steps = [env.step(action) for env, action in zip(self.envs, actions, strict=True)]
+        observations = np.array([obs for obs, *_ in steps])
+        rewards = np.array([reward for _, reward, *_ in steps], dtype=np.float64)
+        success = np.array([bool(info["success"]) for *_, info in steps])
+        return observations, rewards, success
+
 
 class EpisodeEnvs:
     """K environments of each env class an actor meets, built when the class is first met.
@@ -115,20 +168,26 @@ class EpisodeEnvs:
         self.k = k
         self.classes_kept = classes_kept
         self._pools: OrderedDict[str, list[Any]] = OrderedDict()
+        self._groups: dict[tuple[str, int], EnvGroup] = {}
 
-    def for_task(self, ref: TaskRef, episodes: int | None = None) -> tuple[list[Any], Task]:
-        """`episodes` (default: K) envs of the task's class, and the task to `set_task` them
-        to. A pool grows to the most episodes asked of it (a meta-test's, when more than K)."""
+    def for_task(self, ref: TaskRef, episodes: int | None = None) -> tuple[EnvGroup, Task]:
+        """`episodes` (default: K) envs of the task's class as one group, and the task to
+        reset them to. A pool grows to the most episodes asked of it (a meta-test's, when
+        more than K)."""
         task = self.benchmark.task(ref)
         wanted = self.k if episodes is None else episodes
         pool = self._pools.pop(task.env_name, [])
         pool += [self.benchmark.make_env(task.env_name) for _ in range(wanted - len(pool))]
         self._pools[task.env_name] = pool
         while len(self._pools) > self.classes_kept:
-            _, dropped = self._pools.popitem(last=False)
+            dropped_class, dropped = self._pools.popitem(last=False)
+            self._groups = {key: g for key, g in self._groups.items() if key[0] != dropped_class}
             for env in dropped:
                 env.close()
-        return pool[:wanted], task
+        key = (task.env_name, wanted)
+        if key not in self._groups:
+            self._groups[key] = self.benchmark.group(pool[:wanted], task.env_name)
+        return self._groups[key], task
 
 
 def sample_train_tasks(task: str, meta_batch_size: int, seed: int, epoch: int) -> list[TaskRef]:

@@ -12,13 +12,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 import torch
 
 from core import streams
-from core.envs import Benchmark, EpisodeEnvs, TaskRef
+from core.envs import Benchmark, EnvGroup, EpisodeEnvs, TaskRef
 from core.policy import NumpyParams, PolicyConfig, action_mean, from_numpy, log_std
 
 
@@ -103,7 +103,7 @@ Watch = Callable[[int, object, bool], None]
 
 
 def collect_episodes(
-    envs: list[Any],
+    group: EnvGroup,
     task: object,
     policy: PolicyConfig,
     params: NumpyParams,
@@ -111,11 +111,11 @@ def collect_episodes(
     max_episode_steps: int,
     watch: Watch | None = None,
 ) -> EpisodeBatch:
-    """Run len(envs) episodes of `task` in lock-step with one batched policy forward a step.
+    """Run the group's K episodes of `task` in lock-step, one batched policy forward a step.
 
     `watch` sees the first episode after every step; it must only read the env (rendering
     does), so the episodes are the same with or without it."""
-    k = len(envs)
+    k = len(group.envs)
     torch_params = from_numpy(params)
     std = log_std(torch_params).exp().numpy()
     noise = seed.generator().standard_normal(
@@ -128,10 +128,7 @@ def collect_episodes(
     rewards = np.empty((k, max_episode_steps), dtype=np.float32)
     successes = np.zeros(k, dtype=bool)
 
-    obs = np.empty((k, obs_dim), dtype=np.float32)
-    for e, env in enumerate(envs):
-        env.set_task(task)
-        obs[e], _ = env.reset()
+    obs = group.reset(task).astype(np.float32)
 
     with torch.inference_mode():
         for t in range(max_episode_steps):
@@ -139,14 +136,11 @@ def collect_episodes(
             action = mean + std * noise[t]
             observations[:, t] = obs
             actions[:, t] = action
-            clipped = np.clip(action, -1.0, 1.0)
-            for e, env in enumerate(envs):
-                next_obs, reward, _, _, info = env.step(clipped[e])
-                rewards[e, t] = reward
-                successes[e] |= bool(info["success"])
-                obs[e] = next_obs
+            next_obs, rewards[:, t], success = group.step(np.clip(action, -1.0, 1.0))
+            successes |= success
+            obs = next_obs.astype(np.float32)
             if watch is not None:
-                watch(t, envs[0], bool(successes[0]))
+                watch(t, group.envs[0], bool(successes[0]))
     return EpisodeBatch(observations, actions, rewards, successes)
 
 

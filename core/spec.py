@@ -23,7 +23,16 @@ from pydantic import (
 )
 
 from core.advantages import AdvantageConfig, Scaling
-from core.envs import TASK_SETS, EnvBackend, EnvConfig, n_tasks, set_classes
+from core.batched_rewards import CLASSES as BATCHED_CLASSES
+from core.envs import (
+    TASK_SETS,
+    EnvBackend,
+    EnvConfig,
+    batched_covers,
+    default_backend,
+    n_tasks,
+    set_classes,
+)
 from core.maml import InnerStep
 from core.policy import PolicyConfig, Reduction
 from core.spsa import Schedule, SpsaConfig
@@ -260,10 +269,13 @@ class ExperimentSpec(BaseModel):
 
     env_backend: EnvBackend = Field(
         "fast",
-        description="fast (the default since 0.3.0) or metaworld. Fast runs Meta-World's own "
-        "envs with their observation, contact and name-lookup hot spots computed without "
-        "Python overhead, on every task (core/fast_env.py: equal rewards, success flags and "
-        "info; observations within 1e-12). Stored specs keep the backend they ran with",
+        description="batched, fast or metaworld; by default batched where it covers every "
+        "class of the task (the 15 classes of ML10), else fast. Batched steps the K episodes "
+        "of a group as one object, MuJoCo per env and everything else as arrays over K "
+        "(core/batched_env.py); fast runs Meta-World's own envs without their Python hot "
+        "spots, on every task (core/fast_env.py). Both replay Meta-World's episodes with "
+        "observations and rewards within 1e-12 and the same success flags. Stored specs keep "
+        "the backend they ran with",
     )
 
     # Multi-task weights (SPSA variants only).
@@ -359,6 +371,7 @@ class ExperimentSpec(BaseModel):
             task = canonical_task_name(data["task"])
         except ValueError:
             return filled  # the task validator reports it
+        filled.setdefault("env_backend", default_backend(task))
         if task in TASK_SETS:
             filled.setdefault("meta_batch_size", TASK_SET_META_BATCH[task])
             filled.setdefault("epochs", task_set_epochs(task, filled))
@@ -383,6 +396,17 @@ class ExperimentSpec(BaseModel):
             raise ValueError(
                 f"weights by class need a task set ({', '.join(TASK_SETS)}); an ML1 task has "
                 "one class"
+            )
+        return value
+
+    @field_validator("env_backend")
+    @classmethod
+    def _batched_covers_the_task(cls, value: str, info: ValidationInfo) -> str:
+        task = info.data.get("task")
+        if value == "batched" and isinstance(task, str) and not batched_covers(task):
+            raise ValueError(
+                f"the batched env path does not cover every class of {task}; it covers "
+                f"{', '.join(sorted(BATCHED_CLASSES))}. Use fast"
             )
         return value
 

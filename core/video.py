@@ -50,10 +50,10 @@ def record(
 ) -> list[Episode]:
     """The first episode before and after adaptation on ML1 test goal `goal`."""
     os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen; read when the renderer starts
-    envs, task = EpisodeEnvs(Benchmark(spec.env_config()), spec.episodes_per_task).for_task(
+    group, task = EpisodeEnvs(Benchmark(spec.env_config()), spec.episodes_per_task).for_task(
         TaskRef("test", goal)
     )
-    shown = envs[0]
+    shown = group.envs[0]
     shown.render_mode = "rgb_array"
     shown.mujoco_renderer.width = shown.mujoco_renderer.height = size
     policy = spec.policy_config()
@@ -70,7 +70,7 @@ def record(
 
         # Slot `goal` of epoch 0: the per-goal count's episodes of this goal.
         key = SeedKey(spec.seed, 0, phase, goal)
-        batch = collect_episodes(envs, task, policy, params, key, spec.max_episode_steps, watch)
+        batch = collect_episodes(group, task, policy, params, key, spec.max_episode_steps, watch)
         first = Episode(label, frames, bool(batch.successes[0]), float(batch.rewards[0].sum()))
         return first, batch
 

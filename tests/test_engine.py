@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from core.envs import Benchmark, TaskRef, sample_train_tasks
+from core.envs import Benchmark, StepEach, TaskRef, sample_train_tasks
 from core.experiment import adapt_and_sample, local_sampler, run_epochs
 from core.learner import MetaLearner
 from core.metrics import CSV_COLUMNS, TIMING_COLUMNS
@@ -38,7 +38,8 @@ def test_an_episode_succeeds_if_success_is_set_at_any_step():
     policy = PolicyConfig(hidden_sizes=(4,))
     params = to_numpy(init_params(policy, 0))
     envs = [ScriptedEnv(3), ScriptedEnv(None), ScriptedEnv(9)]
-    batch = collect_episodes(envs, None, policy, params, SeedKey(0, 0, Phase.TRAIN_PRE, 0), 10)
+    key = SeedKey(0, 0, Phase.TRAIN_PRE, 0)
+    batch = collect_episodes(StepEach(envs), None, policy, params, key, 10)
     assert batch.successes.tolist() == [True, False, True]
     assert batch.success_rate == pytest.approx(2 / 3)
     assert batch.observations.shape == (3, 10, 39) and batch.rewards.shape == (3, 10)

@@ -91,7 +91,15 @@ def test_a_spec_stored_by_an_earlier_release_resolves_to_what_it_ran():
         assert spec.task == old["task"] and spec.seed == old["seed"]
 
     today = ExperimentSpec(task="reach-v3")
-    assert (today.env_backend, today.curvature) == ("fast", "gauss-newton")
+    assert (today.env_backend, today.curvature) == ("batched", "gauss-newton")
     assert ExperimentSpec.from_stored(today.model_dump(mode="json")) == today
+    # A spec stored by 0.3.0 names the fast path, and keeps it.
+    stored_030 = {**today.model_dump(mode="json"), "env_backend": "fast"}
+    assert ExperimentSpec.from_stored(stored_030).env_backend == "fast"
+    # Where the batched path does not cover the task, the default is the fast path, and
+    # asking for batched is refused with the reason.
+    assert ExperimentSpec(task="hammer-v3").env_backend == "fast"
+    with pytest.raises(ValueError, match="does not cover every class of hammer-v3"):
+        ExperimentSpec(task="hammer-v3", env_backend="batched")
     # J^T F J by hand takes any number of inner steps (J is a product of their factors).
     assert ExperimentSpec(task="reach-v3", inner_steps=3).curvature == "gauss-newton"

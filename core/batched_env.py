@@ -1,0 +1,215 @@
+"""The batched env path (`env_backend: batched`): the K episodes of a group stepped as one.
+
+Meta-World steps one env at a time, and most of a step is not physics: the mocap target,
+the observation, the reward and the success check are a few small array operations, each
+paid for once per env in Python. Here K envs of one class are one object. Actions (K, 4) go
+in; observations (K, 39), rewards (K,) and success flags (K,) come out:
+
+1. the mocap target of every env, `clip(mocap + clip(a[:3], -1, 1) * action_scale)`, as one
+   array operation over K (Meta-World's `set_xyz_action`);
+2. MuJoCo's physics, per env: `mj_step(nstep=frame_skip)` with the gripper's control
+   `(a[3], -a[3])`, then the kinematics at the new state (below);
+3. the positions and rotation matrices the task reads, gathered from each env into (K, ...)
+   arrays (`Frame`);
+4. the observation, its clip to the observation space, the reward and the success check as
+   array operations over K, written for each covered class from Meta-World's own definition
+   (core/batched_rewards.py).
+
+Resets stay Meta-World's own `set_task` and `reset` on each env: they run once an episode,
+and they draw the episode's goal and object positions, so they remain the definition of a
+task. What the reward needs from a reset (the initial object and gripper positions and the
+margins built from them) is read once an episode, computed with Meta-World's own scalar code.
+
+What the step leaves out of Meta-World's, and why it changes no returned number:
+
+- `mj_forward` after the step is replaced by `mj_kinematics`. The observation and every
+  covered reward read only positions and orientations of bodies, geoms and sites, and the
+  joint positions, which `mj_kinematics` computes by the same code `mj_forward` starts with.
+  The only things a full `mj_forward` adds are velocities, forces and contacts, which the
+  covered rewards and success checks never read (Meta-World's contact test enters only its
+  `grasp_success` info entry, which this project never reads), and which the next `mj_step`
+  computes afresh; so the state, and every later step, is the same.
+- `mj_rnePostConstraint` (gymnasium's) computes body accelerations and forces nobody reads.
+- The goal sites Meta-World moves after the physics (`_target_site_config`) are moved back
+  by its own `mj_forward`, and here by `mj_kinematics`, to where the model puts them.
+
+Equality is proven by replay (tests/test_batched_env.py): full 500-step episodes of random
+and scripted-expert actions through Meta-World's env and this path, with resets and goal
+changes. Observations and rewards agree within 1e-12 and success flags are identical on every
+step. They need not be identical: Meta-World's norms go through BLAS, and a norm over the
+last axis of a (K, 3) array may round the last bit differently.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from core.batched_rewards import CLASSES, ClassDefinition, Episode, norm
+
+# The Sawyer's own bodies and sites, which every observation and reward reads.
+SAWYER_BODIES = ("hand", "rightclaw", "leftclaw", "leftpad", "rightpad")
+SAWYER_SITES = ("rightEndEffector", "leftEndEffector")
+OBS_OBJECT_LEN = 14  # Meta-World pads the objects' positions and quaternions to 14 numbers
+
+
+def covered(env_class: str) -> bool:
+    """Whether the batched path defines this Meta-World env class."""
+    return env_class in CLASSES
+
+
+class Frame:
+    """The positions and rotations of one step, over K envs, by name: `body("obj")` is (K, 3)."""
+
+    def __init__(
+        self, bodies: tuple[str, ...], sites: tuple[str, ...], geoms: tuple[str, ...], k: int
+    ) -> None:
+        self._body = {name: i for i, name in enumerate(bodies)}
+        self._site = {name: i for i, name in enumerate(sites)}
+        self._geom = {name: i for i, name in enumerate(geoms)}
+        self.body_pos = np.empty((k, len(bodies), 3))
+        self.body_quat = np.empty((k, len(bodies), 4))
+        self.site_pos = np.empty((k, len(sites), 3))
+        self.site_mat = np.empty((k, len(sites), 9))
+        self.geom_pos = np.empty((k, len(geoms), 3))
+        self.geom_mat = np.empty((k, len(geoms), 9))
+        self.qpos: np.ndarray = np.empty((k, 0))
+
+    def body(self, name: str) -> np.ndarray:
+        return self.body_pos[:, self._body[name]]
+
+    def body_quaternion(self, name: str) -> np.ndarray:
+        return self.body_quat[:, self._body[name]]
+
+    def site(self, name: str) -> np.ndarray:
+        return self.site_pos[:, self._site[name]]
+
+    def site_matrix(self, name: str) -> np.ndarray:
+        return self.site_mat[:, self._site[name]]
+
+    def geom(self, name: str) -> np.ndarray:
+        return self.geom_pos[:, self._geom[name]]
+
+    def geom_matrix(self, name: str) -> np.ndarray:
+        return self.geom_mat[:, self._geom[name]]
+
+    @property
+    def tcp_center(self) -> np.ndarray:
+        """The point between the two fingers (Meta-World's `tcp_center`)."""
+        center: np.ndarray = (self.site("rightEndEffector") + self.site("leftEndEffector")) / 2.0
+        return center
+
+
+class BatchedEnvs:
+    """K Meta-World envs of one covered class, reset by Meta-World and stepped as one."""
+
+    def __init__(self, envs: list[Any], env_class: str) -> None:
+        if not covered(env_class):
+            raise ValueError(f"the batched env path does not cover {env_class}")
+        self.envs = envs
+        self.k = len(envs)
+        self.definition: ClassDefinition = CLASSES[env_class]
+        first = envs[0]
+        if first.reward_function_version != "v2" or first.model.nmocap != 1:
+            raise ValueError(f"{env_class}: only v2 rewards and one mocap body are covered")
+        self.frame_skip = int(first.frame_skip)
+        self.action_scale = first.action_scale
+        self.mocap_low, self.mocap_high = first.mocap_low, first.mocap_high
+        self.max_path_length = int(first.max_path_length)
+        reads = self.definition.reads
+        bodies = SAWYER_BODIES + tuple(b for b in reads.bodies if b not in SAWYER_BODIES)
+        sites = SAWYER_SITES + tuple(s for s in reads.sites if s not in SAWYER_SITES)
+        self.frame = Frame(bodies, sites, reads.geoms, self.k)
+        model = first.model
+        self._body_ids = np.array([model.body(n).id for n in bodies], dtype=np.intp)
+        self._site_ids = np.array([model.site(n).id for n in sites], dtype=np.intp)
+        self._geom_ids = np.array([model.geom(n).id for n in reads.geoms], dtype=np.intp)
+        self._reads_quat = bool(reads.body_quaternions)
+        self._reads_site_mat = bool(reads.site_matrices)
+        self._reads_qpos = bool(reads.joints)
+        # Views of each env's MjData, made once: the arrays live as long as the env.
+        self._models_datas = [(env.model, env.data) for env in envs]
+        self._mocap_views = [env.data.mocap_pos for env in envs]
+        self._ctrl_views = [env.data.ctrl for env in envs]
+        data = [env.data for env in envs]
+        self._xpos = [d.xpos for d in data]
+        self._xquat = [d.xquat for d in data]
+        self._site_xpos = [d.site_xpos for d in data]
+        self._site_xmat = [d.site_xmat for d in data]
+        self._geom_xpos = [d.geom_xpos for d in data]
+        self._geom_xmat = [d.geom_xmat for d in data]
+        self._qpos = [d.qpos for d in data]
+        self._mocap = np.empty((self.k, 3))
+        self._prev = np.empty((self.k, 18))
+        self._low = np.empty((self.k, 39))
+        self._high = np.empty((self.k, 39))
+        self._goal = np.empty((self.k, 3))
+        self._steps = 0
+        self.episode: Episode | None = None
+
+    def reset(self, task: object) -> np.ndarray:
+        """Meta-World's `set_task` and `reset` on every env; the first observations (K, 39)."""
+        obs = np.empty((self.k, 39))
+        for e, env in enumerate(self.envs):
+            env.set_task(task)
+            obs[e], _ = env.reset()
+            self._mocap[e] = env.data.mocap_pos[0]
+            self._prev[e] = env._prev_obs
+            space = env.sawyer_observation_space
+            self._low[e], self._high[e] = space.low, space.high
+            self._goal[e] = 0.0 if env._partially_observable else env._get_pos_goal()
+        self.episode = self.definition.episode(self.envs)
+        self._steps = 0
+        return obs
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One step of every env: observations (K, 39), rewards (K,), success (K,) bool."""
+        if self.episode is None or self._steps >= self.max_path_length:
+            raise ValueError("You must reset the env manually once truncate==True")
+        # Meta-World's set_xyz_action, over K (the action keeps its dtype, as there; np.clip's
+        # minimum and maximum, without its per-call overhead).
+        delta = np.minimum(np.maximum(actions[:, :3], -1), 1) * self.action_scale
+        mocap = np.minimum(np.maximum(self._mocap + delta, self.mocap_low), self.mocap_high)
+        self._mocap = mocap
+        control = np.empty((self.k, 2))
+        control[:, 0], control[:, 1] = actions[:, 3], -actions[:, 3]
+        for e, (model, data) in enumerate(self._models_datas):
+            self._mocap_views[e][0] = mocap[e]
+            self._ctrl_views[e][:] = control[e]
+            mujoco.mj_step(model, data, nstep=self.frame_skip)
+            mujoco.mj_forward(model, data)
+        # Everything the task reads, gathered from the K envs in one copy per array.
+        frame = self.frame
+        frame.body_pos = np.array(self._xpos)[:, self._body_ids]
+        frame.site_pos = np.array(self._site_xpos)[:, self._site_ids]
+        if self._geom_ids.size:
+            frame.geom_pos = np.array(self._geom_xpos)[:, self._geom_ids]
+            frame.geom_mat = np.array(self._geom_xmat)[:, self._geom_ids]
+        if self._reads_qpos:
+            frame.qpos = np.array(self._qpos)
+        if self._reads_quat:
+            frame.body_quat = np.array(self._xquat)[:, self._body_ids]
+        if self._reads_site_mat:
+            frame.site_mat = np.array(self._site_xmat)[:, self._site_ids]
+        self._steps += 1
+        obs = self._observe()
+        reward, success = self.definition.evaluate(frame, obs, actions, self.episode)
+        return obs, reward, success
+
+    def _observe(self) -> np.ndarray:
+        """Meta-World's `_get_obs`, clipped to the observation space, over K."""
+        frame = self.frame
+        apart = norm(frame.body("rightclaw") - frame.body("leftclaw"))
+        position, quaternion = self.definition.observe_object(frame)
+        obs = np.zeros((self.k, 39))
+        obs[:, 0:3] = frame.body("hand")
+        obs[:, 3] = np.minimum(np.maximum(apart / 0.1, 0.0), 1.0)
+        obs[:, 4:7] = position
+        obs[:, 7:11] = quaternion
+        obs[:, 18:36] = self._prev
+        obs[:, 36:39] = self._goal
+        self._prev = obs[:, 0:18].copy()
+        clipped: np.ndarray = np.minimum(np.maximum(obs, self._low), self._high)
+        return clipped

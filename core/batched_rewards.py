@@ -1,0 +1,344 @@
+"""Meta-World's observations, rewards and success checks, written over K envs at once.
+
+Each covered class is a `ClassDefinition`: what its step reads from MuJoCo (`Reads`), where
+its object's position and quaternion come from (`_get_pos_objects`, `_get_quat_objects`),
+what its reward needs from each episode's reset (`Episode`, computed with Meta-World's own
+scalar code from the env after its reset), and its `evaluate_state`: Meta-World's
+`compute_reward` and success check (the v2 rewards, Meta-World's default), with every `if`
+on a per-env number as an `np.where` over K. The names follow Meta-World's, so each
+function reads beside the method it restates (metaworld/envs/sawyer_*_v3.py, 3.1.1).
+
+Only the `success` entry of Meta-World's info comes out: it is the one this project reads.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from core.batched_env import Frame
+
+Episode = dict[str, np.ndarray]
+"""Per-episode constants over K, by Meta-World's attribute names: `obj_init_pos` is (K, 3)."""
+
+
+@dataclass(frozen=True)
+class Reads:
+    """The bodies, sites and geoms a class reads besides the Sawyer's own."""
+
+    bodies: tuple[str, ...] = ()
+    sites: tuple[str, ...] = ()
+    geoms: tuple[str, ...] = ()  # their positions and rotation matrices
+    body_quaternions: bool = False  # the bodies' quaternions too (xquat)
+    site_matrices: bool = False  # the sites' rotation matrices too (site_xmat)
+    joints: bool = False  # the joint positions (qpos)
+
+
+@dataclass(frozen=True)
+class ClassDefinition:
+    reads: Reads
+    observe_object: Callable[[Frame], tuple[np.ndarray, np.ndarray]]
+    """(K, 3) position and (K, 4) quaternion of the task's object, as the observation has them."""
+    evaluate: Callable[[Frame, np.ndarray, np.ndarray, Episode], tuple[np.ndarray, np.ndarray]]
+    """(frame, obs (K, 39), actions (K, 4), episode) -> rewards (K,), success (K,) bool."""
+    constants: tuple[str, ...] = field(default=())
+    """The env attributes the reward reads after each reset (Meta-World's names)."""
+    derived: Callable[[Any], dict[str, float]] | None = None
+    """Per-env constants Meta-World recomputes each step from fixed numbers (its margins)."""
+
+    def episode(self, envs: list[Any]) -> Episode:
+        """This episode's constants over K, read from the envs just after their reset."""
+        per_env = [
+            {name: _constant(env, name) for name in self.constants}
+            | ({k: np.float64(v) for k, v in self.derived(env).items()} if self.derived else {})
+            for env in envs
+        ]
+        return {name: np.stack([values[name] for values in per_env]) for name in per_env[0]}
+
+
+def _constant(env: Any, name: str) -> np.ndarray:
+    """An env attribute that holds for the episode; refused where it is a view of MjData,
+    which moves with the state (Meta-World keeps some such "initial" positions)."""
+    value = np.asarray(getattr(env, name))
+    data = env.data
+    for state in (data.xpos, data.site_xpos, data.geom_xpos, data.qpos):
+        if np.shares_memory(value, state):
+            raise ValueError(f"{name} is a view of MjData, not a constant of the episode")
+    return value.astype(np.float64)
+
+
+# Vectorised forms of metaworld.utils.reward_utils: the same arithmetic, element by element.
+
+
+def norm(v: np.ndarray) -> np.ndarray:
+    """Euclidean norm over the last axis (np.linalg.norm of each row)."""
+    squares = v * v
+    total: np.ndarray = squares[..., 0]
+    for i in range(1, v.shape[-1]):
+        total = total + squares[..., i]
+    root: np.ndarray = np.sqrt(total)
+    return root
+
+
+LONG_TAIL_SCALE = np.sqrt(1 / 0.1 - 1)  # reward_utils' long_tail at value_at_margin 0.1
+GAUSSIAN_SCALE = np.sqrt(-2 * np.log(0.1))  # and its gaussian
+
+
+def tolerance(
+    x: np.ndarray,
+    bounds: tuple[float, float],
+    margin: np.ndarray | float,
+    sigmoid: str = "long_tail",
+) -> np.ndarray:
+    """reward_utils.tolerance: 1 inside `bounds`, falling off over `margin` outside."""
+    lower, upper = bounds
+    in_bounds = (lower <= x) & (x <= upper)
+    zero_margin = np.asarray(margin) == 0
+    # A zero margin gives 0 outside the bounds; dividing by 1 there instead only avoids 0/0.
+    d = np.where(x < lower, lower - x, x - upper) / np.where(zero_margin, 1.0, margin)
+    if sigmoid == "long_tail":
+        falling = 1 / ((d * LONG_TAIL_SCALE) ** 2 + 1)
+    elif sigmoid == "gaussian":
+        falling = np.exp(-0.5 * (d * GAUSSIAN_SCALE) ** 2)
+    else:
+        raise ValueError(f"sigmoid {sigmoid!r} is not used by a covered class")
+    value: np.ndarray = np.where(in_bounds, 1.0, np.where(zero_margin, 0.0, falling))
+    return value
+
+
+def hamacher_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """reward_utils.hamacher_product: a b / (a + b - a b), 0 where the denominator is 0."""
+    ab = a * b
+    denominator = a + b - ab
+    positive = denominator > 0
+    product: np.ndarray = np.where(positive, ab / np.where(positive, denominator, 1), 0.0)
+    return product
+
+
+def mixed(narrow: np.ndarray, expression: Callable[..., np.ndarray], *operands: Any) -> np.ndarray:
+    """`expression` of the operands, in float32 on the rows where Meta-World computes it in
+    float32.
+
+    Meta-World computes its rewards on Python floats, except where the action's float32
+    gripper effort enters: NumPy then casts each Python float it meets to float32 and goes on
+    in float32 (`hamacher_product(caging, gripping)` is a float32 when `gripping` is the
+    effort). Those rows (`narrow`) are computed here the same way: every operand rounded to
+    float32, and each operation in float32. An operand that is a Python float there is a
+    float64 here, computed before it meets the float32, as there.
+    """
+    wide = expression(*operands)
+    if not narrow.any():
+        return wide
+    narrowed = expression(*(np.asarray(o).astype(np.float32) for o in operands))
+    result: np.ndarray = np.where(narrow, narrowed.astype(np.float64), wide)
+    return result
+
+
+# SciPy's four cases, as entries of the row-major matrix (9 is a zero): component n of case c
+# is m[first] + sign * m[second], plus 1 - trace on case c's own diagonal entry (c < 3), or
+# 1 + trace as case 3's w. (0 1 2 / 3 4 5 / 6 7 8 are m00 m01 m02 / m10 m11 m12 / m20 ...)
+_QUAT_FIRST = np.array([[0, 3, 6, 7], [3, 4, 7, 2], [6, 7, 8, 3], [7, 2, 3, 9]])
+_QUAT_SECOND = np.array([[0, 1, 2, 5], [1, 4, 5, 6], [2, 5, 8, 1], [5, 6, 1, 9]])
+_QUAT_SIGN = np.array([[1, 1, 1, -1], [1, 1, 1, -1], [1, 1, 1, -1], [-1, -1, -1, 1]])
+_QUAT_DIAGONAL = np.eye(4, dtype=bool) & (np.arange(4) < 3)[:, None]
+_QUAT_TRACE = np.zeros((4, 4), dtype=bool)
+_QUAT_TRACE[3, 3] = True
+
+
+def scipy_quaternion(matrix: np.ndarray) -> np.ndarray:
+    """(x, y, z, w) of (K, 9) rotation matrices by SciPy's `from_matrix` algorithm (Markley's:
+    the branch on the largest of the diagonal and the trace), which Meta-World calls."""
+    m = np.concatenate((matrix.reshape(-1, 9), np.zeros((len(matrix), 1))), axis=1)
+    trace = m[:, 0] + m[:, 4] + m[:, 8]
+    choice = np.argmax(np.stack((m[:, 0], m[:, 4], m[:, 8], trace), axis=1), axis=1)
+    first, second = _QUAT_FIRST[choice], _QUAT_SECOND[choice]
+    quat = np.take_along_axis(m, first, 1) + _QUAT_SIGN[choice] * np.take_along_axis(m, second, 1)
+    # 1 - trace + 2 m_ii: 2 m_ii is m_ii + m_ii above, exactly; 1 + trace for the trace's w.
+    quat += np.where(_QUAT_DIAGONAL[choice], 1 - trace[:, None], 0.0)
+    quat += np.where(_QUAT_TRACE[choice], 1 + trace[:, None], 0.0)
+    normalised: np.ndarray = quat / norm(quat)[:, None]
+    return normalised
+
+
+def _object_geom(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    """The body "obj" and the rotation of its geom "objGeom" (reach, push, pick-place, ...)."""
+    return frame.body("obj"), scipy_quaternion(frame.geom_matrix("objGeom"))
+
+
+def _caging_reward(
+    frame: Frame,
+    actions: np.ndarray,
+    obj: np.ndarray,
+    ep: Episode,
+    *,
+    obj_radius: float,
+    pad_success_thresh: float,
+    xz_thresh: float,
+    desired_gripper_effort: float = 1.0,
+    high_density: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """SawyerXYZEnv._gripper_caging_reward (its medium density is used by no covered class).
+    Its xz margin, norm(obj_init_pos[xz] - init_tcp[xz]) - xz_thresh, is `caging_xz_margin`.
+    Returns the reward and the rows Meta-World computes it in float32 (`mixed`)."""
+    pad_y_lr = np.stack((frame.body("leftpad")[:, 1], frame.body("rightpad")[:, 1]), axis=1)
+    pad_to_obj_lr = np.abs(pad_y_lr - obj[:, 1:2])
+    pad_to_objinit_lr = np.abs(pad_y_lr - ep["obj_init_pos"][:, 1:2])
+    caging_lr_margin = np.abs(pad_to_objinit_lr - pad_success_thresh)
+    caging_lr = [
+        tolerance(pad_to_obj_lr[:, i], (obj_radius, pad_success_thresh), caging_lr_margin[:, i])
+        for i in range(2)
+    ]
+    caging_y = hamacher_product(*caging_lr)
+    tcp = frame.tcp_center
+    xz = [0, 2]
+    caging_xz = tolerance(norm(tcp[:, xz] - obj[:, xz]), (0, xz_thresh), ep["caging_xz_margin"])
+    effort = actions[:, 3]
+    gripper_closed = np.minimum(np.maximum(0, effort), desired_gripper_effort)
+    gripper_closed = gripper_closed / desired_gripper_effort
+    caging = hamacher_product(caging_y, caging_xz)
+    narrow = _gripping_in_float32(caging, effort)
+    gripping = np.where(caging > 0.97, gripper_closed, 0.0)
+    caging_and_gripping = mixed(narrow, hamacher_product, caging, gripping)
+    if high_density:
+        caging_and_gripping = mixed(narrow, lambda g, c: (g + c) / 2, caging_and_gripping, caging)
+    return caging_and_gripping, narrow
+
+
+def _gripping_in_float32(caging: np.ndarray, effort: np.ndarray) -> np.ndarray:
+    """The rows where Meta-World's caging reward grips with the float32 effort (a positive
+    effort, once caging passes 0.97), and from there on computes in float32."""
+    narrow: np.ndarray = (caging > 0.97) & (effort > 0) & (effort.dtype == np.float32)
+    return narrow
+
+
+def _caging_xz_margin(xz_thresh: float) -> Callable[[Any], dict[str, float]]:
+    def margin(env: Any) -> dict[str, float]:
+        xz = [0, 2]
+        value = np.linalg.norm(env.obj_init_pos[xz] - env.init_tcp[xz]) - xz_thresh
+        return {"caging_xz_margin": float(value)}
+
+    return margin
+
+
+# reach-v3 (SawyerReachEnvV3)
+
+
+def _reach(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    tcp_to_target = norm(frame.tcp_center - ep["_target_pos"])
+    in_place = tolerance(tcp_to_target, (0, 0.05), ep["in_place_margin"])
+    return 10 * in_place, tcp_to_target <= 0.05
+
+
+def _reach_margins(env: Any) -> dict[str, float]:
+    return {"in_place_margin": float(np.linalg.norm(env.hand_init_pos - env._target_pos))}
+
+
+# push-v3 (SawyerPushEnvV3)
+
+PUSH_TARGET_RADIUS = 0.05
+
+
+def _push(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    obj = obs[:, 4:7]
+    tcp_opened = obs[:, 3]
+    tcp_to_obj = norm(obj - frame.tcp_center)
+    target_to_obj = norm(obj - ep["_target_pos"])
+    in_place = tolerance(target_to_obj, (0, PUSH_TARGET_RADIUS), ep["target_to_obj_init"])
+    object_grasped, narrow = _caging_reward(
+        frame, actions, obj, ep, obj_radius=0.015, pad_success_thresh=0.05, xz_thresh=0.005,
+        high_density=True,
+    )  # fmt: skip
+    reward = 2 * object_grasped
+    near = (tcp_to_obj < 0.02) & (tcp_opened > 0)
+    bonus = mixed(narrow, lambda r, p: r + ((1.0 + r) + p), reward, 5.0 * in_place)
+    reward = np.where(near, bonus, reward)
+    reward = np.where(target_to_obj < PUSH_TARGET_RADIUS, 10.0, reward)
+    return reward, target_to_obj <= PUSH_TARGET_RADIUS
+
+
+def _push_margins(env: Any) -> dict[str, float]:
+    return {
+        "target_to_obj_init": float(np.linalg.norm(env.obj_init_pos - env._target_pos)),
+        **_caging_xz_margin(0.005)(env),
+    }
+
+
+# pick-place-v3 (SawyerPickPlaceEnvV3, with its own caging reward)
+
+
+def _pick_place_caging(
+    frame: Frame, actions: np.ndarray, obj: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    pad_success_margin, x_z_success_margin, obj_radius = 0.05, 0.005, 0.015
+    tcp = frame.tcp_center
+    delta_object_y_left_pad = frame.body("leftpad")[:, 1] - obj[:, 1]
+    delta_object_y_right_pad = obj[:, 1] - frame.body("rightpad")[:, 1]
+    # Meta-World's init_left_pad and init_right_pad are views of MjData (get_body_com), so
+    # they hold the pads' current positions, not those at reset.
+    right_caging_margin = np.abs(np.abs(obj[:, 1] - frame.body("rightpad")[:, 1]) - 0.05)
+    left_caging_margin = np.abs(np.abs(obj[:, 1] - frame.body("leftpad")[:, 1]) - 0.05)
+    bounds = (obj_radius, pad_success_margin)
+    right_caging = tolerance(delta_object_y_right_pad, bounds, right_caging_margin)
+    left_caging = tolerance(delta_object_y_left_pad, bounds, left_caging_margin)
+    y_caging = hamacher_product(left_caging, right_caging)
+    # Meta-World zeroes y (tcp + [0, -tcp_y, 0]), which leaves x and z as they are.
+    tcp_obj_norm_x_z = norm(np.stack((tcp[:, 0] - obj[:, 0], tcp[:, 2] - obj[:, 2]), axis=1))
+    x_z_caging = tolerance(tcp_obj_norm_x_z, (0, x_z_success_margin), ep["tcp_obj_x_z_margin"])
+    effort = actions[:, 3]
+    gripper_closed = np.minimum(np.maximum(0, effort), 1)
+    caging = hamacher_product(y_caging, x_z_caging)
+    narrow = _gripping_in_float32(caging, effort)
+    gripping = np.where(caging > 0.97, gripper_closed, 0.0)
+    caging_and_gripping = mixed(narrow, hamacher_product, caging, gripping)
+    return mixed(narrow, lambda g, c: (g + c) / 2, caging_and_gripping, caging), narrow
+
+
+def _pick_place(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    target_radius = 0.05
+    obj = obs[:, 4:7]
+    tcp_opened = obs[:, 3]
+    obj_to_target = norm(obj - ep["_target_pos"])
+    tcp_to_obj = norm(obj - frame.tcp_center)
+    in_place = tolerance(obj_to_target, (0, target_radius), ep["in_place_margin"])
+    object_grasped, narrow = _pick_place_caging(frame, actions, obj, ep)
+    reward = mixed(narrow, hamacher_product, object_grasped, in_place)
+    lifted = (tcp_to_obj < 0.02) & (tcp_opened > 0) & (obj[:, 2] - 0.01 > ep["obj_init_pos"][:, 2])
+    reward = np.where(lifted, mixed(narrow, np.add, reward, 1.0 + 5.0 * in_place), reward)
+    reward = np.where(obj_to_target < target_radius, 10.0, reward)
+    return reward, obj_to_target <= 0.07
+
+
+def _pick_place_margins(env: Any) -> dict[str, float]:
+    init_obj_x_z = env.obj_init_pos + np.array([0.0, -env.obj_init_pos[1], 0.0])
+    init_tcp_x_z = env.init_tcp + np.array([0.0, -env.init_tcp[1], 0.0])
+    return {
+        "in_place_margin": float(np.linalg.norm(env.obj_init_pos - env._target_pos)),
+        "tcp_obj_x_z_margin": float(np.linalg.norm(init_obj_x_z - init_tcp_x_z, ord=2) - 0.005),
+    }
+
+
+OBJECT = Reads(bodies=("obj",), geoms=("objGeom",))
+
+CLASSES: dict[str, ClassDefinition] = {
+    "reach-v3": ClassDefinition(OBJECT, _object_geom, _reach, ("_target_pos",), _reach_margins),
+    "push-v3": ClassDefinition(
+        OBJECT, _object_geom, _push, ("_target_pos", "obj_init_pos"), _push_margins
+    ),
+    "pick-place-v3": ClassDefinition(
+        OBJECT,
+        _object_geom,
+        _pick_place,
+        ("_target_pos", "obj_init_pos"),
+        _pick_place_margins,
+    ),
+}
