@@ -76,6 +76,7 @@ class Frame:
         self.geom_pos = np.empty((k, len(geoms), 3))
         self.geom_mat = np.empty((k, len(geoms), 9))
         self.qpos: np.ndarray = np.empty((k, 0))
+        self.joint_address: dict[str, int] = {}
 
     def body(self, name: str) -> np.ndarray:
         return self.body_pos[:, self._body[name]]
@@ -88,6 +89,10 @@ class Frame:
 
     def site_matrix(self, name: str) -> np.ndarray:
         return self.site_mat[:, self._site[name]]
+
+    def joint(self, name: str) -> np.ndarray:
+        """A one-number joint's position, (K,)."""
+        return self.qpos[:, self.joint_address[name]]
 
     def geom(self, name: str) -> np.ndarray:
         return self.geom_pos[:, self._geom[name]]
@@ -129,6 +134,7 @@ class BatchedEnvs:
         self._reads_quat = bool(reads.body_quaternions)
         self._reads_site_mat = bool(reads.site_matrices)
         self._reads_qpos = bool(reads.joints)
+        self.frame.joint_address = {j: int(model.joint(j).qposadr[0]) for j in reads.joints}
         # Views of each env's MjData, made once: the arrays live as long as the env.
         self._models_datas = [(env.model, env.data) for env in envs]
         self._mocap_views = [env.data.mocap_pos for env in envs]

@@ -35,7 +35,7 @@ class Reads:
     geoms: tuple[str, ...] = ()  # their positions and rotation matrices
     body_quaternions: bool = False  # the bodies' quaternions too (xquat)
     site_matrices: bool = False  # the sites' rotation matrices too (site_xmat)
-    joints: bool = False  # the joint positions (qpos)
+    joints: tuple[str, ...] = ()  # hinge or slide joints whose position the reward reads
 
 
 @dataclass(frozen=True)
@@ -327,7 +327,423 @@ def _pick_place_margins(env: Any) -> dict[str, float]:
     }
 
 
+# door-open-v3 (SawyerDoorEnvV3) and door-close-v3 (SawyerDoorCloseEnvV3)
+
+
+def _door_handle(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    return frame.geom("handle"), scipy_quaternion(frame.geom_matrix("handle"))
+
+
+def _door_open(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    theta = frame.joint("doorjoint")
+    # _reward_grab_effort: the float32 effort's arithmetic stays in float32, as there.
+    reward_grab = ((np.clip(actions[:, 3], -1, 1) + 1.0) / 2.0).astype(np.float64)
+    # _reward_pos
+    hand = obs[:, :3]
+    door = obs[:, 4:7] + np.array([-0.05, 0, 0])
+    threshold = 0.12
+    radius = norm(hand[:, :2] - door[:, :2])
+    above = radius > threshold
+    floor = np.where(above, 0.04 * np.log(np.where(above, radius - threshold, 1.0)) + 0.4, 0.0)
+    below_floor = tolerance(floor - hand[:, 2], (0.0, 0.01), floor / 2.0)
+    above_floor = np.where(hand[:, 2] >= floor, 1.0, below_floor)
+    in_place = tolerance(
+        norm(hand - door - np.array([0.05, 0.03, -0.01])), (0, threshold / 2.0), 0.5
+    )
+    ready_to_open = hamacher_product(above_floor, in_place)
+    door_angle = -theta
+    opened = 0.2 * (theta < -np.pi / 90.0) + 0.8 * tolerance(
+        np.pi / 2.0 + np.pi / 6 - door_angle, (0, 0.5), np.pi / 3.0
+    )
+    reward = (0 + 2.0 * hamacher_product(ready_to_open, reward_grab)) + 8.0 * opened
+    success = np.abs(obs[:, 4] - ep["_target_pos"][:, 0]) <= 0.08
+    return np.where(success, 10.0, reward), success
+
+
+def _door_close(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    target_radius = 0.05
+    obj, target = obs[:, 4:7], ep["_target_pos"]
+    tcp_to_target = norm(frame.tcp_center - target)
+    obj_to_target = norm(obj - target)
+    in_place = tolerance(obj_to_target, (0, target_radius), ep["in_place_margin"], "gaussian")
+    hand_margin = norm(ep["hand_init_pos"] - obj) + 0.1
+    hand_in_place = tolerance(tcp_to_target, (0, 0.25 * target_radius), hand_margin, "gaussian")
+    reward = 3 * hand_in_place + 6 * in_place
+    return np.where(obj_to_target < target_radius, 10.0, reward), obj_to_target <= 0.08
+
+
+def _in_place_margin(env: Any) -> dict[str, float]:
+    return {"in_place_margin": float(np.linalg.norm(env.obj_init_pos - env._target_pos))}
+
+
+# drawer-close-v3 (SawyerDrawerCloseEnvV3) and drawer-open-v3 (SawyerDrawerOpenEnvV3)
+
+
+def _drawer_close_object(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    return frame.body("drawer_link") + np.array([0.0, -0.16, 0.05]), np.zeros((len(frame.qpos), 4))
+
+
+def _drawer_open_object(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    position = frame.body("drawer_link") + np.array([0.0, -0.16, 0.0])
+    return position, frame.body_quaternion("drawer_link")
+
+
+def _drawer_close(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    target_radius = 0.05  # SawyerXYZEnv.TARGET_RADIUS; the class's own _TARGET_RADIUS is unused
+    obj = obs[:, 4:7]
+    target_to_obj = norm(obj - ep["_target_pos"])
+    margin = np.abs(ep["target_to_obj_init"] - target_radius)
+    in_place = tolerance(target_to_obj, (0, target_radius), margin)
+    handle_reach_radius = 0.005
+    tcp_to_obj = norm(obj - frame.tcp_center)
+    reach_margin = np.abs(ep["tcp_to_obj_init"] - handle_reach_radius)
+    reach = tolerance(tcp_to_obj, (0, handle_reach_radius), reach_margin, "gaussian")
+    effort = actions[:, 3]
+    gripper_closed = np.minimum(np.maximum(0, effort), 1)
+    # A positive float32 effort makes the rest float32 there (`mixed`).
+    narrow = (effort > 0) & (effort.dtype == np.float32)
+    reach = mixed(narrow, hamacher_product, reach, gripper_closed)
+    reward = mixed(narrow, hamacher_product, reach, in_place)
+    closed = target_to_obj <= target_radius + 0.015
+    reward = np.where(closed, 1.0, reward)
+    reward = mixed(narrow & ~closed, lambda r: r * 10, reward)
+    return reward, closed
+
+
+def _drawer_close_margins(env: Any) -> dict[str, float]:
+    return {
+        "target_to_obj_init": float(np.linalg.norm(env.obj_init_pos - env._target_pos)),
+        "tcp_to_obj_init": float(np.linalg.norm(env.obj_init_pos - env.init_tcp)),
+    }
+
+
+def _drawer_open(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    gripper, handle = obs[:, :3], obs[:, 4:7]
+    handle_error = norm(handle - ep["_target_pos"])
+    reward_for_opening = tolerance(handle_error, (0, 0.02), ep["maxDist"])
+    gripper_error = (handle - gripper) * np.array([3.0, 3.0, 1.0])
+    reward_for_caging = tolerance(norm(gripper_error), (0, 0.01), ep["gripper_error_init"])
+    reward = (reward_for_caging + reward_for_opening) * 5.0
+    return reward, handle_error <= 0.03
+
+
+def _drawer_open_margins(env: Any) -> dict[str, float]:
+    handle_pos_init = env._target_pos + np.array([0.0, env.maxDist, 0.0])
+    gripper_error_init = (handle_pos_init - env.init_tcp) * np.array([3.0, 3.0, 1.0])
+    return {"gripper_error_init": float(np.linalg.norm(gripper_error_init))}
+
+
+# button-press-topdown-v3 (SawyerButtonPressTopdownEnvV3)
+
+
+def _button_object(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    position = frame.body("button") + np.array([0.0, 0.0, 0.193])
+    return position, frame.body_quaternion("button")
+
+
+def _button_press_topdown(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    obj = obs[:, 4:7]
+    tcp_to_obj = norm(obj - frame.tcp_center)
+    tcp_to_obj_init = norm(obj - ep["init_tcp"])
+    obj_to_target = np.abs(ep["_target_pos"][:, 2] - obj[:, 2])
+    tcp_closed = 1 - obs[:, 3]
+    near_button = tolerance(tcp_to_obj, (0, 0.01), tcp_to_obj_init)
+    button_pressed = tolerance(obj_to_target, (0, 0.005), ep["_obj_to_target_init"])
+    reward = 5 * hamacher_product(tcp_closed, near_button)
+    reward = np.where(tcp_to_obj <= 0.03, reward + 5 * button_pressed, reward)
+    return reward, obj_to_target <= 0.024
+
+
+# window-open-v3 (SawyerWindowOpenEnvV3)
+
+
+def _window_handle(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    return frame.site("handleOpenStart"), np.zeros((len(frame.qpos), 4))
+
+
+def _window_open(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    target_radius = 0.05
+    obj = frame.site("handleOpenStart")
+    dx = obj[:, 0] - ep["_target_pos"][:, 0]
+    target_to_obj = np.sqrt(dx * dx)  # np.linalg.norm of one number
+    margin = np.abs(ep["target_to_obj_init"] - target_radius)
+    in_place = tolerance(target_to_obj, (0, target_radius), margin)
+    handle_radius = 0.02
+    tcp_to_obj = norm(obj - frame.tcp_center)
+    reach = tolerance(tcp_to_obj, (0, handle_radius), np.abs(ep["tcp_to_obj_init"] - handle_radius))
+    return 10 * hamacher_product(reach, in_place), target_to_obj <= target_radius
+
+
+def _window_open_margins(env: Any) -> dict[str, float]:
+    return {
+        "target_to_obj_init": float(np.linalg.norm(env.obj_init_pos[0] - env._target_pos[0])),
+        "tcp_to_obj_init": float(np.linalg.norm(env.window_handle_pos_init - env.init_tcp)),
+    }
+
+
+# peg-insert-side-v3 (SawyerPegInsertionSideEnvV3)
+
+PEG_SCALE = np.array([1.0, 2.0, 2.0])
+
+
+def _peg_object(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    return frame.site("pegGrasp"), scipy_quaternion(frame.site_matrix("pegGrasp"))
+
+
+def rect_prism_tolerance(curr: np.ndarray, zero: np.ndarray, one: np.ndarray) -> np.ndarray:
+    """reward_utils.rect_prism_tolerance: the product of curr's scaled coordinates inside the
+    box from `zero` to `one`, 1 outside it."""
+    ascending = one >= zero
+    inside = np.where(
+        ascending, (zero <= curr) & (curr <= one), (one <= curr) & (curr <= zero)
+    ).all(axis=1)
+    scale = (curr - zero) / (one - zero)
+    value: np.ndarray = np.where(inside, scale[:, 0] * scale[:, 1] * scale[:, 2], 1.0)
+    return value
+
+
+def _peg_insert_side(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    obj, tcp_opened = obs[:, 4:7], obs[:, 3]
+    obj_head = frame.site("pegHead")
+    tcp_to_obj = norm(obj - frame.tcp_center)
+    obj_to_target = norm((obj_head - ep["_target_pos"]) * PEG_SCALE)
+    in_place = tolerance(obj_to_target, (0, 0.07), ep["in_place_margin"])
+    box_1 = rect_prism_tolerance(
+        obj_head,
+        zero=frame.site("bottom_right_corner_collision_box_1"),
+        one=frame.site("top_left_corner_collision_box_1"),
+    )
+    box_2 = rect_prism_tolerance(
+        obj_head,
+        zero=frame.site("bottom_right_corner_collision_box_2"),
+        one=frame.site("top_left_corner_collision_box_2"),
+    )
+    in_place = hamacher_product(in_place, hamacher_product(box_2, box_1))
+    object_grasped, narrow = _caging_reward(
+        frame, actions, obj, ep, obj_radius=0.0075, pad_success_thresh=0.03, xz_thresh=0.005,
+        high_density=True,
+    )  # fmt: skip
+    grasped = (tcp_to_obj < 0.08) & (tcp_opened > 0) & (obj[:, 2] - 0.01 > ep["obj_init_pos"][:, 2])
+    object_grasped = np.where(grasped, 1.0, object_grasped)
+    narrow = narrow & ~grasped
+    reward = mixed(narrow, hamacher_product, object_grasped, in_place)
+    reward = np.where(grasped, reward + (1.0 + 5 * in_place), reward)
+    success = obj_to_target <= 0.07
+    return np.where(success, 10.0, reward), success
+
+
+def _peg_margins(env: Any) -> dict[str, float]:
+    margin = np.linalg.norm((env.peg_head_pos_init - env._target_pos) * PEG_SCALE)
+    return {"in_place_margin": float(margin), **_caging_xz_margin(0.005)(env)}
+
+
+# sweep-v3 (SawyerSweepEnvV3) and sweep-into-v3 (SawyerSweepIntoGoalEnvV3), with their own
+# caging reward
+
+
+def _body_object(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    """The body "obj" and its quaternion (sweep)."""
+    return frame.body("obj"), frame.body_quaternion("obj")
+
+
+def _sweep_caging(
+    frame: Frame, obj: np.ndarray, ep: Episode, *, grip_success_margin: float
+) -> np.ndarray:
+    """The sweeps' _gripper_caging_reward (obj_radius 0.02): it grips with the pads' y
+    distance, not the effort, so it stays in float64."""
+    obj_radius, pad_success_margin = 0.02, 0.05
+    tcp = frame.tcp_center
+    delta_object_y_left_pad = frame.body("leftpad")[:, 1] - obj[:, 1]
+    delta_object_y_right_pad = obj[:, 1] - frame.body("rightpad")[:, 1]
+    # init_left_pad and init_right_pad are views of MjData (see _pick_place_caging).
+    right_margin = np.abs(np.abs(obj[:, 1] - frame.body("rightpad")[:, 1]) - pad_success_margin)
+    left_margin = np.abs(np.abs(obj[:, 1] - frame.body("leftpad")[:, 1]) - pad_success_margin)
+    caging_bounds = (obj_radius, pad_success_margin)
+    gripping_bounds = (obj_radius, grip_success_margin)
+    right_caging = tolerance(delta_object_y_right_pad, caging_bounds, right_margin)
+    left_caging = tolerance(delta_object_y_left_pad, caging_bounds, left_margin)
+    right_gripping = tolerance(delta_object_y_right_pad, gripping_bounds, right_margin)
+    left_gripping = tolerance(delta_object_y_left_pad, gripping_bounds, left_margin)
+    y_caging = hamacher_product(right_caging, left_caging)
+    y_gripping = hamacher_product(right_gripping, left_gripping)
+    tcp_obj_norm_x_z = norm(np.stack((tcp[:, 0] - obj[:, 0], tcp[:, 2] - obj[:, 2]), axis=1))
+    x_z_caging = tolerance(
+        tcp_obj_norm_x_z, (0, ep["x_z_success_margin"][0]), ep["tcp_obj_x_z_margin"]
+    )
+    caging = hamacher_product(y_caging, x_z_caging)
+    gripping = np.where(caging > 0.95, y_gripping, 0.0)
+    return (caging + gripping) / 2
+
+
+def _sweep_reward(
+    frame: Frame, obs: np.ndarray, ep: Episode, target: np.ndarray, in_place_margin: np.ndarray,
+    grip_success_margin: float,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    target_radius = 0.05
+    obj = obs[:, 4:7]
+    obj_to_target = norm(obj - target)
+    in_place = tolerance(obj_to_target, (0, target_radius), in_place_margin)
+    object_grasped = _sweep_caging(frame, obj, ep, grip_success_margin=grip_success_margin)
+    in_place_and_object_grasped = hamacher_product(object_grasped, in_place)
+    reward = (2 * object_grasped) + (6 * in_place_and_object_grasped)
+    return np.where(obj_to_target < target_radius, 10.0, reward), obj_to_target <= 0.05
+
+
+def _sweep(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    target = ep["_target_pos"]
+    return _sweep_reward(frame, obs, ep, target, ep["in_place_margin"], 0.02 + 0.01)
+
+
+def _sweep_into(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    obj = obs[:, 4:7]
+    target = np.stack((ep["_target_pos"][:, 0], ep["_target_pos"][:, 1], obj[:, 2]), axis=1)
+    in_place_margin = norm(ep["obj_init_pos"] - target)
+    return _sweep_reward(frame, obs, ep, target, in_place_margin, 0.02 + 0.005)
+
+
+def _sweep_margins(x_z_success_margin: float) -> Callable[[Any], dict[str, float]]:
+    def margins(env: Any) -> dict[str, float]:
+        init_obj_x_z = env.obj_init_pos + np.array([0.0, -env.obj_init_pos[1], 0.0])
+        init_tcp_x_z = env.init_tcp + np.array([0.0, -env.init_tcp[1], 0.0])
+        margin = np.linalg.norm(init_obj_x_z - init_tcp_x_z, ord=2) - x_z_success_margin
+        return {
+            "in_place_margin": float(np.linalg.norm(env.obj_init_pos - env._target_pos)),
+            "tcp_obj_x_z_margin": float(margin),
+            "x_z_success_margin": x_z_success_margin,
+        }
+
+    return margins
+
+
+# basketball-v3 (SawyerBasketballEnvV3)
+
+BASKETBALL_SCALE = np.array([1.0, 1.0, 2.0])
+
+
+def _basketball_object(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    return frame.body("bsktball"), frame.body_quaternion("bsktball")
+
+
+def _basketball(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    target_radius = 0.08
+    obj, tcp_opened = obs[:, 4:7], obs[:, 3]
+    # Meta-World's _target_pos is a view of the goal site's position (data.site("goal").xpos).
+    target = frame.site("goal").copy()
+    target[:, 2] = 0.3
+    target_to_obj = norm((obj - target) * BASKETBALL_SCALE)
+    target_to_obj_init = norm((ep["obj_init_pos"] - target) * BASKETBALL_SCALE)
+    in_place = tolerance(target_to_obj, (0, target_radius), target_to_obj_init)
+    tcp_to_obj = norm(obj - frame.tcp_center)
+    object_grasped, narrow = _caging_reward(
+        frame, actions, obj, ep, obj_radius=0.025, pad_success_thresh=0.06, xz_thresh=0.005,
+        high_density=True,
+    )  # fmt: skip
+    grasped = (
+        (tcp_to_obj < 0.035) & (tcp_opened > 0) & (obj[:, 2] - 0.01 > ep["obj_init_pos"][:, 2])
+    )
+    object_grasped = np.where(grasped, 1.0, object_grasped)
+    reward = mixed(narrow & ~grasped, hamacher_product, object_grasped, in_place)
+    reward = np.where(grasped, reward + (1.0 + 5.0 * in_place), reward)
+    success = target_to_obj < target_radius
+    return np.where(success, 10.0, reward), target_to_obj <= target_radius
+
+
+# shelf-place-v3 (SawyerShelfPlaceEnvV3)
+
+
+def _shelf_place(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    target_radius = 0.05
+    obj, tcp_opened, target = obs[:, 4:7], obs[:, 3], ep["_target_pos"]
+    obj_to_target = norm(obj - target)
+    tcp_to_obj = norm(obj - frame.tcp_center)
+    in_place = tolerance(obj_to_target, (0, target_radius), ep["in_place_margin"])
+    object_grasped, narrow = _caging_reward(
+        frame, actions, obj, ep, obj_radius=0.02, pad_success_thresh=0.05, xz_thresh=0.01
+    )
+    reward = mixed(narrow, hamacher_product, object_grasped, in_place)
+    x, y, z = obj[:, 0], obj[:, 1], obj[:, 2]
+    near_shelf = (z > 0.0) & (z < 0.24) & (target[:, 0] - 0.15 < x) & (x < target[:, 0] + 0.15)
+    below = near_shelf & ((target[:, 1] - 3 * target_radius) < y) & (y < target[:, 1])
+    z_scaling = (0.24 - z) / 0.24
+    y_scaling = (y - (target[:, 1] - 3 * target_radius)) / (3 * target_radius)
+    bound_loss = hamacher_product(y_scaling, z_scaling)
+    in_place = np.where(below, np.clip(in_place - bound_loss, 0.0, 1.0), in_place)
+    in_place = np.where(near_shelf & (y > target[:, 1]), 0.0, in_place)
+    lifted = (tcp_to_obj < 0.025) & (tcp_opened > 0) & (z - 0.01 > ep["obj_init_pos"][:, 2])
+    reward = np.where(lifted, mixed(narrow, np.add, reward, 1.0 + 5.0 * in_place), reward)
+    return np.where(obj_to_target < target_radius, 10.0, reward), obj_to_target <= 0.07
+
+
+def _shelf_margins(env: Any) -> dict[str, float]:
+    return {**_in_place_margin(env), **_caging_xz_margin(0.01)(env)}
+
+
+# lever-pull-v3 (SawyerLeverPullEnvV3)
+
+LEVER_SCALE = np.array([4.0, 1.0, 4.0])
+LEVER_OFFSET = np.array([0.0, 0.055, 0.07])
+
+
+def _lever_object(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    return frame.site("leverStart"), scipy_quaternion(frame.geom_matrix("objGeom"))
+
+
+def _lever_pull(
+    frame: Frame, obs: np.ndarray, actions: np.ndarray, ep: Episode
+) -> tuple[np.ndarray, np.ndarray]:
+    gripper, lever = obs[:, :3], obs[:, 4:7]
+    shoulder_to_lever = (gripper + LEVER_OFFSET - lever) * LEVER_SCALE
+    ready_to_lift = tolerance(norm(shoulder_to_lever), (0, 0.02), ep["shoulder_to_lever_init"])
+    lever_angle = -frame.joint("LeverAxis")
+    lever_error = np.abs(lever_angle - np.pi / 2.0)
+    obj_to_target = norm(lever - ep["_target_pos"])
+    in_place = tolerance(obj_to_target, (0, 0.04), ep["in_place_margin"])
+    return 10.0 * hamacher_product(ready_to_lift, in_place), lever_error <= np.pi / 24
+
+
+def _lever_margins(env: Any) -> dict[str, float]:
+    init = (env.init_tcp + LEVER_OFFSET - env._lever_pos_init) * LEVER_SCALE
+    return {
+        "shoulder_to_lever_init": float(np.linalg.norm(init)),
+        "in_place_margin": float(np.linalg.norm(env._lever_pos_init - env._target_pos)),
+    }
+
+
 OBJECT = Reads(bodies=("obj",), geoms=("objGeom",))
+
+DOOR = Reads(geoms=("handle",), joints=("doorjoint",))
+GOAL_AND_OBJECT = ("_target_pos", "obj_init_pos")
+SWEPT = Reads(bodies=("obj",), body_quaternions=True)
+PEG_SITES = (
+    "pegGrasp",
+    "pegHead",
+    "bottom_right_corner_collision_box_1",
+    "top_left_corner_collision_box_1",
+    "bottom_right_corner_collision_box_2",
+    "top_left_corner_collision_box_2",
+)
 
 CLASSES: dict[str, ClassDefinition] = {
     "reach-v3": ClassDefinition(OBJECT, _object_geom, _reach, ("_target_pos",), _reach_margins),
@@ -340,5 +756,70 @@ CLASSES: dict[str, ClassDefinition] = {
         _pick_place,
         ("_target_pos", "obj_init_pos"),
         _pick_place_margins,
+    ),
+    "door-open-v3": ClassDefinition(DOOR, _door_handle, _door_open, ("_target_pos",)),
+    "door-close-v3": ClassDefinition(
+        Reads(geoms=("handle",)),
+        _door_handle,
+        _door_close,
+        ("_target_pos", "hand_init_pos"),
+        _in_place_margin,
+    ),
+    "drawer-close-v3": ClassDefinition(
+        Reads(bodies=("drawer_link",)),
+        _drawer_close_object,
+        _drawer_close,
+        ("_target_pos",),
+        _drawer_close_margins,
+    ),
+    "drawer-open-v3": ClassDefinition(
+        Reads(bodies=("drawer_link",), body_quaternions=True),
+        _drawer_open_object,
+        _drawer_open,
+        ("_target_pos", "maxDist"),
+        _drawer_open_margins,
+    ),
+    "button-press-topdown-v3": ClassDefinition(
+        Reads(bodies=("button",), body_quaternions=True),
+        _button_object,
+        _button_press_topdown,
+        ("_target_pos", "init_tcp", "_obj_to_target_init"),
+    ),
+    "window-open-v3": ClassDefinition(
+        Reads(sites=("handleOpenStart",)),
+        _window_handle,
+        _window_open,
+        ("_target_pos",),
+        _window_open_margins,
+    ),
+    "peg-insert-side-v3": ClassDefinition(
+        Reads(sites=PEG_SITES, site_matrices=True),
+        _peg_object,
+        _peg_insert_side,
+        GOAL_AND_OBJECT,
+        _peg_margins,
+    ),
+    "sweep-v3": ClassDefinition(
+        SWEPT, _body_object, _sweep, GOAL_AND_OBJECT, _sweep_margins(0.005)
+    ),
+    "sweep-into-v3": ClassDefinition(
+        OBJECT, _object_geom, _sweep_into, GOAL_AND_OBJECT, _sweep_margins(0.01)
+    ),
+    "basketball-v3": ClassDefinition(
+        Reads(bodies=("bsktball",), sites=("goal",), body_quaternions=True),
+        _basketball_object,
+        _basketball,
+        ("obj_init_pos",),
+        _caging_xz_margin(0.005),
+    ),
+    "shelf-place-v3": ClassDefinition(
+        OBJECT, _object_geom, _shelf_place, GOAL_AND_OBJECT, _shelf_margins
+    ),
+    "lever-pull-v3": ClassDefinition(
+        Reads(sites=("leverStart",), geoms=("objGeom",), joints=("LeverAxis",)),
+        _lever_object,
+        _lever_pull,
+        ("_target_pos",),
+        _lever_margins,
     ),
 }
