@@ -24,6 +24,17 @@ For each task, in alternating rounds (the machine is shared; medians are quoted)
             step, `curvature: gauss-newton`, `curvature_subsample: 5`), on metaworld and on
             the fast env path;
   4d. the default epoch since 0.3.0: the fast env path and `curvature: gauss-newton`.
+With --physics, the columns are measured against the physics alone instead:
+  P. physics: MuJoCo's `mj_step(nstep=frame_skip)` then `mj_forward` on the task's model, the
+            two calls Meta-World's `step` makes, one process per core, random actions (the
+            mocap targets of the same random actions, computed before the clock starts; the
+            resets every 500 steps off the clock, which every other column pays for);
+  1, 1f. raw metaworld and fast `env.step`, as above;
+  1b. the batched env path (core/batched_env.py): K = 10 envs of the task stepped as one,
+            one process per core;
+  3d. sampling of a default epoch on Ray (the batched path where it covers the task);
+  4d. the default epoch, and the meta-update's share of it;
+every rate also as a ratio to P of the same round.
 Columns 4 and 4f name `curvature: exact` (Pearlmutter's product, the default before 0.3.0).
 Each column's actors build their envs before they are timed, as in an experiment's epochs
 after the first.
@@ -69,10 +80,71 @@ def raw_env_steps(task_name: str, n_steps: int, seed: int, env_backend: str) -> 
     return n_steps / (time.perf_counter() - started)
 
 
-def limit(task_name: str, n_steps: int, processes: int, env_backend: str = "metaworld") -> float:
+def physics_steps(task_name: str, n_steps: int, seed: int, env_backend: str) -> float:
+    """MuJoCo alone: the two calls of Meta-World's step on the task's model and data."""
+    import mujoco
+
+    bench = Benchmark(EnvConfig(task_name, seed, "metaworld"))
+    env = bench.make_env(task_name)
+    env.set_task(bench.task(TaskRef("train", seed % 50)))
+    env.reset()
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1, 1, size=(n_steps, 4))
+    controls = np.stack((actions[:, 3], -actions[:, 3]), axis=1)
+    targets = np.empty((n_steps, 3))
+    target = env.data.mocap_pos[0].copy()
+    for t in range(n_steps):  # the mocap targets the same actions would set, precomputed
+        if t % HORIZON == 0:
+            target = env.data.mocap_pos[0].copy()
+        target = np.clip(target + actions[t, :3] * env.action_scale, env.mocap_low, env.mocap_high)
+        targets[t] = target
+    model, data, frame_skip = env.model, env.data, env.frame_skip
+    mocap, ctrl = data.mocap_pos, data.ctrl
+    elapsed = 0.0
+    for start in range(0, n_steps, HORIZON):
+        if start:
+            env.reset()  # as often as an episode resets, but off the clock: physics only
+        started = time.perf_counter()
+        for t in range(start, min(start + HORIZON, n_steps)):
+            mocap[0] = targets[t]
+            ctrl[:] = controls[t]
+            mujoco.mj_step(model, data, nstep=frame_skip)
+            mujoco.mj_forward(model, data)
+        elapsed += time.perf_counter() - started
+    return n_steps / elapsed
+
+
+def batched_env_steps(task_name: str, n_steps: int, seed: int, env_backend: str) -> float:
+    """K = 10 envs of one task stepped as one group on the batched path, random actions."""
+    k = 10
+    bench = Benchmark(EnvConfig(task_name, seed, "batched"))
+    group = bench.group([bench.make_env(task_name) for _ in range(k)], task_name)
+    task = bench.task(TaskRef("train", seed % 50))
+    steps = max(1, n_steps // k)
+    actions = np.random.default_rng(seed).uniform(-1, 1, (steps, k, 4)).astype(np.float32)
+    group.reset(task)
+    started = time.perf_counter()
+    for t in range(steps):
+        if t % HORIZON == 0 and t:
+            group.reset(task)
+        group.step(actions[t])
+    return steps * k / (time.perf_counter() - started)
+
+
+STEPPERS = {"env": raw_env_steps, "physics": physics_steps, "batched": batched_env_steps}
+
+
+def limit(
+    task_name: str,
+    n_steps: int,
+    processes: int,
+    env_backend: str = "metaworld",
+    stepper: str = "env",
+) -> float:
+    """The summed rate of one stepping loop per process, `processes` at once."""
     jobs = [(task_name, n_steps, i, env_backend) for i in range(processes)]
     with mp.get_context("spawn").Pool(processes) as pool:
-        rates = pool.starmap(raw_env_steps, jobs)
+        rates = pool.starmap(STEPPERS[stepper], jobs)
     return sum(rates)
 
 
@@ -215,6 +287,58 @@ def raw_only(
         )
 
 
+def against_physics(tasks: list[str], rounds: int, steps: int, cpus: int) -> None:
+    """Columns P, 1, 1f, 1b, 3d and 4d, each also as a ratio to P of the same round."""
+    from workers.learner import RemoteLearner
+    from workers.rollout import RaySampler
+
+    raw = {
+        "P": ("metaworld", "physics"),
+        "1": ("metaworld", "env"),
+        "1f": ("fast", "env"),
+        "1b": ("batched", "batched"),
+    }
+    print(
+        f"{'task':<18}{'P':>7}{'1':>7}{'1f':>7}{'1b':>7}{'3d':>7}{'4d':>7}"
+        f"{'1/P':>6}{'1f/P':>6}{'1b/P':>6}{'3d/P':>6}{'4d/P':>6}{'learn':>7}{'epoch s':>8}"
+        f"   ({rounds} rounds, medians of per-round ratios)"
+    )
+    for task in tasks:
+        spec = ExperimentSpec(task=task)  # the defaults: batched where it covers the task
+        learner, sampler = RemoteLearner(spec), RaySampler(spec, cpus)
+        sampler.prepare(TaskRef("train", 0))
+        figures: dict[str, list[float]] = defaultdict(list)
+        names = list(raw)
+        for r in range(rounds):
+            for name in names[r % 4 :] + names[: r % 4]:  # rotated, so none always goes first
+                backend, stepper = raw[name]
+                figures[name].append(limit(task, steps, cpus, backend, stepper))
+            env_steps, sample_s, learn_s = ray_epoch(spec, sampler, learner, r)
+            figures["3d"].append(env_steps / sample_s)
+            figures["4d"].append(env_steps / (sample_s + learn_s))
+            figures["learn"].append(learn_s / (sample_s + learn_s))
+            figures["epoch s"].append(sample_s + learn_s)
+        sampler.shutdown()
+        learner.shutdown()
+        m = {name: statistics.median(values) for name, values in figures.items()}
+        ratio = {
+            name: statistics.median(a / p for a, p in zip(figures[name], figures["P"], strict=True))
+            for name in ("1", "1f", "1b", "3d", "4d")
+        }
+        print(
+            f"{task:<18}{m['P']:>7.0f}{m['1']:>7.0f}{m['1f']:>7.0f}{m['1b']:>7.0f}"
+            f"{m['3d']:>7.0f}{m['4d']:>7.0f}"
+            + "".join(f"{ratio[n]:>6.2f}" for n in ("1", "1f", "1b", "3d", "4d"))
+            + f"{m['learn']:>7.2f}{m['epoch s']:>8.1f}",
+            flush=True,
+        )
+        print("  by round, 1b/P: " + " ".join(
+            f"{a / p:.3f}" for a, p in zip(figures["1b"], figures["P"], strict=True)
+        ) + "; 3d/P: " + " ".join(
+            f"{a / p:.3f}" for a, p in zip(figures["3d"], figures["P"], strict=True)
+        ))  # fmt: skip
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--tasks", nargs="+", default=["reach-v3", "push-v3"])
@@ -227,6 +351,9 @@ def main() -> None:
         "--sampling-only", action="store_true", help="only 1, 3, 3b, 3n on metaworld's envs"
     )
     p.add_argument("--envpool-python", help="an interpreter with envpool installed (column 1e)")
+    p.add_argument(
+        "--physics", action="store_true", help="only P, 1, 1f, 1b, 3d, 4d, as ratios to P"
+    )
     args = p.parse_args()
     if args.raw_only:
         cpus = args.cpus or mp.cpu_count()
@@ -243,6 +370,10 @@ def main() -> None:
     cpus = cluster_cpus()
     if args.sampling_only:
         sampling_only(args.tasks, args.rounds, args.raw_steps, cpus)
+        ray.shutdown()
+        return
+    if args.physics:
+        against_physics(args.tasks, args.rounds, args.raw_steps, cpus)
         ray.shutdown()
         return
     print(f"cores used: {cpus}; {args.rounds} alternating rounds, medians\n")

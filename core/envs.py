@@ -35,8 +35,9 @@ TASK_SETS: dict[str, dict[Split, tuple[str, ...]]] = {
     for name, classes in (("ML10", ML10_V3), ("ML45", ML45_V3))
 }
 MAX_HELD_OUT_CLASSES = max(len(classes["test"]) for classes in TASK_SETS.values())
-# An env holds ~20 MB, so a rollout actor keeps the K envs of at most this many classes.
-CLASSES_KEPT = 10
+# An env holds ~21 MB, so a rollout actor keeps the K envs of at most this many classes: all
+# 15 of ML10, 3.4 GB with K = 10 (benchmarks/env_memory.py), so its meta-tests rebuild none.
+CLASSES_KEPT = 15
 
 
 def set_classes(task: str, split: Split) -> tuple[str, ...]:

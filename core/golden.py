@@ -56,6 +56,18 @@ SPEC: dict[str, Any] = dict(
 )
 
 
+# Each env backend besides SPEC's replays maml's golden run on its own path, recorded as
+# "maml@<backend>": the batched path is a second definition of its tasks, so its bits are
+# pinned as well. It was added in 0.3.0, so earlier records lack it; where this platform's
+# record has no such run, it is reported as not recorded, not as a difference.
+BACKEND_RUNS = {"maml@batched": "batched"}
+
+
+def golden_runs() -> tuple[str, ...]:
+    """The names of the golden runs: each paper algorithm's, then each backend run."""
+    return (*ALGORITHMS, *BACKEND_RUNS)
+
+
 def records() -> dict[str, Rows]:
     """Every recorded platform's rows, by platform."""
     recorded: dict[str, Rows] = json.loads(RECORDED.read_text())
@@ -68,20 +80,29 @@ def recorded() -> Rows | None:
     return platforms.get(numeric_platform(), platforms.get(UNNAMED))
 
 
-def golden_rows(algorithm: str, columns: list[str]) -> list[dict[str, Any]]:
-    """This machine's rows of the golden run, restricted to `columns`."""
-    rows = run_in_process(ExperimentSpec.model_validate({**SPEC, "algorithm": algorithm}))
+def golden_spec(run: str) -> ExperimentSpec:
+    """The spec of a golden run: SPEC with the run's algorithm, or maml on a run's backend."""
+    if run in BACKEND_RUNS:
+        return ExperimentSpec.model_validate(
+            {**SPEC, "algorithm": "maml", "env_backend": BACKEND_RUNS[run]}
+        )
+    return ExperimentSpec.model_validate({**SPEC, "algorithm": run})
+
+
+def golden_rows(run: str, columns: list[str]) -> list[dict[str, Any]]:
+    """This machine's rows of a golden run, restricted to `columns`."""
+    rows = run_in_process(golden_spec(run))
     return [{k: v for k, v in r.to_row().items() if k in columns} for r in rows]
 
 
-def first_difference(algorithm: str) -> str | None:
+def first_difference(run: str) -> str | None:
     """None where this machine reproduces the recorded rows exactly; else where it first
     departs (epoch, column, recorded value, value here), or that nothing is recorded."""
     rows = recorded()
-    if rows is None:
-        return f"no golden run recorded for this platform ({numeric_platform()})"
-    expected = rows[algorithm]
-    got = golden_rows(algorithm, list(expected[0]))
+    if rows is None or run not in rows:
+        return f"no golden run {run} recorded for this platform ({numeric_platform()})"
+    expected = rows[run]
+    got = golden_rows(run, list(expected[0]))
     for epoch, (want, have) in enumerate(zip(expected, got, strict=True)):
         for column, value in want.items():
             if have[column] != value:
@@ -94,7 +115,7 @@ def record() -> None:
     platforms = records()
     some = next(iter(platforms.values()))
     columns = [c for c in some["maml"][0] if c not in TIMING_COLUMNS]
-    platforms[numeric_platform()] = {a: golden_rows(a, columns) for a in ALGORITHMS}
+    platforms[numeric_platform()] = {run: golden_rows(run, columns) for run in golden_runs()}
     RECORDED.write_text(json.dumps(platforms, indent=1) + "\n")
 
 

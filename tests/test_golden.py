@@ -3,22 +3,27 @@
 
 import pytest
 
-from core.golden import UNNAMED, golden_rows, recorded, records
+from core.golden import BACKEND_RUNS, UNNAMED, golden_rows, golden_runs, recorded, records
 from core.machine import numeric_platform
 from core.spec import ALGORITHMS
 
 
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
-def test_the_golden_metrics_hold(algorithm):
+@pytest.mark.parametrize("run", golden_runs())
+def test_the_golden_metrics_hold(run):
     rows = recorded()  # this platform's record, else the unnamed one
     assert rows is not None, f"none for {numeric_platform()}: python -m core.golden --record"
-    expected = rows[algorithm]
-    assert golden_rows(algorithm, list(expected[0])) == expected
+    if run in BACKEND_RUNS and run not in rows:
+        pytest.skip(
+            f"{run} is not recorded for {numeric_platform()} (python -m core.golden --record)"
+        )
+    expected = rows[run]
+    assert golden_rows(run, list(expected[0])) == expected
 
 
 def test_every_platforms_record_has_every_algorithm_and_the_same_columns():
     platforms = records()
     assert UNNAMED in platforms
-    columns = {tuple(rows[a][0]) for rows in platforms.values() for a in ALGORITHMS}
+    columns = {tuple(rows[run][0]) for rows in platforms.values() for run in rows}
     assert len(columns) == 1
-    assert all(set(rows) == set(ALGORITHMS) for rows in platforms.values())
+    assert all(set(ALGORITHMS) <= set(rows) <= set(golden_runs()) for rows in platforms.values())
+    assert any(set(rows) == set(golden_runs()) for rows in platforms.values())

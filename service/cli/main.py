@@ -282,14 +282,18 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     if not args.skip_golden:
         import time
 
-        from core.golden import first_difference
+        from core.golden import BACKEND_RUNS, first_difference, golden_runs, recorded
 
-        for algorithm in ALGORITHMS:
+        platform_runs = recorded() or {}
+        for run in golden_runs():
+            if run in BACKEND_RUNS and run not in platform_runs:
+                print(f"golden run {run}: not recorded for this platform (not checked)")
+                continue
             started = time.perf_counter()
-            difference = first_difference(algorithm)
+            difference = first_difference(run)
             seconds = time.perf_counter() - started
             verdict = "reproduces" if difference is None else f"FAIL: {difference}"
-            print(f"golden run {algorithm}: {verdict} ({seconds:.0f} s)")
+            print(f"golden run {run}: {verdict} ({seconds:.0f} s)")
             golden_ok = golden_ok and difference is None
     if failures or not golden_ok:
         print(
