@@ -47,7 +47,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from core.batched_rewards import CLASSES, ClassDefinition, Episode, norm
+from core.batched_rewards import CLASSES, ClassDefinition, Episode, norm, scipy_quaternion
 
 # The Sawyer's own bodies and sites, which every observation and reward reads.
 SAWYER_BODIES = ("hand", "rightclaw", "leftclaw", "leftpad", "rightpad")
@@ -77,6 +77,8 @@ class Frame:
         self.geom_mat = np.empty((k, len(geoms), 9))
         self.qpos: np.ndarray = np.empty((k, 0))
         self.joint_address: dict[str, int] = {}
+        self.tcp_center: np.ndarray = np.empty((k, 3))
+        self.pads_y: np.ndarray = np.empty((k, 2))
 
     def body(self, name: str) -> np.ndarray:
         return self.body_pos[:, self._body[name]]
@@ -100,11 +102,19 @@ class Frame:
     def geom_matrix(self, name: str) -> np.ndarray:
         return self.geom_mat[:, self._geom[name]]
 
-    @property
-    def tcp_center(self) -> np.ndarray:
-        """The point between the two fingers (Meta-World's `tcp_center`)."""
-        center: np.ndarray = (self.site("rightEndEffector") + self.site("leftEndEffector")) / 2.0
-        return center
+    def geom_quaternion(self, name: str) -> np.ndarray:
+        """(x, y, z, w) of a geom's rotation, as Meta-World's SciPy `Rotation` gives it."""
+        return scipy_quaternion(self.geom_matrix(name))
+
+    def site_quaternion(self, name: str) -> np.ndarray:
+        return scipy_quaternion(self.site_matrix(name))
+
+    def gathered(self) -> None:
+        """After the positions are in: what every reward reads, computed once a step."""
+        # The point between the two fingers (Meta-World's `tcp_center`).
+        self.tcp_center = (self.site("rightEndEffector") + self.site("leftEndEffector")) / 2.0
+        # The y of the left and the right pad, (K, 2), as the caging rewards pair them.
+        self.pads_y = self.body_pos[:, [self._body["leftpad"], self._body["rightpad"]], 1]
 
 
 class BatchedEnvs:
@@ -160,7 +170,7 @@ class BatchedEnvs:
         obs = np.empty((self.k, 39))
         for e, env in enumerate(self.envs):
             env.set_task(task)
-            obs[e], _ = env.reset()
+            obs[e] = self._reset_one(env)
             self._mocap[e] = env.data.mocap_pos[0]
             self._prev[e] = env._prev_obs
             space = env.sawyer_observation_space
@@ -168,6 +178,22 @@ class BatchedEnvs:
             self._goal[e] = 0.0 if env._partially_observable else env._get_pos_goal()
         self.episode = self.definition.episode(self.envs)
         self._steps = 0
+        return obs
+
+    def _reset_one(self, env: Any) -> np.ndarray:
+        """Meta-World's `reset`, less its first `reset_model`: Meta-World calls `reset_model`,
+        then gymnasium's `reset`, which clears MjData (`mj_resetData`) and calls `reset_model`
+        again, from the same frozen task vector. The second call redoes all the first did,
+        so the first (50 physics steps of the hand's reset) is skipped where the replay
+        shows the same bits (`ClassDefinition.single_reset`)."""
+        if not self.definition.single_reset:
+            obs: np.ndarray = env.reset()[0]
+            return obs
+        env.curr_path_length = 0
+        mujoco.mj_resetData(env.model, env.data)
+        obs = np.asarray(env.reset_model(), dtype=np.float64)
+        env._prev_obs = obs[:18].copy()
+        obs[18:36] = env._prev_obs
         return obs
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -199,6 +225,7 @@ class BatchedEnvs:
             frame.body_quat = np.array(self._xquat)[:, self._body_ids]
         if self._reads_site_mat:
             frame.site_mat = np.array(self._site_xmat)[:, self._site_ids]
+        frame.gathered()
         self._steps += 1
         obs = self._observe()
         reward, success = self.definition.evaluate(frame, obs, actions, self.episode)
@@ -209,13 +236,10 @@ class BatchedEnvs:
         frame = self.frame
         apart = norm(frame.body("rightclaw") - frame.body("leftclaw"))
         position, quaternion = self.definition.observe_object(frame)
-        obs = np.zeros((self.k, 39))
-        obs[:, 0:3] = frame.body("hand")
-        obs[:, 3] = np.minimum(np.maximum(apart / 0.1, 0.0), 1.0)
-        obs[:, 4:7] = position
-        obs[:, 7:11] = quaternion
-        obs[:, 18:36] = self._prev
-        obs[:, 36:39] = self._goal
-        self._prev = obs[:, 0:18].copy()
+        gripper = np.minimum(np.maximum(apart / 0.1, 0.0), 1.0)[:, None]
+        padding = np.zeros((self.k, 7))
+        current = (frame.body("hand"), gripper, position, quaternion, padding)
+        obs = np.concatenate((*current, self._prev, self._goal), axis=1)
+        self._prev = obs[:, 0:18]  # unclipped, as Meta-World keeps it; obs is not returned
         clipped: np.ndarray = np.minimum(np.maximum(obs, self._low), self._high)
         return clipped

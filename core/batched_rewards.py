@@ -49,6 +49,12 @@ class ClassDefinition:
     """The env attributes the reward reads after each reset (Meta-World's names)."""
     derived: Callable[[Any], dict[str, float]] | None = None
     """Per-env constants Meta-World recomputes each step from fixed numbers (its margins)."""
+    single_reset: bool = False
+    """Whether a reset may skip Meta-World's first, redone `reset_model` (BatchedEnvs): where
+    `reset_model` moves no body of the model, so the second call's hand reset runs on the
+    same model with or without the first. Classes that move a body there (a door, a drawer,
+    a shelf) keep both calls: their hand reset runs beside the body where the first call put
+    it."""
 
     def episode(self, envs: list[Any]) -> Episode:
         """This episode's constants over K, read from the envs just after their reset."""
@@ -94,19 +100,33 @@ def tolerance(
     margin: np.ndarray | float,
     sigmoid: str = "long_tail",
 ) -> np.ndarray:
-    """reward_utils.tolerance: 1 inside `bounds`, falling off over `margin` outside."""
+    """reward_utils.tolerance: 1 inside `bounds`, falling off over `margin` outside.
+
+    Meta-World's distance outside the bounds, `where(x < lower, lower - x, x - upper)`, is
+    the larger of the two there, and inside the bounds both are at most 0; so
+    `max(lower - x, x - upper, 0)` is that distance outside and 0 inside, where either
+    sigmoid is exactly 1: the same numbers without a `where`. A zero margin (0 outside the
+    bounds) takes the `where`s, as Meta-World does."""
     lower, upper = bounds
-    in_bounds = (lower <= x) & (x <= upper)
-    zero_margin = np.asarray(margin) == 0
-    # A zero margin gives 0 outside the bounds; dividing by 1 there instead only avoids 0/0.
-    d = np.where(x < lower, lower - x, x - upper) / np.where(zero_margin, 1.0, margin)
+    outside = np.maximum(np.maximum(lower - x, x - upper), 0.0)
+    if not _all_nonzero(margin):  # some margin is 0: its rows are 0 outside the bounds
+        safe = np.where(margin == 0, 1.0, margin)
+        value = _sigmoid(outside / safe, sigmoid)
+        return np.where(margin == 0, np.where(outside > 0, 0.0, 1.0), value)
+    return _sigmoid(outside / margin, sigmoid)
+
+
+def _all_nonzero(values: np.ndarray | float) -> bool:
+    return bool(values.all()) if isinstance(values, np.ndarray) else values != 0
+
+
+def _sigmoid(d: np.ndarray, sigmoid: str) -> np.ndarray:
     if sigmoid == "long_tail":
-        falling = 1 / ((d * LONG_TAIL_SCALE) ** 2 + 1)
+        value: np.ndarray = 1 / ((d * LONG_TAIL_SCALE) ** 2 + 1)
     elif sigmoid == "gaussian":
-        falling = np.exp(-0.5 * (d * GAUSSIAN_SCALE) ** 2)
+        value = np.exp(-0.5 * (d * GAUSSIAN_SCALE) ** 2)
     else:
         raise ValueError(f"sigmoid {sigmoid!r} is not used by a covered class")
-    value: np.ndarray = np.where(in_bounds, 1.0, np.where(zero_margin, 0.0, falling))
     return value
 
 
@@ -114,6 +134,9 @@ def hamacher_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """reward_utils.hamacher_product: a b / (a + b - a b), 0 where the denominator is 0."""
     ab = a * b
     denominator = a + b - ab
+    if _all_nonzero(denominator):  # a, b in [0, 1]: it is 0 only where both are
+        quotient: np.ndarray = ab / denominator
+        return quotient
     positive = denominator > 0
     product: np.ndarray = np.where(positive, ab / np.where(positive, denominator, 1), 0.0)
     return product
@@ -138,35 +161,37 @@ def mixed(narrow: np.ndarray, expression: Callable[..., np.ndarray], *operands: 
     return result
 
 
-# SciPy's four cases, as entries of the row-major matrix (9 is a zero): component n of case c
-# is m[first] + sign * m[second], plus 1 - trace on case c's own diagonal entry (c < 3), or
-# 1 + trace as case 3's w. (0 1 2 / 3 4 5 / 6 7 8 are m00 m01 m02 / m10 m11 m12 / m20 ...)
-_QUAT_FIRST = np.array([[0, 3, 6, 7], [3, 4, 7, 2], [6, 7, 8, 3], [7, 2, 3, 9]])
-_QUAT_SECOND = np.array([[0, 1, 2, 5], [1, 4, 5, 6], [2, 5, 8, 1], [5, 6, 1, 9]])
-_QUAT_SIGN = np.array([[1, 1, 1, -1], [1, 1, 1, -1], [1, 1, 1, -1], [-1, -1, -1, 1]])
-_QUAT_DIAGONAL = np.eye(4, dtype=bool) & (np.arange(4) < 3)[:, None]
-_QUAT_TRACE = np.zeros((4, 4), dtype=bool)
-_QUAT_TRACE[3, 3] = True
+def _quaternion_cases(m: np.ndarray, trace: np.ndarray) -> tuple[Callable[[], np.ndarray], ...]:
+    """SciPy's four candidates (x, y, z, w) from a (K, 9) row-major matrix, each as SciPy
+    writes it: one for each diagonal entry, and one for the trace."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m.T
+    return (
+        lambda: np.stack((1 - trace + 2 * m00, m10 + m01, m20 + m02, m21 - m12), axis=1),
+        lambda: np.stack((m10 + m01, 1 - trace + 2 * m11, m21 + m12, m02 - m20), axis=1),
+        lambda: np.stack((m20 + m02, m21 + m12, 1 - trace + 2 * m22, m10 - m01), axis=1),
+        lambda: np.stack((m21 - m12, m02 - m20, m10 - m01, 1 + trace), axis=1),
+    )
 
 
 def scipy_quaternion(matrix: np.ndarray) -> np.ndarray:
     """(x, y, z, w) of (K, 9) rotation matrices by SciPy's `from_matrix` algorithm (Markley's:
-    the branch on the largest of the diagonal and the trace), which Meta-World calls."""
-    m = np.concatenate((matrix.reshape(-1, 9), np.zeros((len(matrix), 1))), axis=1)
+    the candidate of the largest of the diagonal and the trace), which Meta-World calls."""
+    m = matrix.reshape(-1, 9)
     trace = m[:, 0] + m[:, 4] + m[:, 8]
     choice = np.argmax(np.stack((m[:, 0], m[:, 4], m[:, 8], trace), axis=1), axis=1)
-    first, second = _QUAT_FIRST[choice], _QUAT_SECOND[choice]
-    quat = np.take_along_axis(m, first, 1) + _QUAT_SIGN[choice] * np.take_along_axis(m, second, 1)
-    # 1 - trace + 2 m_ii: 2 m_ii is m_ii + m_ii above, exactly; 1 + trace for the trace's w.
-    quat += np.where(_QUAT_DIAGONAL[choice], 1 - trace[:, None], 0.0)
-    quat += np.where(_QUAT_TRACE[choice], 1 + trace[:, None], 0.0)
+    cases = _quaternion_cases(m, trace)
+    first = int(choice[0])
+    if (choice == first).all():  # the usual case: one rotation's K copies, near each other
+        quat = cases[first]()
+    else:
+        quat = np.stack([case() for case in cases])[choice, np.arange(len(m))]
     normalised: np.ndarray = quat / norm(quat)[:, None]
     return normalised
 
 
 def _object_geom(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
     """The body "obj" and the rotation of its geom "objGeom" (reach, push, pick-place, ...)."""
-    return frame.body("obj"), scipy_quaternion(frame.geom_matrix("objGeom"))
+    return frame.body("obj"), frame.geom_quaternion("objGeom")
 
 
 def _caging_reward(
@@ -184,18 +209,14 @@ def _caging_reward(
     """SawyerXYZEnv._gripper_caging_reward (its medium density is used by no covered class).
     Its xz margin, norm(obj_init_pos[xz] - init_tcp[xz]) - xz_thresh, is `caging_xz_margin`.
     Returns the reward and the rows Meta-World computes it in float32 (`mixed`)."""
-    pad_y_lr = np.stack((frame.body("leftpad")[:, 1], frame.body("rightpad")[:, 1]), axis=1)
+    pad_y_lr = frame.pads_y
     pad_to_obj_lr = np.abs(pad_y_lr - obj[:, 1:2])
     pad_to_objinit_lr = np.abs(pad_y_lr - ep["obj_init_pos"][:, 1:2])
     caging_lr_margin = np.abs(pad_to_objinit_lr - pad_success_thresh)
-    caging_lr = [
-        tolerance(pad_to_obj_lr[:, i], (obj_radius, pad_success_thresh), caging_lr_margin[:, i])
-        for i in range(2)
-    ]
-    caging_y = hamacher_product(*caging_lr)
+    caging_lr = tolerance(pad_to_obj_lr, (obj_radius, pad_success_thresh), caging_lr_margin)
+    caging_y = hamacher_product(caging_lr[:, 0], caging_lr[:, 1])
     tcp = frame.tcp_center
-    xz = [0, 2]
-    caging_xz = tolerance(norm(tcp[:, xz] - obj[:, xz]), (0, xz_thresh), ep["caging_xz_margin"])
+    caging_xz = tolerance(_xz_distance(tcp, obj), (0, xz_thresh), ep["caging_xz_margin"])
     effort = actions[:, 3]
     gripper_closed = np.minimum(np.maximum(0, effort), desired_gripper_effort)
     gripper_closed = gripper_closed / desired_gripper_effort
@@ -206,6 +227,14 @@ def _caging_reward(
     if high_density:
         caging_and_gripping = mixed(narrow, lambda g, c: (g + c) / 2, caging_and_gripping, caging)
     return caging_and_gripping, narrow
+
+
+def _xz_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """norm(a[xz] - b[xz]), xz = [0, 2]; also Meta-World's norm of the two with y zeroed,
+    whose 0 * 0 adds nothing."""
+    dx, dz = a[:, 0] - b[:, 0], a[:, 2] - b[:, 2]
+    distance: np.ndarray = np.sqrt(dx * dx + dz * dz)
+    return distance
 
 
 def _gripping_in_float32(caging: np.ndarray, effort: np.ndarray) -> np.ndarray:
@@ -290,7 +319,7 @@ def _pick_place_caging(
     left_caging = tolerance(delta_object_y_left_pad, bounds, left_caging_margin)
     y_caging = hamacher_product(left_caging, right_caging)
     # Meta-World zeroes y (tcp + [0, -tcp_y, 0]), which leaves x and z as they are.
-    tcp_obj_norm_x_z = norm(np.stack((tcp[:, 0] - obj[:, 0], tcp[:, 2] - obj[:, 2]), axis=1))
+    tcp_obj_norm_x_z = _xz_distance(tcp, obj)
     x_z_caging = tolerance(tcp_obj_norm_x_z, (0, x_z_success_margin), ep["tcp_obj_x_z_margin"])
     effort = actions[:, 3]
     gripper_closed = np.minimum(np.maximum(0, effort), 1)
@@ -331,7 +360,7 @@ def _pick_place_margins(env: Any) -> dict[str, float]:
 
 
 def _door_handle(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
-    return frame.geom("handle"), scipy_quaternion(frame.geom_matrix("handle"))
+    return frame.geom("handle"), frame.geom_quaternion("handle")
 
 
 def _door_open(
@@ -499,7 +528,7 @@ PEG_SCALE = np.array([1.0, 2.0, 2.0])
 
 
 def _peg_object(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
-    return frame.site("pegGrasp"), scipy_quaternion(frame.site_matrix("pegGrasp"))
+    return frame.site("pegGrasp"), frame.site_quaternion("pegGrasp")
 
 
 def rect_prism_tolerance(curr: np.ndarray, zero: np.ndarray, one: np.ndarray) -> np.ndarray:
@@ -580,7 +609,7 @@ def _sweep_caging(
     left_gripping = tolerance(delta_object_y_left_pad, gripping_bounds, left_margin)
     y_caging = hamacher_product(right_caging, left_caging)
     y_gripping = hamacher_product(right_gripping, left_gripping)
-    tcp_obj_norm_x_z = norm(np.stack((tcp[:, 0] - obj[:, 0], tcp[:, 2] - obj[:, 2]), axis=1))
+    tcp_obj_norm_x_z = _xz_distance(tcp, obj)
     x_z_caging = tolerance(
         tcp_obj_norm_x_z, (0, ep["x_z_success_margin"][0]), ep["tcp_obj_x_z_margin"]
     )
@@ -707,7 +736,7 @@ LEVER_OFFSET = np.array([0.0, 0.055, 0.07])
 
 
 def _lever_object(frame: Frame) -> tuple[np.ndarray, np.ndarray]:
-    return frame.site("leverStart"), scipy_quaternion(frame.geom_matrix("objGeom"))
+    return frame.site("leverStart"), frame.geom_quaternion("objGeom")
 
 
 def _lever_pull(
@@ -746,16 +775,19 @@ PEG_SITES = (
 )
 
 CLASSES: dict[str, ClassDefinition] = {
-    "reach-v3": ClassDefinition(OBJECT, _object_geom, _reach, ("_target_pos",), _reach_margins),
+    "reach-v3": ClassDefinition(
+        OBJECT, _object_geom, _reach, ("_target_pos",), _reach_margins, single_reset=True
+    ),
     "push-v3": ClassDefinition(
-        OBJECT, _object_geom, _push, ("_target_pos", "obj_init_pos"), _push_margins
+        OBJECT, _object_geom, _push, GOAL_AND_OBJECT, _push_margins, single_reset=True
     ),
     "pick-place-v3": ClassDefinition(
         OBJECT,
         _object_geom,
         _pick_place,
-        ("_target_pos", "obj_init_pos"),
+        GOAL_AND_OBJECT,
         _pick_place_margins,
+        single_reset=True,
     ),
     "door-open-v3": ClassDefinition(DOOR, _door_handle, _door_open, ("_target_pos",)),
     "door-close-v3": ClassDefinition(
@@ -800,10 +832,10 @@ CLASSES: dict[str, ClassDefinition] = {
         _peg_margins,
     ),
     "sweep-v3": ClassDefinition(
-        SWEPT, _body_object, _sweep, GOAL_AND_OBJECT, _sweep_margins(0.005)
+        SWEPT, _body_object, _sweep, GOAL_AND_OBJECT, _sweep_margins(0.005), single_reset=True
     ),
     "sweep-into-v3": ClassDefinition(
-        OBJECT, _object_geom, _sweep_into, GOAL_AND_OBJECT, _sweep_margins(0.01)
+        OBJECT, _object_geom, _sweep_into, GOAL_AND_OBJECT, _sweep_margins(0.01), single_reset=True
     ),
     "basketball-v3": ClassDefinition(
         Reads(bodies=("bsktball",), sites=("goal",), body_quaternions=True),
