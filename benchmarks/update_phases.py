@@ -9,8 +9,9 @@ Its phases, each timed by a wrapper around the function that does it:
 
   advantages   the baseline's fit and GAE on each D'_i (`compute_advantages`);
   gradient     the outer losses' gradient through the inner step (`meta_gradient`);
-  curvature    the products with J^T F J that conjugate gradient asks for;
-  cg           conjugate gradient itself, less those products;
+  curvature    every product with J^T F J (conjugate gradient's, and the one that sizes
+               the step), with how many there were;
+  cg           conjugate gradient itself, less its products;
   line search  the trial points' losses and KLs (`backtracking_line_search`);
   other        the rest of `meta_update` (the outer data, Python, copies).
 """
@@ -46,15 +47,19 @@ class Clock:
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
+        self.products = 0
+        self.in_cg = False
 
     def wrap(self, module: Any, name: str, phase: str) -> None:
         inner: Callable[..., Any] = getattr(module, name)
 
         def timed(*args: Any, **kwargs: Any) -> Any:
             started = time.perf_counter()
+            self.in_cg = phase == "cg"
             try:
                 return inner(*args, **kwargs)
             finally:
+                self.in_cg = False
                 self.seconds[phase] += time.perf_counter() - started
 
         setattr(module, name, timed)
@@ -72,7 +77,10 @@ class Clock:
                     result: torch.Tensor = product(v)
                     return result
                 finally:
-                    self.seconds["curvature"] += time.perf_counter() - started
+                    seconds = time.perf_counter() - started
+                    self.seconds["curvature"] += seconds
+                    self.seconds["cg products"] += seconds if self.in_cg else 0.0
+                    self.products += 1
 
             return timed
 
@@ -91,24 +99,28 @@ def main() -> None:
     spec = ExperimentSpec(task="reach-v3")
     pre, post = synthetic_batch(np.random.default_rng(0), args.tasks, args.episodes, args.steps)
     rounds: list[dict[str, float]] = []
+    products: list[int] = []
     for _ in range(args.rounds):
         learner = MetaLearner(spec)
         learner.adapt(pre, keep=0)
         clock.seconds.clear()
+        clock.products = 0
         started = time.perf_counter()
         learner.meta_update(post, 0, list(range(len(post))))
         total = time.perf_counter() - started
         shares = dict(clock.seconds)
-        shares["cg"] = shares.get("cg", 0.0) - shares.get("curvature", 0.0)
+        shares["cg"] = shares.get("cg", 0.0) - shares.pop("cg products", 0.0)
         shares["other"] = total - sum(shares.get(p, 0.0) for p in PHASES[:-1])
         shares["total"] = total
         rounds.append(shares)
+        products.append(clock.products)
     print(f"one default meta-update, {args.tasks} x {args.episodes} x {args.steps}, medians:")
     total = statistics.median(r["total"] for r in rounds)
     print(f"  {'total':<12}{total:8.2f} s")
     for phase in PHASES:
         seconds = statistics.median(r.get(phase, 0.0) for r in rounds)
         print(f"  {phase:<12}{seconds:8.2f} s  {seconds / total:6.1%}")
+    print(f"  ({statistics.median(products):.0f} curvature products an update)")
 
 
 if __name__ == "__main__":
