@@ -66,6 +66,13 @@ class Settings(BaseSettings):
     user_quota: int | None = Field(
         None, ge=1, description="queued and running experiments per user at most (429 past it)"
     )
+    max_user_priority: int = Field(
+        10,
+        ge=-1000,
+        le=1000,
+        description="the highest priority a non-admin may give (403 above it, while "
+        "authentication is on)",
+    )
 
     @property
     def runs_experiments(self) -> bool:

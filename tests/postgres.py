@@ -25,8 +25,9 @@ def binaries() -> Path | None:
 
 
 @contextmanager
-def temporary_server() -> Iterator[str]:
-    """Start a cluster; yield its base URL (no database name); stop and delete it after."""
+def temporary_server(password: str | None = None) -> Iterator[str]:
+    """Start a cluster; yield its base URL (no database name); stop and delete it after.
+    With a password, the server asks every client for it (scram-sha-256, not trust)."""
     bin_dir = binaries()
     assert bin_dir is not None
     # PostgreSQL refuses to run as root: as root, the cluster belongs to the postgres user,
@@ -41,11 +42,19 @@ def temporary_server() -> Iterator[str]:
         command = [*as_postgres, *map(str, args)]
         subprocess.run(command, check=True, capture_output=True, text=True, timeout=120)
 
-    run(bin_dir / "initdb", "-D", data, "-A", "trust", "-U", "postgres", "--no-sync")
+    auth = ["-A", "trust"]
+    if password is not None:
+        password_file = root / "password"
+        password_file.write_text(password)
+        if as_postgres:
+            shutil.chown(password_file, "postgres", "postgres")
+        auth = ["-A", "scram-sha-256", f"--pwfile={password_file}"]
+    run(bin_dir / "initdb", "-D", data, *auth, "-U", "postgres", "--no-sync")
     options = f"-p {port} -k {root} -c listen_addresses=127.0.0.1 -c fsync=off"
     run(bin_dir / "pg_ctl", "-D", data, "-l", root / "server.log", "-w", "-o", options, "start")
     try:
-        yield f"postgresql+psycopg://postgres@127.0.0.1:{port}"
+        user = "postgres" if password is None else f"postgres:{password}"
+        yield f"postgresql+psycopg://{user}@127.0.0.1:{port}"
     finally:
         run(bin_dir / "pg_ctl", "-D", data, "-m", "immediate", "-w", "stop")
         shutil.rmtree(root, ignore_errors=True)

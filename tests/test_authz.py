@@ -2,9 +2,14 @@
 SQLite and PostgreSQL. The routes come from the app itself, so a new route without an
 access class here fails the test instead of skipping it."""
 
+import httpx
+import pytest
+
+from service.cli.local import LocalService
 from service.storage import store
 from service.storage.db import make_engine, make_sessionmaker
 from service.storage.models import Role
+from tests.conftest import metarl
 from tests.test_api import client_for
 from tests.test_auth import SPEC, SWEEP, bearer
 
@@ -99,3 +104,177 @@ def test_every_route_admits_exactly_the_callers_its_access_class_allows(tmp_path
                 if (expected is None and not allowed) or (expected is not None and got != expected):
                     answers[(method, template, caller)] = (got, expected or "allowed")
         assert answers == {}
+
+
+# Safe on a lab network: each case below was seen to fail before its fix.
+
+
+@pytest.fixture
+def lab(tmp_path):
+    """Authentication on (users), a quota of 2, the default priority ceiling (10)."""
+    with client_for(tmp_path, user_quota=2, api_token=ADMIN_TOKEN) as api:
+        sessions = make_sessionmaker(make_engine(f"sqlite:///{tmp_path / 'metarl.sqlite'}"))
+        with sessions() as session:
+            keys = {n: bearer(store.add_user(session, n, r)) for n, r in LAB_ROLES.items()}
+        yield api, keys, tmp_path
+
+
+ADMIN_TOKEN = "an-admin-token-" + "x7Qp2RtZ9kLm4VbN8cJw"
+LAB_ROLES = {"alice": Role.SUBMIT, "bob": Role.SUBMIT, "boss": Role.ADMIN}
+
+
+def database_bytes(data_dir) -> bytes:
+    return b"".join(p.read_bytes() for p in data_dir.glob("metarl.sqlite*"))
+
+
+def test_a_key_in_the_query_string_is_refused_and_stored_nowhere(lab):
+    api, keys, data_dir = lab
+    alice_key = keys["alice"]["Authorization"].removeprefix("Bearer ")
+    for method in ("POST", "GET"):
+        for query in ({"token": alice_key}, {"owner": alice_key}, {"key": "x"}):
+            answer = api.request(method, "/experiments", params=query, json=SPEC)
+            assert answer.status_code == 400, (method, query)
+            assert "Authorization header" in answer.json()["detail"]
+    api.post("/experiments", params={"access_token": ADMIN_TOKEN}, json=SPEC)
+    assert api.get("/experiments", headers=keys["boss"]).json()["total"] == 0
+    audit = api.get("/audit", headers=keys["boss"]).json()["items"]
+    assert audit and all(e["status_code"] == 400 for e in audit)
+    assert all("[redacted]" in e["path"] for e in audit if "owner" not in e["path"])
+    stored = database_bytes(data_dir)
+    assert alice_key.encode() not in stored and ADMIN_TOKEN.encode() not in stored
+
+
+def test_the_access_log_and_the_audit_rows_keep_no_key_and_no_more_than_their_cap(lab):
+    import logging
+
+    from service.api.redaction import MAX_LOGGED_QUERY, AccessLogRedaction
+
+    record = logging.LogRecord(
+        "uvicorn.access", logging.INFO, "", 0, '%s - "%s %s HTTP/%s" %d',
+        ("127.0.0.1:5", "POST", "/experiments?token=mrl_abc&task=reach-v3", "1.1", 400), None,
+    )  # fmt: skip
+    AccessLogRedaction(None).filter(record)
+    assert "mrl_abc" not in record.getMessage() and "task=reach-v3" in record.getMessage()
+    api, keys, _ = lab
+    api.post("/experiments", params={"owner": "a" * 60_000}, json=SPEC, headers=keys["alice"])
+    (row,) = api.get("/audit", headers=keys["boss"]).json()["items"]
+    assert len(row["path"]) <= len("/experiments?") + MAX_LOGGED_QUERY + len("...[cut]")
+
+
+def test_a_key_in_another_scheme_or_an_empty_bearer_is_refused_on_reads_too(lab):
+    api, keys, _ = lab
+    for header in ("Token junk", "Basic YWxpY2U6cHc=", "Bearer ", "Bearer"):
+        answer = api.get("/experiments", headers={"Authorization": header})
+        assert answer.status_code == 401, header
+    assert api.get("/experiments").status_code == 200  # no header: an anonymous read
+    assert api.get("/experiments", headers=keys["alice"]).status_code == 200
+
+
+def test_a_retry_counts_against_the_quota(lab):
+    api, keys, _ = lab  # quota 2
+    ids = [api.post("/experiments", json=SPEC, headers=keys["alice"]).json()["id"] for _ in "ab"]
+    for i in ids:
+        assert api.post(f"/experiments/{i}/cancel", headers=keys["alice"]).status_code == 200
+    assert api.post("/experiments", json=SPEC, headers=keys["alice"]).status_code == 201
+    assert api.post(f"/experiments/{ids[0]}/retry", headers=keys["alice"]).status_code == 200
+    refused = api.post(f"/experiments/{ids[1]}/retry", headers=keys["alice"])
+    assert refused.status_code == 429 and "quota is 2" in refused.json()["detail"]
+    assert api.get(f"/experiments/{ids[1]}").json()["status"] == "cancelled"
+
+
+def test_idempotency_keys_live_in_each_users_namespace_and_replay_before_the_quota(lab):
+    api, keys, _ = lab
+    reuse = {"Idempotency-Key": "K"}
+    bobs = api.post("/experiments", json=SPEC, headers={**keys["bob"], **reuse})
+    alices = api.post("/experiments", json=SPEC, headers={**keys["alice"], **reuse})
+    assert bobs.status_code == 201 and alices.status_code == 201
+    assert (bobs.json()["owner"], alices.json()["owner"]) == ("bob", "alice")
+    assert alices.json()["id"] != bobs.json()["id"]
+    api.post("/experiments", json=SPEC, headers=keys["alice"])  # alice is at her quota (2)
+    replay = api.post("/experiments", json=SPEC, headers={**keys["alice"], **reuse})
+    assert replay.status_code == 200 and replay.json()["id"] == alices.json()["id"]
+    assert api.post("/experiments", json=SPEC, headers=keys["alice"]).status_code == 429
+
+
+def test_only_admins_give_a_priority_above_the_ceiling(lab):
+    api, keys, _ = lab  # ceiling 10
+    high = {"priority": 1000}
+    refused = api.post("/experiments", json=SPEC, params=high, headers=keys["alice"])
+    assert refused.status_code == 403 and "above 10" in refused.json()["detail"]
+    sweep = api.post("/sweeps", json={**SWEEP, **high}, headers=keys["alice"])
+    assert sweep.status_code == 403
+    mine = api.post("/experiments", json=SPEC, params={"priority": 10}, headers=keys["alice"])
+    assert mine.status_code == 201
+    path = f"/experiments/{mine.json()['id']}"
+    assert api.patch(path, json=high, headers=keys["alice"]).status_code == 403
+    assert api.patch(path, json=high, headers=keys["boss"]).json()["priority"] == 1000
+
+
+@pytest.mark.subprocess
+def test_a_weak_admin_token_is_refused_on_a_network_address(tmp_path):
+    for weak in ("a", " ", "x" * 40, "short-but-random-9f3K"):
+        refused = metarl(
+            "serve", "--host", "0.0.0.0", "--data-dir", str(tmp_path), "--no-workers",
+            env={"METARL_API_TOKEN": weak},
+        )  # fmt: skip
+        assert refused.returncode != 0, weak
+        assert "refusing METARL_API_TOKEN" in refused.stderr and "Traceback" not in refused.stderr
+
+
+def test_the_cli_takes_its_key_from_a_file_or_the_environment_and_warns_on_the_command_line(
+    tmp_path, monkeypatch, capsys
+):
+    import argparse
+
+    from service.cli.main import client_token
+
+    key_file = tmp_path / "key"
+    key_file.write_text("mrl_from_file\n")
+    args = argparse.Namespace(token_file=str(key_file), token=None)
+    assert client_token(args) == "mrl_from_file"
+    monkeypatch.setenv("METARL_TOKEN", "mrl_from_env")
+    assert client_token(argparse.Namespace(token_file=None, token=None)) == "mrl_from_env"
+    assert capsys.readouterr().err == ""
+    assert client_token(argparse.Namespace(token_file=None, token="mrl_typed")) == "mrl_typed"
+    assert "visible to other users in `ps`" in capsys.readouterr().err
+
+
+@pytest.mark.subprocess
+def test_serve_starts_on_a_password_protected_postgresql_and_prints_no_password(tmp_path):
+    from tests.postgres import binaries, new_database, temporary_server
+
+    if binaries() is None:
+        pytest.skip("PostgreSQL's binaries are not installed")
+    password = "pg-pass-" + "Zq81xW"
+    with temporary_server(password=password) as server_url:
+        url = new_database(server_url)
+        service = LocalService(tmp_path, {"DATABASE_URL": url}, serve_args=("--no-workers",))
+        service.start(timeout=120)
+        try:
+            assert httpx.get(f"{service.url}/health").status_code == 200
+        finally:
+            service.stop()
+        printed = service.log.read_text()
+        assert "metarl serving on" in printed and password not in printed
+
+
+def test_the_data_directory_and_database_it_makes_are_private_and_others_get_a_warning(
+    tmp_path, caplog
+):
+    import stat
+
+    fresh = tmp_path / "fresh"
+    with client_for(fresh) as api:
+        api.post("/experiments", json=SPEC)  # a write: the -wal and -shm files exist now
+    assert stat.S_IMODE(fresh.stat().st_mode) == 0o700
+    files = list(fresh.glob("metarl.sqlite*"))
+    assert len(files) >= 1 and all(stat.S_IMODE(f.stat().st_mode) == 0o600 for f in files)
+    shared = tmp_path / "shared"
+    shared.mkdir(mode=0o755)
+    (shared / "metarl.sqlite").touch(mode=0o644)
+    shared.chmod(0o755)
+    (shared / "metarl.sqlite").chmod(0o644)
+    with caplog.at_level("WARNING"), client_for(shared):
+        pass
+    warned = " ".join(r.getMessage() for r in caplog.records)
+    assert "can be read by other users" in warned and "chmod 600" in warned

@@ -18,12 +18,19 @@ from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service import provenance
+from service.api.redaction import carries_secret, redact_query
 from service.api.routers import audit, dashboard, experiments, health, results, sweeps
 from service.settings import Settings
 from service.storage import store
-from service.storage.db import make_engine, make_sessionmaker, upgrade_to_head
+from service.storage.db import (
+    make_engine,
+    make_sessionmaker,
+    prepare_data_dir,
+    upgrade_to_head,
+)
 
 log = logging.getLogger(__name__)
+MAX_LOGGED_PATH = 512  # characters of a request path an audit row keeps
 
 
 class BodySizeLimit:
@@ -66,12 +73,31 @@ class BodySizeLimit:
         await response(scope, receive, send)
 
 
+class SecretsInUrls:
+    """400 for a request whose query string holds a key, before any handler (the audit log,
+    outside it, records the request with the key redacted: service.api.redaction)."""
+
+    def __init__(self, app: ASGIApp, api_token: str | None) -> None:
+        self.app = app
+        self.api_token = api_token
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        query = scope.get("query_string", b"").decode("latin-1") if scope["type"] == "http" else ""
+        if query and carries_secret(query, self.api_token):
+            detail = "a key goes in the Authorization header (Bearer), never in the URL"
+            await JSONResponse({"detail": detail}, status_code=400)(scope, receive, send)
+            return
+        await self.app(scope, receive, send)
+
+
 class AuditLog:
     """Every write request (POST, PUT, PATCH, DELETE) lands in the audit log once answered,
     allowed or refused: who (the key's user, set by service.api.deps.get_caller), what, the
     answer's status, and the client's address."""
 
     WRITES = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+    # The audit row keeps the path to this length and the query redacted and cut
+    # (service.api.redaction): a caller cannot grow a row without bound.
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
@@ -91,10 +117,12 @@ class AuditLog:
             await self.app(scope, receive, send_and_note)
         finally:
             query = scope.get("query_string", b"").decode("latin-1")
+            api_token = scope["app"].state.settings.api_token
             entry = dict(
                 actor=scope.get("state", {}).get("actor"),
                 method=scope["method"],
-                path=scope["path"] + (f"?{query}" if query else ""),
+                path=scope["path"][:MAX_LOGGED_PATH]
+                + (f"?{redact_query(query, api_token)}" if query else ""),
                 status_code=answered[0] if answered else 500,
                 address=(scope.get("client") or (None,))[0],
             )
@@ -152,8 +180,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        settings.data_dir.mkdir(parents=True, exist_ok=True)
         url = settings.resolved_database_url
+        for warning in prepare_data_dir(settings.data_dir, url):
+            log.warning(warning)
         upgrade_to_head(url)
         engine = make_engine(url)
         app.state.sessions = make_sessionmaker(engine)
@@ -186,6 +215,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(store.QuotaExceededError, refusal(429, retry_later))
     app.add_exception_handler(store.IdempotencyConflictError, refusal(409))
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(SecretsInUrls, api_token=settings.api_token)
     app.add_middleware(AuditLog)  # outermost: refusals by the size limit are logged too
     for module in (experiments, sweeps, results, audit, health, dashboard):
         app.include_router(module.router)

@@ -89,7 +89,13 @@ def get_caller(
 ) -> Caller:
     """Resolve the key, if any; a key that is given but wrong is refused even for a read."""
     auth_on = settings.api_token is not None or store.has_users(session)
-    if credentials is None or not auth_on:
+    if not auth_on:
+        return Caller(None, None, auth_on)
+    if credentials is None:
+        # Given means checked: a header in another scheme (Basic, Token) or an empty Bearer
+        # is a key that is not valid, not an anonymous call.
+        if request.headers.get("authorization") is not None:
+            raise unauthorized("the Authorization header must be `Bearer <key>`")
         return Caller(None, None, auth_on)
     key = credentials.credentials
     if settings.api_token is not None and secrets.compare_digest(
@@ -138,6 +144,17 @@ def may_change(caller: Caller, owner: str | None, what: str) -> None:
     whose = f"belongs to {owner}" if owner else "has no owner"
     raise HTTPException(
         status.HTTP_403_FORBIDDEN, f"{what} {whose}; only its owner or an admin may change it"
+    )
+
+
+def allowed_priority(caller: Caller, settings: Settings, priority: int) -> None:
+    """403 for a priority above METARL_MAX_USER_PRIORITY unless the caller is an admin."""
+    if not caller.auth_on or caller.role is Role.ADMIN or priority <= settings.max_user_priority:
+        return
+    raise HTTPException(
+        status.HTTP_403_FORBIDDEN,
+        f"priority {priority} is above {settings.max_user_priority}, the most a "
+        f"{caller.role} key may give; ask an admin",
     )
 
 

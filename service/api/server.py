@@ -10,7 +10,9 @@ from types import FrameType
 import uvicorn
 
 from service.api.app import create_app
+from service.api.redaction import AccessLogRedaction
 from service.settings import Settings
+from service.storage.db import printable_url
 
 
 class GracefulServer(uvicorn.Server):
@@ -38,7 +40,7 @@ def serve(settings: Settings) -> None:
     )
     print(
         f"metarl serving on http://{settings.host}:{settings.port} "
-        f"(database {settings.resolved_database_url})",
+        f"(database {printable_url(settings.resolved_database_url)})",
         flush=True,
     )
     config = uvicorn.Config(
@@ -48,4 +50,6 @@ def serve(settings: Settings) -> None:
         log_level="info",
         access_log=settings.access_log,
     )
+    # After uvicorn's Config, which configures its loggers.
+    logging.getLogger("uvicorn.access").addFilter(AccessLogRedaction(settings.api_token))
     GracefulServer(config).run()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -161,9 +162,15 @@ def is_loopback(host: str) -> bool:
 
 def open_database(settings: Any):
     """A session factory on the service's database, migrated to the newest schema."""
-    from service.storage.db import make_engine, make_sessionmaker, upgrade_to_head
+    from service.storage.db import (
+        make_engine,
+        make_sessionmaker,
+        prepare_data_dir,
+        upgrade_to_head,
+    )
 
-    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    for warning in prepare_data_dir(settings.data_dir, settings.resolved_database_url):
+        print(f"warning: {warning}", file=sys.stderr)
     upgrade_to_head(settings.resolved_database_url)
     return make_sessionmaker(make_engine(settings.resolved_database_url))
 
@@ -175,10 +182,11 @@ def users_exist(settings: Any) -> bool:
     from service.storage import store
     from service.storage.db import make_engine, make_sessionmaker
 
-    url = make_url(settings.resolved_database_url)
-    if url.get_backend_name() == "sqlite" and not Path(url.database or "").is_file():
+    url = settings.resolved_database_url
+    parsed = make_url(url)
+    if parsed.get_backend_name() == "sqlite" and not Path(parsed.database or "").is_file():
         return False
-    engine = make_engine(str(url))
+    engine = make_engine(url)  # the URL as given: str() of a parsed one masks its password
     try:
         with engine.connect() as connection:
             if not inspect(connection).has_table("users"):
@@ -201,8 +209,29 @@ def cmd_serve(args: argparse.Namespace) -> int:
             "users add NAME --role admin`) or set METARL_API_TOKEN, or pass --insecure if "
             "the network is yours alone"
         )
+    if not is_loopback(settings.host) and settings.api_token is not None:
+        refuse_weak_token(settings.api_token)
     serve(settings)
     return 0
+
+
+MIN_TOKEN_CHARACTERS = 32
+
+
+def refuse_weak_token(token: str) -> None:
+    """An admin key that a network will see must be long and random-looking: 32 characters
+    or more, no whitespace, and not a few characters repeated."""
+    if (
+        len(token) < MIN_TOKEN_CHARACTERS
+        or any(c.isspace() for c in token)
+        or len(set(token)) < MIN_TOKEN_CHARACTERS // 4
+    ):
+        raise ValueError(
+            f"refusing METARL_API_TOKEN on a non-loopback address: it must be at least "
+            f"{MIN_TOKEN_CHARACTERS} random-looking characters without spaces (it has "
+            f"{len(token)}); make one with `python3 -c 'import secrets; "
+            "print(secrets.token_urlsafe(32))'`"
+        )
 
 
 def cmd_users(args: argparse.Namespace) -> int:
@@ -308,10 +337,27 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     return 0
 
 
+def client_token(args: argparse.Namespace) -> str | None:
+    """The key: --token-file, --token (with a warning), $METARL_TOKEN, $METARL_API_TOKEN."""
+    if args.token_file is not None:
+        try:
+            return Path(args.token_file).read_text().strip() or None
+        except OSError as error:
+            raise ValueError(f"cannot read --token-file {args.token_file}: {error}") from error
+    if args.token is not None:
+        print(
+            "warning: a key given with --token is visible to other users in `ps` and stays in "
+            "the shell's history; use --token-file or $METARL_TOKEN",
+            file=sys.stderr,
+        )
+        return str(args.token)
+    return os.environ.get("METARL_TOKEN") or os.environ.get("METARL_API_TOKEN")
+
+
 def client(args: argparse.Namespace):
     from service.cli.client import ApiClient
 
-    return ApiClient(args.url, args.token)
+    return ApiClient(args.url, client_token(args))
 
 
 def print_experiment(e: dict[str, Any]) -> None:
@@ -492,7 +538,15 @@ def add_client_flags(p: argparse.ArgumentParser) -> None:
         "--url", default=None, help="the service (default $METARL_URL or http://127.0.0.1:8000)"
     )
     p.add_argument(
-        "--token", default=None, help="your key, or the admin token (default $METARL_API_TOKEN)"
+        "--token-file",
+        default=None,
+        help="a file holding your key (default: $METARL_TOKEN, then $METARL_API_TOKEN)",
+    )
+    p.add_argument(
+        "--token",
+        default=None,
+        help="your key on the command line, where `ps` and the shell's history see it: "
+        "prefer --token-file or $METARL_TOKEN",
     )
 
 

@@ -26,7 +26,13 @@ import uuid
 
 from service.settings import Settings
 from service.storage import store
-from service.storage.db import make_engine, make_sessionmaker, upgrade_to_head
+from service.storage.db import (
+    make_engine,
+    make_sessionmaker,
+    prepare_data_dir,
+    printable_url,
+    upgrade_to_head,
+)
 
 log = logging.getLogger(__name__)
 
@@ -38,7 +44,8 @@ def run_worker(settings: Settings, worker_id: str | None = None) -> int:
     from service.execution.pool import WorkerPool
 
     url = settings.resolved_database_url
-    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    for warning in prepare_data_dir(settings.data_dir, url):
+        log.warning(warning)
     upgrade_to_head(url)
     engine = make_engine(url)
     pool = WorkerPool(settings, make_sessionmaker(engine), worker_id)
@@ -52,7 +59,7 @@ def run_worker(settings: Settings, worker_id: str | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     pool.start()  # Ray's driver set-up keeps our SIGTERM handler (workers/cluster.py)
-    print(f"metarl worker {pool.worker_id} polling {url}", flush=True)
+    print(f"metarl worker {pool.worker_id} polling {printable_url(url)}", flush=True)
     stop.wait()
     log.info("stopping the worker pool: finishing running epochs")
     pool.stop()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 from alembic import command
@@ -42,6 +44,38 @@ def alembic_config(url: str) -> Config:
 
 def upgrade_to_head(url: str) -> None:
     command.upgrade(alembic_config(url), "head")
+
+
+def prepare_data_dir(data_dir: Path, url: str) -> list[str]:
+    """The data directory (0700) and the SQLite database file (0600), made where missing, so
+    that other users of the machine cannot read the key hashes, the audit log and the
+    results; SQLite gives its -wal and -shm files the database file's mode. Returns a
+    warning for each existing one that others may read (it is left as it is)."""
+    from sqlalchemy.engine import make_url
+
+    if not data_dir.exists():
+        data_dir.mkdir(parents=True, mode=0o700)
+    paths = [data_dir]
+    parsed = make_url(url)
+    if parsed.get_backend_name() == "sqlite" and parsed.database not in (None, "", ":memory:"):
+        database = Path(parsed.database)
+        if not database.exists():
+            database.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+            os.close(os.open(database, os.O_CREAT | os.O_WRONLY, 0o600))  # an empty database
+        paths += [database, *(Path(f"{database}{end}") for end in ("-wal", "-shm"))]
+    return [
+        f"{path} can be read by other users of this machine (mode "
+        f"{stat.S_IMODE(path.stat().st_mode):o}); chmod {'700' if path.is_dir() else '600'} it"
+        for path in paths
+        if path.exists() and path.stat().st_mode & 0o077
+    ]
+
+
+def printable_url(url: str) -> str:
+    """The URL with its password masked, for logs and the terminal."""
+    from sqlalchemy.engine import make_url
+
+    return make_url(url).render_as_string(hide_password=True)
 
 
 def backup_sqlite(url: str, target: Path) -> None:

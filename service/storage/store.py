@@ -107,6 +107,45 @@ class IdempotencyConflictError(Exception):
     """An Idempotency-Key that was used for a different experiment spec."""
 
 
+def scoped_key(owner: str | None, key: str) -> str:
+    """The stored form of a user's Idempotency-Key: each user has a namespace of their own,
+    so one user's key never names another's experiment (a digest: a key may be 200
+    characters, and so is the column). Without authentication there is one namespace."""
+    if owner is None:
+        return key
+    return "user:" + hashlib.sha256(f"{owner}\x00{key}".encode()).hexdigest()
+
+
+def _keyed(session: Session, owner: str | None, key: str) -> Experiment | None:
+    """The experiment this caller's key names; a key stored before keys were scoped counts
+    where it is the same user's."""
+    if owner is None:
+        return session.scalar(select(Experiment).where(Experiment.idempotency_key == key))
+    scoped = Experiment.idempotency_key == scoped_key(owner, key)
+    legacy = (Experiment.idempotency_key == key) & (Experiment.owner == owner)
+    return session.scalar(select(Experiment).where(scoped | legacy))
+
+
+def replayed(
+    session: Session,
+    spec: ExperimentSpec,
+    idempotency_key: str | None,
+    key_ttl: timedelta,
+    owner: str | None,
+) -> Experiment | None:
+    """The experiment an earlier submission with this key made, if the key is live: a
+    replay, answered before any quota (it adds nothing). Reusing it with another spec is
+    refused; a key older than `key_ttl` is forgotten (the experiment keeps its data)."""
+    if idempotency_key is None:
+        return None
+    existing = _keyed(session, owner, idempotency_key)
+    if existing is not None and existing.created_at < utcnow() - key_ttl:
+        existing.idempotency_key = None
+        session.commit()
+        return None
+    return None if existing is None else _same_request(existing, spec, idempotency_key)
+
+
 def submit(
     session: Session,
     spec: ExperimentSpec,
@@ -115,33 +154,22 @@ def submit(
     priority: int = 0,
     owner: str | None = None,
 ) -> tuple[Experiment, bool]:
-    """Store one experiment; a retry with a live key gets the experiment it made.
-
-    A key names one request: reusing it with another spec is refused, and a key older than
-    `key_ttl` is forgotten (the old experiment keeps its data, not the key).
-    """
-    if idempotency_key is not None:
-        existing = session.scalar(
-            select(Experiment).where(Experiment.idempotency_key == idempotency_key)
-        )
-        if existing is not None and existing.created_at < utcnow() - key_ttl:
-            existing.idempotency_key = None
-            session.commit()
-        elif existing is not None:
-            return _same_request(existing, spec, idempotency_key), False
+    """Store one experiment; a retry with a live key gets the experiment it made (`replayed`)."""
+    existing = replayed(session, spec, idempotency_key, key_ttl, owner)
+    if existing is not None:
+        return existing, False
+    stored_key = None if idempotency_key is None else scoped_key(owner, idempotency_key)
     try:
         experiment = new_experiment(
-            session, spec, idempotency_key=idempotency_key, priority=priority, owner=owner
+            session, spec, idempotency_key=stored_key, priority=priority, owner=owner
         )
         session.commit()
     except IntegrityError:  # a concurrent request with the same key won the race
         session.rollback()
-        existing = session.scalar(
-            select(Experiment).where(Experiment.idempotency_key == idempotency_key)
-        )
-        if existing is None or idempotency_key is None:
+        raced = None if idempotency_key is None else _keyed(session, owner, idempotency_key)
+        if raced is None or idempotency_key is None:
             raise
-        return _same_request(existing, spec, idempotency_key), False
+        return _same_request(raced, spec, idempotency_key), False
     return experiment, True
 
 

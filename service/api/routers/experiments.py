@@ -12,12 +12,14 @@ from sqlalchemy.orm import selectinload
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
 from service.api.deps import (
+    CallerDep,
     ChangeableExperiment,
     ExperimentDep,
     ReadAccess,
     SessionDep,
     SettingsDep,
     Submitter,
+    allowed_priority,
 )
 from service.api.presenters import csv_response, metric_dicts, present_experiments
 from service.api.schemas import (
@@ -59,9 +61,14 @@ def submit_experiment(
         int, Query(ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=PRIORITY_HELP)
     ] = 0,
 ) -> ExperimentOut:
+    allowed_priority(caller, settings, priority)
+    key_ttl = timedelta(hours=settings.idempotency_key_hours)
+    replay = store.replayed(session, spec, idempotency_key, key_ttl, caller.owner)
+    if replay is not None:  # the stored answer, before any limit: a replay adds nothing
+        response.status_code = status.HTTP_200_OK
+        return present_experiments(session, [replay])[0]
     store.ensure_queue_room(session, settings.max_queued, 1)
     store.ensure_user_room(session, caller.owner, settings.user_quota, 1)
-    key_ttl = timedelta(hours=settings.idempotency_key_hours)
     experiment, created = store.submit(
         session, spec, idempotency_key, key_ttl, priority, caller.owner
     )
@@ -186,9 +193,14 @@ def read_metrics_csv(
 
 @router.patch("/{experiment_id}", response_model=ExperimentOut)
 def update_experiment(
-    experiment: ChangeableExperiment, changes: ExperimentPatch, session: SessionDep
+    experiment: ChangeableExperiment,
+    changes: ExperimentPatch,
+    session: SessionDep,
+    settings: SettingsDep,
+    caller: CallerDep,
 ) -> ExperimentOut:
     """Change the priority; a queued experiment moves in the queue at once."""
+    allowed_priority(caller, settings, changes.priority)
     store.set_priority(session, experiment, changes.priority)
     session.refresh(experiment)
     return present_experiments(session, [experiment])[0]
@@ -210,8 +222,13 @@ def cancel_experiment(experiment: ChangeableExperiment, session: SessionDep) -> 
     response_model=ExperimentOut,
     responses={409: {"description": "the experiment is not failed or cancelled"}},
 )
-def retry_experiment(experiment: ChangeableExperiment, session: SessionDep) -> ExperimentOut:
-    """Queue a failed or cancelled experiment again; it resumes from its last checkpoint."""
+def retry_experiment(
+    experiment: ChangeableExperiment, session: SessionDep, settings: SettingsDep
+) -> ExperimentOut:
+    """Queue a failed or cancelled experiment again; it resumes from its last checkpoint.
+    It counts against its owner's quota as a submission does."""
+    if experiment.status in (Status.FAILED, Status.CANCELLED):
+        store.ensure_user_room(session, experiment.owner, settings.user_quota, 1)
     if not store.retry(session, experiment):
         raise HTTPException(
             status.HTTP_409_CONFLICT,

@@ -11,7 +11,14 @@ from pydantic import ValidationError
 from sqlalchemy import select
 
 from core.spec import ExperimentSpec
-from service.api.deps import ReadAccess, SessionDep, SettingsDep, Submitter, SweepDep
+from service.api.deps import (
+    ReadAccess,
+    SessionDep,
+    SettingsDep,
+    Submitter,
+    SweepDep,
+    allowed_priority,
+)
 from service.api.presenters import (
     SWEEP_CSV_COLUMNS,
     csv_response,
@@ -81,6 +88,7 @@ def _sweep_loc(loc: tuple) -> tuple:
 def create_sweep(
     body: SweepIn, session: SessionDep, settings: SettingsDep, caller: Submitter
 ) -> SweepOut:
+    allowed_priority(caller, settings, body.priority)
     specs = expand(body, settings.max_sweep_size)
     store.ensure_queue_room(session, settings.max_queued, len(specs))
     store.ensure_user_room(session, caller.owner, settings.user_quota, len(specs))

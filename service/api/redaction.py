@@ -1,0 +1,69 @@
+"""Keys never at rest or in logs: query strings are redacted before the audit log or the
+access log sees them, and a request that carries a key in its URL is refused.
+
+A key belongs in the Authorization header. One put in a URL ends up in proxies' logs, the
+browser's history and this service's audit log, so it is treated as spent by the caller
+and refused here (400) without being stored: the audit row and the access log line keep
+the parameter's name with its value replaced.
+"""
+
+from __future__ import annotations
+
+import logging
+from urllib.parse import parse_qsl, quote
+
+# Parameter names that carry credentials by convention; this API has no such parameter.
+SECRET_NAMES = frozenset(
+    {"token", "key", "api_key", "apikey", "access_token", "auth", "password", "secret"}
+)
+KEY_PREFIX = "mrl_"  # every user's key starts with it (service.storage.store)
+REDACTED = "[redacted]"
+MAX_LOGGED_QUERY = 512  # characters of a query string an audit row or log line keeps
+
+
+def _is_secret(name: str, value: str, api_token: str | None) -> bool:
+    return (
+        name.lower() in SECRET_NAMES
+        or KEY_PREFIX in value
+        or (api_token is not None and api_token in value)
+    )
+
+
+def carries_secret(query: str, api_token: str | None) -> bool:
+    """Whether a query string holds something that looks like a key."""
+    pairs = parse_qsl(query, keep_blank_values=True)
+    return any(_is_secret(name, value, api_token) for name, value in pairs)
+
+
+def redact_query(query: str, api_token: str | None = None) -> str:
+    """The query with every secret-looking value replaced, cut to MAX_LOGGED_QUERY."""
+    pairs = parse_qsl(query, keep_blank_values=True)
+    parts = [
+        f"{quote(name)}={REDACTED if _is_secret(name, value, api_token) else quote(value)}"
+        for name, value in pairs
+    ]
+    redacted = "&".join(parts)
+    if len(redacted) > MAX_LOGGED_QUERY:
+        return redacted[:MAX_LOGGED_QUERY] + "...[cut]"
+    return redacted
+
+
+def redact_target(target: str, api_token: str | None = None) -> str:
+    """A request target `path?query` with its query redacted."""
+    path, separator, query = target.partition("?")
+    return path + (f"?{redact_query(query, api_token)}" if separator else "")
+
+
+class AccessLogRedaction(logging.Filter):
+    """uvicorn's access log, its request target redacted (its args: client, method, target,
+    HTTP version, status)."""
+
+    def __init__(self, api_token: str | None) -> None:
+        super().__init__()
+        self.api_token = api_token
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        args = record.args
+        if isinstance(args, tuple) and len(args) >= 3 and isinstance(args[2], str):
+            record.args = (*args[:2], redact_target(args[2], self.api_token), *args[3:])
+        return True
