@@ -40,6 +40,8 @@ services:
       METARL_API_TOKEN: "${METARL_API_TOKEN:?set METARL_API_TOKEN, the admin key}"
       METARL_READ_AUTH: "${METARL_READ_AUTH:-false}"
       METARL_USER_QUOTA: "${METARL_USER_QUOTA:-}"
+      # The names clients reach the API by, besides localhost (comma-separated).
+      METARL_ALLOWED_HOSTS: "${METARL_ALLOWED_HOSTS:-}"
     ports: ["8000:8000"]
     volumes: ["metarl-data:/data"]
 

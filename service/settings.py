@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import AliasChoices, Field
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import AliasChoices, Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 
 class Settings(BaseSettings):
@@ -22,6 +22,11 @@ class Settings(BaseSettings):
         description="any SQLAlchemy URL; default: sqlite file in data_dir",
     )
     host: str = "127.0.0.1"
+    allowed_hosts: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="host names the service answers to besides its loopback names and "
+        "--host (comma-separated): the names clients reach it by on a network",
+    )
     port: int = Field(8000, ge=1, le=65535)
     access_log: bool = Field(False, description="log every request (costs CPU under polling)")
 
@@ -73,6 +78,19 @@ class Settings(BaseSettings):
         description="the highest priority a non-admin may give (403 above it, while "
         "authentication is on)",
     )
+
+    @field_validator("allowed_hosts", mode="before")
+    @classmethod
+    def _comma_separated(cls, value: object) -> object:
+        if isinstance(value, str):
+            return [name.strip() for name in value.split(",") if name.strip()]
+        return value
+
+    @property
+    def service_hosts(self) -> list[str]:
+        """The names a request's Host may give: --host (unless a wildcard) and the allowed."""
+        wildcard = self.host in ("0.0.0.0", "::", "")
+        return [*([] if wildcard else [self.host]), *self.allowed_hosts]
 
     @property
     def runs_experiments(self) -> bool:

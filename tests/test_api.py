@@ -18,8 +18,12 @@ from tests.conftest import TINY_FIELDS
 SPEC = {"task": "reach-v3", **TINY_FIELDS}
 
 
+LOOPBACK = "http://127.0.0.1"  # a name the service answers to (not TestClient's testserver)
+
+
 def client_for(tmp_path, **settings) -> TestClient:
-    return TestClient(create_app(Settings(data_dir=tmp_path, run_workers=False, **settings)))
+    app = create_app(Settings(data_dir=tmp_path, run_workers=False, **settings))
+    return TestClient(app, base_url=LOOPBACK)
 
 
 @pytest.fixture
@@ -254,7 +258,7 @@ def api_only(tmp_path_factory):
     settings = Settings(
         data_dir=tmp_path_factory.mktemp("api"), run_workers=False, api_token="s3cret"
     )
-    with TestClient(create_app(settings), raise_server_exceptions=False) as client:
+    with TestClient(create_app(settings), LOOPBACK, raise_server_exceptions=False) as client:
         yield client
 
 
@@ -477,7 +481,7 @@ def test_list_endpoints_make_the_same_number_of_queries_for_5_or_40_rows(tmp_pat
 
     def queries(n: int) -> dict[str, int]:
         app = create_app(Settings(data_dir=tmp_path / str(n), run_workers=False))
-        with TestClient(app) as client:
+        with TestClient(app, base_url=LOOPBACK) as client:
             body = {"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": list(range(n))}
             assert client.post("/sweeps", json=body).status_code == 201
             seen: list[str] = []

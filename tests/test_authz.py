@@ -278,3 +278,38 @@ def test_the_data_directory_and_database_it_makes_are_private_and_others_get_a_w
         pass
     warned = " ".join(r.getMessage() for r in caplog.records)
     assert "can be read by other users" in warned and "chmod 600" in warned
+
+
+def test_only_the_services_own_host_names_are_answered(tmp_path):
+    with client_for(tmp_path, allowed_hosts=["lab-7.example"]) as api:
+        for host in ("127.0.0.1:8000", "localhost", "[::1]:8000", "lab-7.example:8000"):
+            assert api.get("/experiments", headers={"Host": host}).status_code == 200, host
+        rebound = api.post("/experiments", json=SPEC, headers={"Host": "evil.example:8000"})
+        assert rebound.status_code == 400 and "METARL_ALLOWED_HOSTS" in rebound.json()["detail"]
+        assert api.get("/experiments").json()["total"] == 0
+
+
+def test_a_cross_origin_write_is_refused_whatever_its_content_type(tmp_path):
+    with client_for(tmp_path) as api:  # authentication off: the case that needs it most
+        made = api.post("/experiments", json=SPEC).json()
+        cancel = f"/experiments/{made['id']}/cancel"
+        foreign = [
+            {"Origin": "http://evil.example", "Content-Type": "text/plain"},
+            {"Origin": "null"},
+            {"Referer": "http://evil.example/page.html"},
+            {"Origin": "http://127.0.0.1:9999"},  # another port is another origin
+        ]
+        for headers in foreign:
+            assert api.post(cancel, headers=headers).status_code == 403, headers
+        assert api.get(f"/experiments/{made['id']}").json()["status"] == "queued"
+        assert api.post(cancel, headers={"Origin": "http://127.0.0.1"}).status_code == 200
+
+
+def test_every_answer_carries_the_headers_that_keep_pages_unframed(tmp_path):
+    with client_for(tmp_path) as api:
+        for path in ("/", "/experiments", "/ui/compare", "/openapi.json"):
+            headers = api.get(path).headers
+            assert headers["x-frame-options"] == "DENY", path
+            assert headers["x-content-type-options"] == "nosniff"
+            assert headers["referrer-policy"] == "same-origin"
+            assert "frame-ancestors 'none'" in headers["content-security-policy"]

@@ -18,7 +18,8 @@ from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service import provenance
-from service.api.redaction import carries_secret, redact_query
+from service.api.guards import Guards
+from service.api.redaction import redact_query
 from service.api.routers import audit, dashboard, experiments, health, results, sweeps
 from service.settings import Settings
 from service.storage import store
@@ -71,23 +72,6 @@ class BodySizeLimit:
             {"detail": f"request body over {self.max_bytes} bytes"}, status_code=413
         )
         await response(scope, receive, send)
-
-
-class SecretsInUrls:
-    """400 for a request whose query string holds a key, before any handler (the audit log,
-    outside it, records the request with the key redacted: service.api.redaction)."""
-
-    def __init__(self, app: ASGIApp, api_token: str | None) -> None:
-        self.app = app
-        self.api_token = api_token
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        query = scope.get("query_string", b"").decode("latin-1") if scope["type"] == "http" else ""
-        if query and carries_secret(query, self.api_token):
-            detail = "a key goes in the Authorization header (Bearer), never in the URL"
-            await JSONResponse({"detail": detail}, status_code=400)(scope, receive, send)
-            return
-        await self.app(scope, receive, send)
 
 
 class AuditLog:
@@ -215,7 +199,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(store.QuotaExceededError, refusal(429, retry_later))
     app.add_exception_handler(store.IdempotencyConflictError, refusal(409))
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
-    app.add_middleware(SecretsInUrls, api_token=settings.api_token)
+    app.add_middleware(Guards, api_token=settings.api_token, hosts=settings.service_hosts)
     app.add_middleware(AuditLog)  # outermost: refusals by the size limit are logged too
     for module in (experiments, sweeps, results, audit, health, dashboard):
         app.include_router(module.router)

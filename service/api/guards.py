@@ -1,0 +1,89 @@
+"""Guards in front of every route, as ASGI middleware: keys never in URLs, only the service's
+own host names, no cross-site writes, and headers that keep the pages from being framed.
+
+A service on a loopback port with authentication off is still reachable from any web page
+its operator opens: the page can send a body-less cross-origin POST (no preflight), or
+rebind a DNS name of its own to 127.0.0.1. So a request must name one of the service's host
+names (`Host`), and a write sent by a browser must come from the service's own origin
+(`Origin`, else `Referer`); clients that send neither (the CLI, curl, scripts) are not
+browsers and pass.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from urllib.parse import urlsplit
+
+from fastapi.responses import JSONResponse
+from starlette.datastructures import Headers
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from service.api.redaction import carries_secret
+
+LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
+WRITES = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+SECURITY_HEADERS = [
+    (b"x-frame-options", b"DENY"),
+    (b"x-content-type-options", b"nosniff"),
+    (b"referrer-policy", b"same-origin"),
+    (b"content-security-policy", b"frame-ancestors 'none'; base-uri 'none'; form-action 'self'"),
+]
+
+
+def host_name(authority: str) -> str:
+    """`127.0.0.1:8000` -> `127.0.0.1`, `[::1]:8000` -> `::1`, lower case."""
+    parsed = urlsplit(f"//{authority}")
+    return (parsed.hostname or "").lower()
+
+
+async def refuse(scope: Scope, receive: Receive, send: Send, status: int, detail: str) -> None:
+    await JSONResponse({"detail": detail}, status_code=status)(scope, receive, send)
+
+
+class Guards:
+    """400 for a key in the query string or a Host that is not the service's; 403 for a
+    cross-origin write; the security headers on every answer."""
+
+    def __init__(self, app: ASGIApp, api_token: str | None, hosts: Iterable[str]) -> None:
+        self.app = app
+        self.api_token = api_token
+        self.hosts = frozenset(h.lower().strip("[]") for h in (*LOOPBACK_NAMES, *hosts))
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers = Headers(scope=scope)
+        query = scope.get("query_string", b"").decode("latin-1")
+
+        async def send_with_headers(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                message["headers"] = [*message.get("headers", []), *SECURITY_HEADERS]
+            await send(message)
+
+        host = headers.get("host", "")
+        if host_name(host) not in self.hosts:
+            detail = (
+                f"Host {host!r} is not one of this service's names; add it to "
+                "METARL_ALLOWED_HOSTS if it is"
+            )
+            await refuse(scope, receive, send_with_headers, 400, detail)
+            return
+        if query and carries_secret(query, self.api_token):
+            detail = "a key goes in the Authorization header (Bearer), never in the URL"
+            await refuse(scope, receive, send_with_headers, 400, detail)
+            return
+        if scope["method"] in WRITES and not self._same_origin(headers, host):
+            detail = "a write from another origin (a web page elsewhere) is refused"
+            await refuse(scope, receive, send_with_headers, 403, detail)
+            return
+        await self.app(scope, receive, send_with_headers)
+
+    @staticmethod
+    def _same_origin(headers: Headers, host: str) -> bool:
+        """A browser names the page that sent a write in Origin (or, failing it, Referer);
+        it must be this service, as the request's Host names it. Neither: not a browser."""
+        sender = headers.get("origin") or headers.get("referer")
+        if sender is None:
+            return True
+        return urlsplit(sender).netloc.lower() == host.lower()
