@@ -313,3 +313,43 @@ def test_every_answer_carries_the_headers_that_keep_pages_unframed(tmp_path):
             assert headers["x-content-type-options"] == "nosniff"
             assert headers["referrer-policy"] == "same-origin"
             assert "frame-ancestors 'none'" in headers["content-security-policy"]
+
+
+def test_a_refused_write_with_a_valid_key_names_its_sender_and_rows_keep_request_order(lab):
+    api, keys, _ = lab
+    alice = keys["alice"]
+    api.post(
+        "/experiments", content=b"{not json", headers={**alice, "Content-Type": "application/json"}
+    )
+    api.post("/experiments", content=b"x" * 70_000, headers=alice)  # over the body limit
+    api.post("/no-such-route", json={}, headers=alice)
+    api.post("/experiments", json=SPEC, headers=keys["bob"])
+    rows = api.get("/audit", headers=keys["boss"]).json()["items"][::-1]  # oldest first
+    assert [(r["actor"], r["status_code"]) for r in rows] == [
+        ("alice", 422), ("alice", 413), ("alice", 404), ("bob", 201),
+    ]  # fmt: skip
+    assert [r["id"] for r in rows] == sorted(r["id"] for r in rows)
+
+
+def test_a_flood_stays_within_the_rate_limit_the_row_cap_and_the_retention(tmp_path):
+    from service.api.redaction import MAX_LOGGED_QUERY
+
+    settings = dict(api_token=ADMIN_TOKEN, rate_limit_per_minute=20, audit_max_rows=30)
+    admin = bearer(ADMIN_TOKEN)
+    with client_for(tmp_path, **settings) as api:
+        answers = [
+            api.post("/experiments", params={"owner": "a" * 60_000}, json=SPEC) for _ in range(60)
+        ]
+        codes = [a.status_code for a in answers]
+        assert codes[:20] == [401] * 20 and set(codes[20:]) == {429}
+        assert int(answers[-1].headers["Retry-After"]) >= 1
+        # The address is out of tokens: its reads wait too, whoever's key they carry.
+        assert api.get("/experiments", headers=admin).status_code == 429
+    with client_for(tmp_path, api_token=ADMIN_TOKEN, rate_limit_per_minute=20) as api:
+        assert api.get("/experiments", headers=admin).status_code == 200  # reads take none
+        refused = [api.get("/experiments/999", headers=admin).status_code for _ in range(21)]
+        assert refused == [404] * 20 + [429]  # refused reads take tokens
+    with client_for(tmp_path, api_token=ADMIN_TOKEN, audit_max_rows=30) as api:
+        rows = api.get("/audit", headers=admin, params={"limit": 500}).json()["items"]
+        assert len(rows) == 30
+        assert all(len(r["path"]) <= 600 + MAX_LOGGED_QUERY for r in rows)

@@ -15,10 +15,11 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
+from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service import provenance
-from service.api.guards import Guards
+from service.api.guards import Guards, RateLimit
 from service.api.redaction import redact_query
 from service.api.routers import audit, dashboard, experiments, health, results, sweeps
 from service.settings import Settings
@@ -75,9 +76,11 @@ class BodySizeLimit:
 
 
 class AuditLog:
-    """Every write request (POST, PUT, PATCH, DELETE) lands in the audit log once answered,
-    allowed or refused: who (the key's user, set by service.api.deps.get_caller), what, the
-    answer's status, and the client's address."""
+    """Every write request (POST, PUT, PATCH, DELETE) lands in the audit log, allowed or
+    refused: who (the user of a valid key, resolved here before any handler, so refusals by
+    the size limit or the JSON parser name their sender too), what, the answer's status and
+    the client's address. The row is written as the request arrives, so rows are in request
+    order, and completed with the answer."""
 
     WRITES = frozenset({"POST", "PUT", "PATCH", "DELETE"})
     # The audit row keeps the path to this length and the query redacted and cut
@@ -97,28 +100,47 @@ class AuditLog:
                 answered.append(message["status"])
             await send(message)
 
+        app: FastAPI = scope["app"]
+        settings: Settings = app.state.settings
+        query = scope.get("query_string", b"").decode("latin-1")
+        authorization = Headers(scope=scope).get("authorization", "")
+        scheme, _, key = authorization.partition(" ")
+        entry = dict(
+            key=key.strip() if scheme.lower() == "bearer" else "",
+            method=scope["method"],
+            path=scope["path"][:MAX_LOGGED_PATH]
+            + (f"?{redact_query(query, settings.api_token)}" if query else ""),
+            address=(scope.get("client") or (None,))[0],
+        )
+        entry_id = await anyio.to_thread.run_sync(self._open, app, entry)
         try:
             await self.app(scope, receive, send_and_note)
         finally:
-            query = scope.get("query_string", b"").decode("latin-1")
-            api_token = scope["app"].state.settings.api_token
-            entry = dict(
-                actor=scope.get("state", {}).get("actor"),
-                method=scope["method"],
-                path=scope["path"][:MAX_LOGGED_PATH]
-                + (f"?{redact_query(query, api_token)}" if query else ""),
-                status_code=answered[0] if answered else 500,
-                address=(scope.get("client") or (None,))[0],
-            )
-            await anyio.to_thread.run_sync(self._record, scope["app"], entry)
+            status_code = answered[0] if answered else 500
+            await anyio.to_thread.run_sync(self._close, app, entry_id, status_code)
 
     @staticmethod
-    def _record(app: FastAPI, entry: dict[str, Any]) -> None:
+    def _open(app: FastAPI, entry: dict[str, Any]) -> int | None:
+        settings: Settings = app.state.settings
         try:
             with app.state.sessions() as session:
-                store.record_write(session, **entry)
-        except Exception:  # the answer is sent; a failing database must not turn it into a 500
+                key = entry.pop("key")
+                actor = store.actor_of(session, key, settings.api_token) if key else None
+                retention = (settings.audit_max_rows, settings.audit_max_days)
+                return store.open_write(session, actor, retention=retention, **entry)
+        except Exception:  # a failing database must not refuse the request
             log.exception("could not write the audit entry %s", entry)
+            return None
+
+    @staticmethod
+    def _close(app: FastAPI, entry_id: int | None, status_code: int) -> None:
+        if entry_id is None:
+            return
+        try:
+            with app.state.sessions() as session:
+                store.close_write(session, entry_id, status_code)
+        except Exception:  # the answer is sent; a failing database must not turn it into a 500
+            log.exception("could not complete the audit entry %s (%s)", entry_id, status_code)
 
 
 def json_safe(value: Any) -> Any:
@@ -200,6 +222,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(store.IdempotencyConflictError, refusal(409))
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     app.add_middleware(Guards, api_token=settings.api_token, hosts=settings.service_hosts)
+    if settings.rate_limit_per_minute is not None:
+        app.add_middleware(RateLimit, per_minute=settings.rate_limit_per_minute)
     app.add_middleware(AuditLog)  # outermost: refusals by the size limit are logged too
     for module in (experiments, sweeps, results, audit, health, dashboard):
         app.include_router(module.router)

@@ -106,7 +106,6 @@ def get_caller(
         caller = Caller(user.name, Role(user.role), True)
     else:
         raise unauthorized("this key is not valid (revoked, rotated or mistyped)")
-    request.state.actor = caller.name  # the audit log's `actor` (service/api/app.py)
     return caller
 
 

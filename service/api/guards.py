@@ -11,6 +11,9 @@ browsers and pass.
 
 from __future__ import annotations
 
+import hashlib
+import math
+import time
 from collections.abc import Iterable
 from urllib.parse import urlsplit
 
@@ -87,3 +90,71 @@ class Guards:
         if sender is None:
             return True
         return urlsplit(sender).netloc.lower() == host.lower()
+
+
+class RateLimit:
+    """At most `per_minute` writes and refused requests (any answer of 400 or more) a minute
+    from one client address and from one key, as token buckets refilled evenly: past it,
+    every request from there gets 429 with Retry-After until a token is back. Reads that
+    succeed take no token: pages poll."""
+
+    def __init__(self, app: ASGIApp, per_minute: int) -> None:
+        self.app = app
+        self.capacity = float(per_minute)
+        self.rate = per_minute / 60.0  # tokens a second
+        self.buckets: dict[str, tuple[float, float]] = {}  # who -> (tokens, at)
+
+    def _take(self, who: str, now: float) -> float:
+        """Take a token from `who`'s bucket: 0 if there was one, else the seconds to wait."""
+        tokens, at = self.buckets.get(who, (self.capacity, now))
+        tokens = min(self.capacity, tokens + (now - at) * self.rate)
+        if tokens < 1:
+            self.buckets[who] = (tokens, now)
+            return (1 - tokens) / self.rate
+        self.buckets[who] = (tokens - 1, now)
+        return 0.0
+
+    def _left(self, who: str, now: float) -> float:
+        """Seconds until `who` has a token again (0: it has one), taking none."""
+        tokens, at = self.buckets.get(who, (self.capacity, now))
+        tokens = min(self.capacity, tokens + (now - at) * self.rate)
+        return 0.0 if tokens >= 1 else (1 - tokens) / self.rate
+
+    def _callers(self, scope: Scope) -> list[str]:
+        headers = Headers(scope=scope)
+        callers = [f"address {(scope.get('client') or ('?',))[0]}"]
+        scheme, _, key = headers.get("authorization", "").partition(" ")
+        if scheme.lower() == "bearer" and key.strip():
+            callers.append("key " + hashlib.sha256(key.strip().encode()).hexdigest())
+        return callers
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        callers, now = self._callers(scope), time.monotonic()
+        if scope["method"] in WRITES:  # a write takes a token
+            wait = max(self._take(who, now) for who in callers)
+        else:  # a read needs one left (refusals took them), and takes one if it is refused
+            wait = max(self._left(who, now) for who in callers)
+        if wait > 0:
+            await self._too_many(scope, receive, send, wait)
+            return
+
+        async def count_refusals(message: Message) -> None:
+            refused = message["type"] == "http.response.start" and message["status"] >= 400
+            if refused and scope["method"] not in WRITES:  # a write was counted already
+                for who in callers:
+                    self._take(who, time.monotonic())
+            await send(message)
+
+        await self.app(scope, receive, count_refusals)
+
+    @staticmethod
+    async def _too_many(scope: Scope, receive: Receive, send: Send, wait: float) -> None:
+        seconds = max(1, math.ceil(wait))
+        detail = f"too many writes or refused requests; retry in {seconds} s"
+        response = JSONResponse(
+            {"detail": detail}, status_code=429, headers={"Retry-After": str(seconds)}
+        )
+        await response(scope, receive, send)
