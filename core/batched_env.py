@@ -8,30 +8,31 @@ in; observations (K, 39), rewards (K,) and success flags (K,) come out:
 1. the mocap target of every env, `clip(mocap + clip(a[:3], -1, 1) * action_scale)`, as one
    array operation over K (Meta-World's `set_xyz_action`);
 2. MuJoCo's physics, per env: `mj_step(nstep=frame_skip)` with the gripper's control
-   `(a[3], -a[3])`, then the kinematics at the new state (below);
+   `(a[3], -a[3])`, then `mj_forward`, as Meta-World's `step` calls them;
 3. the positions and rotation matrices the task reads, gathered from each env into (K, ...)
    arrays (`Frame`);
 4. the observation, its clip to the observation space, the reward and the success check as
    array operations over K, written for each covered class from Meta-World's own definition
    (core/batched_rewards.py).
 
-Resets stay Meta-World's own `set_task` and `reset` on each env: they run once an episode,
-and they draw the episode's goal and object positions, so they remain the definition of a
-task. What the reward needs from a reset (the initial object and gripper positions and the
-margins built from them) is read once an episode, computed with Meta-World's own scalar code.
+Resets stay Meta-World's own `set_task` and `reset_model` on each env: they run once an
+episode, and they draw the episode's goal and object positions, so they remain the
+definition of a task (`_reset_one` says which of Meta-World's two `reset_model` calls a
+class may skip). What the reward needs from a reset (the initial object and gripper
+positions and the margins built from them) is read once an episode, computed with
+Meta-World's own scalar code.
 
 What the step leaves out of Meta-World's, and why it changes no returned number:
 
-- `mj_forward` after the step is replaced by `mj_kinematics`. The observation and every
-  covered reward read only positions and orientations of bodies, geoms and sites, and the
-  joint positions, which `mj_kinematics` computes by the same code `mj_forward` starts with.
-  The only things a full `mj_forward` adds are velocities, forces and contacts, which the
-  covered rewards and success checks never read (Meta-World's contact test enters only its
-  `grasp_success` info entry, which this project never reads), and which the next `mj_step`
-  computes afresh; so the state, and every later step, is the same.
 - `mj_rnePostConstraint` (gymnasium's) computes body accelerations and forces nobody reads.
 - The goal sites Meta-World moves after the physics (`_target_site_config`) are moved back
-  by its own `mj_forward`, and here by `mj_kinematics`, to where the model puts them.
+  by its own `mj_forward` to where the model puts them.
+- Meta-World's contact test, which enters only its `grasp_success` info entry: only
+  `success` comes out, the one entry this project reads.
+
+`mj_forward` stays: `mj_kinematics` alone would give every position the step returns, but
+`mj_forward` also saves the constraint solver's warm start for the next step, and without
+it the state departs by 1e-16 at the next step and by 1e-10 within 20 (measured on reach).
 
 Equality is proven by replay (tests/test_batched_env.py): full 500-step episodes of random
 and scripted-expert actions through Meta-World's env and this path, with resets and goal
@@ -52,7 +53,9 @@ from core.batched_rewards import CLASSES, ClassDefinition, Episode, norm, scipy_
 # The Sawyer's own bodies and sites, which every observation and reward reads.
 SAWYER_BODIES = ("hand", "rightclaw", "leftclaw", "leftpad", "rightpad")
 SAWYER_SITES = ("rightEndEffector", "leftEndEffector")
-OBS_OBJECT_LEN = 14  # Meta-World pads the objects' positions and quaternions to 14 numbers
+# Meta-World pads the objects' positions and quaternions to 14 numbers; a covered class has
+# one object, 7 of them.
+OBS_OBJECT_LEN = 14
 
 
 def covered(env_class: str) -> bool:
@@ -183,9 +186,10 @@ class BatchedEnvs:
     def _reset_one(self, env: Any) -> np.ndarray:
         """Meta-World's `reset`, less its first `reset_model`: Meta-World calls `reset_model`,
         then gymnasium's `reset`, which clears MjData (`mj_resetData`) and calls `reset_model`
-        again, from the same frozen task vector. The second call redoes all the first did,
-        so the first (50 physics steps of the hand's reset) is skipped where the replay
-        shows the same bits (`ClassDefinition.single_reset`)."""
+        again, from the same frozen task vector. Where `reset_model` moves no body of the
+        model, the second call redoes all the first did, so the first (50 physics steps of
+        the hand's reset) is skipped (`ClassDefinition.single_reset`; the replay shows the
+        same bits)."""
         if not self.definition.single_reset:
             obs: np.ndarray = env.reset()[0]
             return obs
@@ -237,7 +241,7 @@ class BatchedEnvs:
         apart = norm(frame.body("rightclaw") - frame.body("leftclaw"))
         position, quaternion = self.definition.observe_object(frame)
         gripper = np.minimum(np.maximum(apart / 0.1, 0.0), 1.0)[:, None]
-        padding = np.zeros((self.k, 7))
+        padding = np.zeros((self.k, OBS_OBJECT_LEN - 7))
         current = (frame.body("hand"), gripper, position, quaternion, padding)
         obs = np.concatenate((*current, self._prev, self._goal), axis=1)
         self._prev = obs[:, 0:18]  # unclipped, as Meta-World keeps it; obs is not returned
