@@ -144,9 +144,7 @@ class BatchedEnvs:
         self._body_ids = np.array([model.body(n).id for n in bodies], dtype=np.intp)
         self._site_ids = np.array([model.site(n).id for n in sites], dtype=np.intp)
         self._geom_ids = np.array([model.geom(n).id for n in reads.geoms], dtype=np.intp)
-        self._reads_quat = bool(reads.body_quaternions)
-        self._reads_site_mat = bool(reads.site_matrices)
-        self._reads_qpos = bool(reads.joints)
+        self.reads = reads
         self.frame.joint_address = {j: int(model.joint(j).qposadr[0]) for j in reads.joints}
         # Views of each env's MjData, made once: the arrays live as long as the env.
         self._models_datas = [(env.model, env.data) for env in envs]
@@ -223,11 +221,11 @@ class BatchedEnvs:
         if self._geom_ids.size:
             frame.geom_pos = np.array(self._geom_xpos)[:, self._geom_ids]
             frame.geom_mat = np.array(self._geom_xmat)[:, self._geom_ids]
-        if self._reads_qpos:
+        if self.reads.joints:
             frame.qpos = np.array(self._qpos)
-        if self._reads_quat:
+        if self.reads.body_quaternions:
             frame.body_quat = np.array(self._xquat)[:, self._body_ids]
-        if self._reads_site_mat:
+        if self.reads.site_matrices:
             frame.site_mat = np.array(self._site_xmat)[:, self._site_ids]
         frame.gathered()
         self._steps += 1

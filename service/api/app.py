@@ -19,8 +19,8 @@ from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service import provenance
-from service.api.guards import Guards, RateLimit
-from service.api.redaction import redact_query
+from service.api.guards import Guards, RateLimit, bearer_key
+from service.api.redaction import redact_target
 from service.api.routers import audit, dashboard, experiments, health, results, sweeps
 from service.settings import Settings
 from service.storage import store
@@ -32,7 +32,6 @@ from service.storage.db import (
 )
 
 log = logging.getLogger(__name__)
-MAX_LOGGED_PATH = 512  # characters of a request path an audit row keeps
 
 
 class BodySizeLimit:
@@ -83,8 +82,6 @@ class AuditLog:
     order, and completed with the answer."""
 
     WRITES = frozenset({"POST", "PUT", "PATCH", "DELETE"})
-    # The audit row keeps the path to this length and the query redacted and cut
-    # (service.api.redaction): a caller cannot grow a row without bound.
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
@@ -103,13 +100,11 @@ class AuditLog:
         app: FastAPI = scope["app"]
         settings: Settings = app.state.settings
         query = scope.get("query_string", b"").decode("latin-1")
-        authorization = Headers(scope=scope).get("authorization", "")
-        scheme, _, key = authorization.partition(" ")
+        target = scope["path"] + (f"?{query}" if query else "")
         entry = dict(
-            key=key.strip() if scheme.lower() == "bearer" else "",
+            key=bearer_key(Headers(scope=scope)),
             method=scope["method"],
-            path=scope["path"][:MAX_LOGGED_PATH]
-            + (f"?{redact_query(query, settings.api_token)}" if query else ""),
+            path=redact_target(target, settings.api_token),
             address=(scope.get("client") or (None,))[0],
         )
         entry_id = await anyio.to_thread.run_sync(self._open, app, entry)

@@ -33,6 +33,14 @@ SECURITY_HEADERS = [
 ]
 
 
+def bearer_key(headers: Headers) -> str | None:
+    """The key of an `Authorization: Bearer <key>` header; None for any other header."""
+    scheme, _, key = headers.get("authorization", "").partition(" ")
+    if scheme.lower() != "bearer":
+        return None
+    return key.strip() or None
+
+
 def host_name(authority: str) -> str:
     """`127.0.0.1:8000` -> `127.0.0.1`, `[::1]:8000` -> `::1`, lower case."""
     parsed = urlsplit(f"//{authority}")
@@ -121,11 +129,10 @@ class RateLimit:
         return 0.0 if tokens >= 1 else (1 - tokens) / self.rate
 
     def _callers(self, scope: Scope) -> list[str]:
-        headers = Headers(scope=scope)
         callers = [f"address {(scope.get('client') or ('?',))[0]}"]
-        scheme, _, key = headers.get("authorization", "").partition(" ")
-        if scheme.lower() == "bearer" and key.strip():
-            callers.append("key " + hashlib.sha256(key.strip().encode()).hexdigest())
+        key = bearer_key(Headers(scope=scope))
+        if key is not None:
+            callers.append("key " + hashlib.sha256(key.encode()).hexdigest())
         return callers
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:

@@ -18,7 +18,8 @@ SECRET_NAMES = frozenset(
 )
 KEY_PREFIX = "mrl_"  # every user's key starts with it (service.storage.store)
 REDACTED = "[redacted]"
-MAX_LOGGED_QUERY = 512  # characters of a query string an audit row or log line keeps
+MAX_LOGGED_PATH = 512  # characters of a path an audit row or log line keeps
+MAX_LOGGED_QUERY = 512  # and of a query string: a caller cannot grow either without bound
 
 
 def _is_secret(name: str, value: str, api_token: str | None) -> bool:
@@ -49,9 +50,9 @@ def redact_query(query: str, api_token: str | None = None) -> str:
 
 
 def redact_target(target: str, api_token: str | None = None) -> str:
-    """A request target `path?query` with its query redacted."""
+    """A request target `path?query` as logs keep it: the path cut, the query redacted."""
     path, separator, query = target.partition("?")
-    return path + (f"?{redact_query(query, api_token)}" if separator else "")
+    return path[:MAX_LOGGED_PATH] + (f"?{redact_query(query, api_token)}" if separator else "")
 
 
 class AccessLogRedaction(logging.Filter):

@@ -150,14 +150,12 @@ def submit(
     session: Session,
     spec: ExperimentSpec,
     idempotency_key: str | None,
-    key_ttl: timedelta,
     priority: int = 0,
     owner: str | None = None,
 ) -> tuple[Experiment, bool]:
-    """Store one experiment; a retry with a live key gets the experiment it made (`replayed`)."""
-    existing = replayed(session, spec, idempotency_key, key_ttl, owner)
-    if existing is not None:
-        return existing, False
+    """Store one experiment under the caller's key. The caller asks `replayed` first (before
+    its quota checks); a concurrent request with the same key that wins the race meanwhile
+    is answered here with the experiment it made."""
     stored_key = None if idempotency_key is None else scoped_key(owner, idempotency_key)
     try:
         experiment = new_experiment(

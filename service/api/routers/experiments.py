@@ -69,9 +69,7 @@ def submit_experiment(
         return present_experiments(session, [replay])[0]
     store.ensure_queue_room(session, settings.max_queued, 1)
     store.ensure_user_room(session, caller.owner, settings.user_quota, 1)
-    experiment, created = store.submit(
-        session, spec, idempotency_key, key_ttl, priority, caller.owner
-    )
+    experiment, created = store.submit(session, spec, idempotency_key, priority, caller.owner)
     if not created:
         response.status_code = status.HTTP_200_OK
     return present_experiments(session, [experiment])[0]
