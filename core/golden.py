@@ -13,7 +13,10 @@ checks them in CI and `metarl doctor` on any machine; if a change is meant, reco
 again (`python -m core.golden --record`), say so in the commit and in CHANGELOG.md.
 
 The bits also depend on the CPU (core/machine.py), so the file holds one record per numeric
-platform, keyed `vendor capability` (`AuthenticAMD AVX2`). `--record` writes this machine's
+platform, keyed `vendor capability [pinned]` (`AuthenticAMD AVX2 pinned`: the numeric pins of
+core/__init__.py hold, as they do in every process of ours on a CPU with AVX2; the records
+without `pinned` were made before the pins, and a process whose caller unset them is
+compared with them). `--record` writes this machine's
 and keeps the others'; a change that moves the numbers on purpose records every platform
 that CI runs on. The record made before platforms were named (`UNNAMED`, on a machine whose
 CPU was not written down; not an AMD AVX2 one, whose numbers differ) is what a platform
@@ -56,16 +59,39 @@ SPEC: dict[str, Any] = dict(
 )
 
 
-# Each env backend besides SPEC's replays maml's golden run on its own path, recorded as
-# "maml@<backend>": the batched path is a second definition of its tasks, so its bits are
-# pinned as well. It was added in 0.3.0, so earlier records lack it; where this platform's
-# record has no such run, it is reported as not recorded, not as a difference.
-BACKEND_RUNS = {"maml@batched": "batched"}
+# The variant runs, added in 0.3.0: every code path besides the three algorithms' whose bits
+# may depend on the CPU, each named and recorded like them. Each env backend besides SPEC's
+# replays maml (the batched path is a second definition of its tasks), the exact curvature
+# does, and each weighting kind and update runs under maml-spsa-delta with weights by task
+# (the direct weightings are the ones whose arithmetic once took another path with the CPU's
+# vector width). Records made before a variant existed lack it; where this platform's record
+# has no such run, it is reported as not recorded, not as a difference.
+BY_TASK = {"algorithm": "maml-spsa-delta", "weights_by": "task", "weight_signal": "return-gap"}
+VARIANT_RUNS: dict[str, dict[str, Any]] = {
+    "maml@batched": {"env_backend": "batched"},
+    "maml@metaworld": {"env_backend": "metaworld"},
+    "maml@exact": {"curvature": "exact"},
+    "uncertainty-spsa": {**BY_TASK, "weighting": "uncertainty"},
+    "tilted-gradient": {**BY_TASK, "weighting": "tilted", "weight_update": "gradient"},
+    "tilted-direct": {
+        **BY_TASK,
+        "weighting": "tilted",
+        "weight_update": "direct",
+        "weight_signal": "failure-rate",
+        "tilt_temperature": 0.25,
+    },
+    "uncertainty-direct": {
+        **BY_TASK,
+        "weighting": "uncertainty",
+        "weight_update": "direct",
+        "uncertainty_floor": 0.01,
+    },
+}
 
 
 def golden_runs() -> tuple[str, ...]:
-    """The names of the golden runs: each paper algorithm's, then each backend run."""
-    return (*ALGORITHMS, *BACKEND_RUNS)
+    """The names of the golden runs: each paper algorithm's, then each variant."""
+    return (*ALGORITHMS, *VARIANT_RUNS)
 
 
 def records() -> dict[str, Rows]:
@@ -81,11 +107,9 @@ def recorded() -> Rows | None:
 
 
 def golden_spec(run: str) -> ExperimentSpec:
-    """The spec of a golden run: SPEC with the run's algorithm, or maml on a run's backend."""
-    if run in BACKEND_RUNS:
-        return ExperimentSpec.model_validate(
-            {**SPEC, "algorithm": "maml", "env_backend": BACKEND_RUNS[run]}
-        )
+    """The spec of a golden run: SPEC with the run's algorithm, or with a variant's fields."""
+    if run in VARIANT_RUNS:
+        return ExperimentSpec.model_validate({**SPEC, "algorithm": "maml", **VARIANT_RUNS[run]})
     return ExperimentSpec.model_validate({**SPEC, "algorithm": run})
 
 

@@ -1,9 +1,14 @@
 """Golden metrics: a seconds-long run of each paper algorithm must give the recorded numbers
 (core/golden.py says what they pin and how to record them again, on purpose)."""
 
+import os
+import subprocess
+import sys
+
 import pytest
 
-from core.golden import BACKEND_RUNS, UNNAMED, golden_rows, golden_runs, recorded, records
+from core import NUMERIC_PINS
+from core.golden import UNNAMED, VARIANT_RUNS, golden_rows, golden_runs, recorded, records
 from core.machine import numeric_platform
 from core.spec import ALGORITHMS
 
@@ -12,7 +17,7 @@ from core.spec import ALGORITHMS
 def test_the_golden_metrics_hold(run):
     rows = recorded()  # this platform's record, else the unnamed one
     assert rows is not None, f"none for {numeric_platform()}: python -m core.golden --record"
-    if run in BACKEND_RUNS and run not in rows:
+    if run in VARIANT_RUNS and run not in rows:
         pytest.skip(
             f"{run} is not recorded for {numeric_platform()} (python -m core.golden --record)"
         )
@@ -27,3 +32,21 @@ def test_every_platforms_record_has_every_algorithm_and_the_same_columns():
     assert len(columns) == 1
     assert all(set(ALGORITHMS) <= set(rows) <= set(golden_runs()) for rows in platforms.values())
     assert any(set(rows) == set(golden_runs()) for rows in platforms.values())
+
+
+def platform_of_a_fresh_process(**env: str) -> str:
+    base = {k: v for k, v in os.environ.items() if k not in NUMERIC_PINS}
+    code = "from core.machine import numeric_platform; print(numeric_platform())"
+    done = subprocess.run(
+        [sys.executable, "-c", code], env={**base, **env}, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+@pytest.mark.skipif(not NUMERIC_PINS, reason="a CPU without AVX2 runs unpinned")
+def test_a_process_of_ours_runs_the_pinned_kernels_unless_its_caller_set_other_ones():
+    assert platform_of_a_fresh_process().endswith(" AVX2 pinned")
+    # MKL's default branch: the process is named by the kernels it runs, not as pinned.
+    assert platform_of_a_fresh_process(MKL_CBWR="").endswith(" AVX2")
+    assert platform_of_a_fresh_process(ATEN_CPU_CAPABILITY="default").endswith(" DEFAULT")

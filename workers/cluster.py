@@ -15,6 +15,7 @@ from ray.util.scheduling_strategies import (
     PlacementGroupSchedulingStrategy,
 )
 
+from core import NUMERIC_PINS
 from workers.versions import (
     ClusterRefusedError,
     VersionMismatchError,
@@ -22,6 +23,13 @@ from workers.versions import (
     version_differences,
 )
 
+# What every actor's process must hold before it loads torch or NumPy, also on the nodes of a
+# joined cluster, whose workers do not inherit this process's environment: OpenMP threads
+# that sleep at barriers, and the numeric pins that give every AVX2 CPU the same bits (both
+# in core/__init__.py).
+ACTOR_RUNTIME_ENV = {
+    "env_vars": {name: os.environ[name] for name in ("OMP_WAIT_POLICY", *NUMERIC_PINS)}
+}
 log = logging.getLogger(__name__)
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -13,6 +12,7 @@ from core.learner import LEARNER_THREADS, MetaLearner, UpdateStats
 from core.policy import NumpyParams
 from core.sampling import EpisodeBatch
 from core.spec import ExperimentSpec
+from workers.cluster import ACTOR_RUNTIME_ENV
 
 
 class LearnerActor(MetaLearner):
@@ -22,11 +22,10 @@ class LearnerActor(MetaLearner):
 
 
 # num_cpus=0: learning and sampling alternate, so the learner must not hold a core the
-# rollout actors need. Its OpenMP threads sleep at barriers (see core/__init__.py), also on
-# nodes of a joined cluster, whose workers do not inherit this process's environment.
-RemoteLearnerActor: Any = ray.remote(  # Ray types it loosely
-    num_cpus=0, runtime_env={"env_vars": {"OMP_WAIT_POLICY": os.environ["OMP_WAIT_POLICY"]}}
-)(LearnerActor)
+# rollout actors need.
+RemoteLearnerActor: Any = ray.remote(num_cpus=0, runtime_env=ACTOR_RUNTIME_ENV)(  # loosely typed
+    LearnerActor
+)
 
 
 class RemoteLearner:

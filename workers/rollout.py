@@ -24,7 +24,7 @@ from core.envs import Benchmark, EpisodeEnvs, TaskRef
 from core.policy import NumpyParams
 from core.sampling import EpisodeBatch, FollowUp, RolloutRequest, SeedKey, collect_episodes
 from core.spec import ExperimentSpec
-from workers.cluster import Reservation
+from workers.cluster import ACTOR_RUNTIME_ENV, Reservation
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +60,9 @@ class RolloutActor:
         return ray.get_runtime_context().get_node_id()
 
 
-RemoteRolloutActor: Any = ray.remote(num_cpus=1)(RolloutActor)  # Ray types it loosely
+RemoteRolloutActor: Any = ray.remote(num_cpus=1, runtime_env=ACTOR_RUNTIME_ENV)(  # loosely typed
+    RolloutActor
+)
 
 
 class RaySampler:

@@ -311,11 +311,11 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     if not args.skip_golden:
         import time
 
-        from core.golden import BACKEND_RUNS, first_difference, golden_runs, recorded
+        from core.golden import VARIANT_RUNS, first_difference, golden_runs, recorded
 
         platform_runs = recorded() or {}
         for run in golden_runs():
-            if run in BACKEND_RUNS and run not in platform_runs:
+            if run in VARIANT_RUNS and run not in platform_runs:
                 print(f"golden run {run}: not recorded for this platform (not checked)")
                 continue
             started = time.perf_counter()
