@@ -242,6 +242,39 @@ def platforms_by_seed(
     return spread
 
 
+def claim_endings(experiment: dict[str, Any]) -> list[str]:
+    """Why each claim of an experiment ended, in order: the reason of the status change that
+    followed it (`finished 20 epochs`, `lease of worker ... expired; will resume ...`)."""
+    history = experiment["history"]
+    return [
+        history[i + 1]["reason"] if i + 1 < len(history) else "still running"
+        for i, event in enumerate(history)
+        if event["reason"] == "claimed"
+    ]
+
+
+def resume_lines(out: Path) -> list[str]:
+    """A table of the recorded runs claimed more than once: each claim's end and CPU."""
+    rows = []
+    for path in sorted((out / "runs").glob("*.json")):
+        experiment = json.loads(path.read_text())["experiment"]
+        claims = claims_of(experiment)
+        if len(claims) > 1:
+            cpus = " / ".join((c or {}).get("cpu") or "not recorded" for c in claims)
+            ends = " / ".join(claim_endings(experiment))
+            rows.append(f"| {path.stem} | {len(claims)} | {ends} | {cpus} |")
+    if not rows:
+        return ["Runs resumed (claimed more than once): none", ""]
+    return [
+        f"Runs resumed (claimed more than once; each claim counts as an attempt here): {len(rows)}",
+        "",
+        "| run | claims | how each claim ended | CPU platform of each claim |",
+        "|---|---|---|---|",
+        *rows,
+        "",
+    ]
+
+
 def platform_spread(seed: int, runs: dict[str, list[str]]) -> str:
     """`14 (maml-s14: not recorded, tilted-s14: AuthenticAMD AVX2)`."""
     named = ", ".join(f"{run}: {' + '.join(platforms)}" for run, platforms in runs.items())
@@ -325,6 +358,7 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
             if unrecorded
             else []
         ),
+        *resume_lines(out),
         f"Common spec fields: `{json.dumps(study.common)}`",
         "",
         "| arm | spec fields | seeds finished |",

@@ -285,7 +285,12 @@ class MetaLearner:
         if config.signal != "surrogate" or accepted_step >= 0:
             state = weighting.update(config, state, weights.index, signal, epoch, self.spec.seed)
         self.weights = state
-        relative = weighting.relative_weights(config, weights.applied)
+        # As applied: the warm-up's J is the plain mean, whatever x holds meanwhile.
+        relative = (
+            weighting.relative_weights(config, weights.applied)
+            if weights.active
+            else torch.ones(len(weights.index), dtype=torch.float64)
+        )
         return replace(
             stats,
             spsa_weights=tuple(state.values.tolist()),

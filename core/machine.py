@@ -40,7 +40,7 @@ def cpu_vendor(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
 def pinned() -> bool:
     """Whether this process runs the pinned kernels: torch's AVX2, MKL's AVX2 branch and no
     AVX-512 in NumPy."""
-    numpy_features: dict[str, bool] = np._core._multiarray_umath.__cpu_features__
+    numpy_features: dict[str, bool] = np._core._multiarray_umath.__cpu_features__  # type: ignore[attr-defined]
     return (
         bool(NUMERIC_PINS)
         and torch.backends.cpu.get_cpu_capability() == "AVX2"

@@ -294,6 +294,15 @@ def update_rows(run: Run) -> list[dict[str, Any]]:
     return out
 
 
+def applied_rows(run: Run) -> list[dict[str, Any]]:
+    """The rows of the epochs whose J applied the weights: past the warm-up, whose J is the
+    plain mean. Runs recorded before 0.3.0 log their warm-up's x as if applied; those rows
+    are left out. Without the run's weighting, every row as logged."""
+    if run.weighting is None:
+        return run.rows
+    return [r for r in run.rows if weighting.is_active(run.weighting, r["epoch"])]
+
+
 def signals_by_entry(rows: list[dict[str, Any]], by_task: bool) -> dict[int, list[float]]:
     """The signal values of each entry, in epoch order: entries are train tasks (`by_task`)
     or meta-batch slots."""
@@ -323,7 +332,7 @@ def hindsight_corr(run: Run) -> float | None:
         e: statistics.fmean(v) for e, v in signals_by_entry(centred, run.weights_by_task).items()
     }
     corrs = []
-    for row in run.rows:
+    for row in applied_rows(run):
         applied, signal = row.get("relative_weights"), row.get("weight_signal")
         if not applied or not signal or len(set(applied)) < 2:
             continue
@@ -340,10 +349,10 @@ def hindsight_corr(run: Run) -> float | None:
 
 def weight_trace(run: Run) -> WeightTrace | None:
     """None for a run without weights (maml)."""
-    weights = [w for row in run.rows if (w := row.get("relative_weights"))]
+    weights = [w for row in applied_rows(run) if (w := row.get("relative_weights"))]
     if not weights:
         return None
-    corrs = [c for row in run.rows if (c := row.get("weight_signal_corr")) is not None]
+    corrs = [c for row in applied_rows(run) if (c := row.get("weight_signal_corr")) is not None]
     xs = np.array([x for row in run.rows if (x := row.get("spsa_weights"))], dtype=float)
     moves = float((np.diff(xs, axis=0) != 0).sum(axis=0).mean()) if len(xs) > 1 else None
     fed = signals_by_entry(update_rows(run), run.weights_by_task)

@@ -115,6 +115,9 @@ def test_a_direct_run_applies_its_design_and_an_spsa_run_reports_how_far_it_is()
     )
     rows = list(run_in_process(tiny_spec(**fields, weight_update="direct")))
     assert rows[0].weight_design_corr is None  # the warm-up applies uniform weights
+    # ... and logs them as applied, whatever the estimate's optimum was meanwhile.
+    assert rows[0].relative_weights == (1.0,) * 3 and rows[0].weight_signal_corr is None
+    assert len(set(rows[-1].relative_weights)) > 1
     later = [r.weight_design_corr for r in rows[1:] if r.weight_design_corr is not None]
     assert later and all(abs(c - 1) < 1e-9 for c in later), later
     # Slot weights: SPSA moves every entry of x each epoch, so the weights vary at once.

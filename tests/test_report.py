@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -177,6 +179,17 @@ def test_the_weights_section_gives_each_runs_weight_range_and_mean_correlation()
     assert to_html(report, "study").count("<table>") == 4
 
 
+def test_the_warm_ups_weights_are_read_as_applied_uniform_whatever_an_old_run_logged():
+    # Before 0.3.0 a run logged its warm-up's x as applied, though J was the plain mean.
+    run = weighted(0, [[0.2, 1.0, 1.8], [0.9, 1.0, 1.1]], [0.9, 0.3])
+    two_epoch_warm_up = ExperimentSpec(
+        task="reach-v3", algorithm="maml-spsa-delta", weighting="tilted", spsa_warmup_epochs=1
+    )
+    run = replace(run, weighting=two_epoch_warm_up.weighting_config())
+    trace = weight_trace(run)
+    assert (trace.low, trace.high, trace.mean_corr, trace.epochs_with_corr) == (0.9, 1.1, 0.3, 1)
+
+
 def test_the_weights_section_says_what_the_weights_learned_from_the_epochs_that_updated_them():
     # 4 train tasks weighted by task, 2 per epoch. Epoch 0 is the warm-up (x stays uniform,
     # its signal feeds no update); in epoch 2 task 1 sits at its clip and does not move.
@@ -191,7 +204,11 @@ def test_the_weights_section_says_what_the_weights_learned_from_the_epochs_that_
         row.update(train_tasks=tasks, weight_signal=signal, spsa_weights=x)
         row.update(relative_weights=[1.0, 1.0], weight_signal_corr=None)
     tilted = ExperimentSpec(
-        task="reach-v3", algorithm="maml-spsa-delta", weighting="tilted", weights_by="task"
+        task="reach-v3",
+        algorithm="maml-spsa-delta",
+        weighting="tilted",
+        weights_by="task",
+        spsa_warmup_epochs=1,
     )
     trace = weight_trace(Run(0, "reach-v3", "tilted", 0, True, run_rows, tilted.weighting_config()))
     assert trace.moves == 1.0  # 5 moves of 4 entries would be 1.25: task 1 was clipped once
@@ -214,7 +231,11 @@ def test_hindsight_compares_the_applied_weights_with_each_tasks_whole_run_signal
     run_rows = rows([0.0] * 2, [None] * 2)
     signals = ([0.2, 0.5, 0.8], [0.4, 0.3, 0.6])
     tilted = ExperimentSpec(
-        task="reach-v3", algorithm="maml-spsa-delta", weighting="tilted", weights_by="task"
+        task="reach-v3",
+        algorithm="maml-spsa-delta",
+        weighting="tilted",
+        weights_by="task",
+        spsa_warmup_epochs=0,
     ).weighting_config()
 
     def hindsight(applied: list[float]) -> float | None:
