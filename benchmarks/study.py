@@ -7,7 +7,8 @@
 
 Whatever of the study is already in results/<study>/runs/ is skipped, so the study can be
 spread over many sessions: kill it at any time and start it again. Each finished run is
-written there at once (its metrics CSV as the service serves it, and its spec), then the
+written there at once (its metrics CSV as the service serves it, its experiment with every
+claim's provenance, and its trained policy), then the
 study's long CSV, its report (Markdown and HTML) and its curves (SVG) are rebuilt from
 every finished run, and STUDY.md records the command, versions and what is missing.
 Without --url the script starts `metarl serve` on a free port with its data in
@@ -19,6 +20,8 @@ the commit that last changed its PLAN.md, with a clean tree. Run it from a workt
     git worktree add ../frozen $(git log -1 --format=%H -- results/<study>/PLAN.md)
     cd ../frozen && python benchmarks/study.py --study <study> --results ../main/results \
         --commit
+
+A suite (`--suite paper-budget`) runs several studies from one service, in its order.
 
 `--commit` commits each recorded run, with the study's outputs, to the repository that holds
 --results, as soon as it is written (only those paths: whatever else is staged there stays).
@@ -36,7 +39,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -56,11 +59,26 @@ from workers.versions import bit_deciding_versions  # noqa: E402
 
 @dataclass(frozen=True)
 class Study:
-    name: str
+    name: str  # its folder under results/
     common: dict[str, Any]
     arms: dict[str, dict[str, Any]]  # arm name -> spec fields; "maml" is the baseline
     seeds: tuple[int, ...]
     pre_registered: bool = False  # runs only from the commit of its PLAN.md
+    arm_seeds: dict[str, tuple[int, ...]] = field(default_factory=dict)  # an arm on fewer seeds
+    plan: str = ""  # the folder under results/ whose PLAN.md registers it; "": its own
+
+    def runs(self) -> list[tuple[str, int]]:
+        """(arm, seed) of every run of the study, seed-major: paired sets complete first."""
+        return [
+            (arm, seed)
+            for seed in self.seeds
+            for arm in self.arms
+            if seed in self.arm_seeds.get(arm, self.seeds)
+        ]
+
+    @property
+    def plan_path(self) -> str:
+        return f"results/{self.plan or self.name}/PLAN.md"
 
 
 DIFFICULTY = {"weights_by": "task", "weight_signal": "return-gap"}
@@ -93,6 +111,34 @@ TILTED_DIRECT = {**DIRECT, "weighting": "tilted", "tilt_temperature": 0.25}
 # meta-test every 5 epochs on 10 held-out tasks, then on all 50 after the last epoch.
 STUDY_2E6 = dict(
     preset="standard", epochs=20, eval_every=5, spsa_warmup_epochs=5, final_test_tasks=50
+)
+# The paper's protocol on ML1 (10 tasks x 10 episodes x 500 steps, 1e5 env steps an epoch),
+# meta-tests every 20 epochs on 10 held-out goals, the final one on all 50; the batched env
+# path and the exact curvature (J^T F J on every step), the defaults, written out.
+PAPER_BUDGET = dict(
+    preset="standard",
+    eval_every=20,
+    n_test_tasks=10,
+    final_test_tasks=50,
+    env_backend="batched",
+    curvature="gauss-newton",
+    curvature_subsample=1,
+)
+# Meta-World+'s MAML-TRPO on ML10 (rainx0r/metaworld-algorithms, maml_trpo_ml10.py): a
+# meta-batch of 20, 10 episodes of 500 steps, 1.5e7 env steps (75 epochs of 2e5), a
+# meta-test every 1e6 steps (5 epochs); its evaluation, 40 goals per held-out class with 10
+# adaptation episodes and 3 after, for the final one.
+ML10_METAWORLD_PLUS = dict(
+    preset="standard",
+    epochs=75,
+    meta_batch_size=20,
+    eval_every=5,
+    n_test_tasks=10,
+    final_test_tasks=40,
+    final_test_episodes=3,
+    env_backend="batched",
+    curvature="gauss-newton",
+    curvature_subsample=1,
 )
 # The first two studies ran with the defaults before 0.3.0 (metaworld's envs, the exact
 # curvature), named so that today's defaults do not change what they mean.
@@ -128,6 +174,33 @@ STUDIES = {
         seeds=tuple(range(16)),
         pre_registered=True,
     ),
+    # Pre-registered (results/paper-budget/PLAN.md): the paper's claims at the paper's budget,
+    # and this MAML on ML10 at Meta-World+'s. Three studies, one plan, one frozen commit.
+    "paper-budget/pick-place-v3-600": Study(
+        name="paper-budget/pick-place-v3-600",
+        common=dict(task="pick-place-v3", epochs=600, **PAPER_BUDGET),
+        arms={"maml": {"algorithm": "maml"}, "paper-delta": {"algorithm": "maml-spsa-delta"}},
+        seeds=(0, 1),
+        pre_registered=True,
+        arm_seeds={"paper-delta": (0,)},  # paired with maml's first seed
+        plan="paper-budget",
+    ),
+    "paper-budget/push-v3-1200": Study(
+        name="paper-budget/push-v3-1200",
+        common=dict(task="push-v3", epochs=1200, **PAPER_BUDGET),
+        arms={"maml": {"algorithm": "maml"}},
+        seeds=(0,),
+        pre_registered=True,
+        plan="paper-budget",
+    ),
+    "paper-budget/ml10-1.5e7": Study(
+        name="paper-budget/ml10-1.5e7",
+        common=dict(task="ML10", **ML10_METAWORLD_PLUS),
+        arms={"maml": {"algorithm": "maml"}},
+        seeds=(0, 1, 2),
+        pre_registered=True,
+        plan="paper-budget",
+    ),
     # Seconds long: checks the script itself (tests/test_study.py).
     "smoke": Study(
         name="smoke",
@@ -152,6 +225,23 @@ STUDIES = {
 }
 
 
+# A suite runs several studies from one service, its runs in this order: (study, arm, seed).
+# paper-budget: ML10's first seed (the cheapest run, and the one number held against the
+# field's), then pick-place's pair and its second maml seed, ML10's other seeds, push last
+# (the longest run). PLAN.md says why.
+SUITES: dict[str, tuple[tuple[str, str, int], ...]] = {
+    "paper-budget": (
+        ("paper-budget/ml10-1.5e7", "maml", 0),
+        ("paper-budget/pick-place-v3-600", "maml", 0),
+        ("paper-budget/pick-place-v3-600", "paper-delta", 0),
+        ("paper-budget/pick-place-v3-600", "maml", 1),
+        ("paper-budget/ml10-1.5e7", "maml", 1),
+        ("paper-budget/ml10-1.5e7", "maml", 2),
+        ("paper-budget/push-v3-1200", "maml", 0),
+    ),
+}
+
+
 def run_name(arm: str, seed: int) -> str:
     return f"{arm}-s{seed}"
 
@@ -164,15 +254,14 @@ def spec_of(study: Study, arm: str, seed: int) -> ExperimentSpec:
 def load_runs(study: Study, out: Path) -> list[Run]:
     """Every finished run of the study found in results/, grouped by arm."""
     runs: list[Run] = []
-    for seed in study.seeds:
-        for arm in study.arms:
-            path = out / "runs" / f"{run_name(arm, seed)}.csv"
-            if path.exists():
-                rows = [parse_csv_row(r) for r in csv.DictReader(path.open())]
-                spec = spec_of(study, arm, seed)
-                finished = len(rows) == spec.epochs
-                weights = spec.weighting_config() if spec.uses_spsa else None
-                runs.append(Run(len(runs), spec.task, arm, seed, finished, rows, weights))
+    for arm, seed in study.runs():
+        path = out / "runs" / f"{run_name(arm, seed)}.csv"
+        if path.exists():
+            rows = [parse_csv_row(r) for r in csv.DictReader(path.open())]
+            spec = spec_of(study, arm, seed)
+            finished = len(rows) == spec.epochs
+            weights = spec.weighting_config() if spec.uses_spsa else None
+            runs.append(Run(len(runs), spec.task, arm, seed, finished, rows, weights))
     return runs
 
 
@@ -186,14 +275,14 @@ CODE_PATHS = ("core", "workers", "service", "migrations", "benchmarks", "pyproje
 
 def plan_commit(study: Study) -> str:
     """The commit that last changed the study's PLAN.md: the code every run must come from."""
-    return git("log", "-1", "--format=%H", "--", f"results/{study.name}/PLAN.md")
+    return git("log", "-1", "--format=%H", "--", study.plan_path)
 
 
 def check_frozen(study: Study) -> str | None:
     """Why this checkout may not run the pre-registered study; None where it may."""
     frozen = plan_commit(study)
     if not frozen:
-        return f"{study.name} is pre-registered but results/{study.name}/PLAN.md is not committed"
+        return f"{study.name} is pre-registered but {study.plan_path} is not committed"
     head = git("rev-parse", "HEAD")
     if head != frozen:
         return (
@@ -234,8 +323,8 @@ def platforms_by_seed(
     for seed in study.seeds:
         runs = {
             name: sorted({(c or {}).get("cpu") or "not recorded" for c in claims[name]})
-            for arm in study.arms
-            if (name := run_name(arm, seed)) in claims
+            for arm, arm_seed in study.runs()
+            if arm_seed == seed and (name := run_name(arm, seed)) in claims
         }
         if len({platform for platforms in runs.values() for platform in platforms}) > 1:
             spread[seed] = runs
@@ -317,7 +406,7 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
     (out / "curves.svg").write_bytes(render(runs, "svg", f"study {study.name}"))
 
     done = {(r.arm, r.seed) for r in runs if r.finished}
-    missing = [run_name(a, s) for s in study.seeds for a in study.arms if (a, s) not in done]
+    missing = [run_name(a, s) for a, s in study.runs() if (a, s) not in done]
     installed = bit_deciding_versions()
     python, cpu = installed.pop("python"), installed.pop("cpu")
     versions = ", ".join(f"{p} {v}" for p, v in installed.items())
@@ -365,7 +454,7 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
         "|---|---|---|",
     ]
     for arm, fields in study.arms.items():
-        seeds = [s for s in study.seeds if (arm, s) in done]
+        seeds = [s for a, s in study.runs() if a == arm and (a, s) in done]
         lines.append(f"| {arm} | `{json.dumps(fields)}` | {seeds} |")
     lines += ["", f"Missing: {', '.join(missing) or 'none'}", ""]
     (out / "STUDY.md").write_text("\n".join(lines))
@@ -423,38 +512,40 @@ def commit_recorded(out: Path, message: str) -> None:
 
 
 def run_study(
-    study: Study,
-    out: Path,
+    queue: list[tuple[Study, str, int]],
+    results: Path,
     api: ApiClient,
-    command: str,
     poll: float,
     retries: int,
     commit: bool = False,
 ) -> None:
-    pending: dict[int, tuple[str, int]] = {}
+    """Submit (or adopt) every run of `queue` not yet in results/, in its order, and record
+    each as it finishes."""
+    pending: dict[int, tuple[Study, str, int]] = {}
     retried: dict[int, int] = {}
     listed: dict[tuple[str, str], list[dict[str, Any]]] = {}  # (task, algorithm) -> experiments
-    for seed in study.seeds:  # seed-major: paired sets complete first
-        for arm in study.arms:
-            if (out / "runs" / f"{run_name(arm, seed)}.csv").exists():
-                continue
-            spec = spec_of(study, arm, seed)
-            pair = (spec.task, spec.algorithm)
-            if pair not in listed:  # one listing per pair, not one per run
-                listed[pair] = experiments_of(api, *pair)
-            experiment = adopt(listed[pair], spec)
-            if experiment is None:
-                # One key per run: the service compares the resolved specs, so a default added
-                # by a later release is the same request, and a changed study gets a 409.
-                key = f"{study.name}/{run_name(arm, seed)}"
-                experiment = api.submit(spec.model_dump(mode="json"), idempotency_key=key)
-            pending[experiment["id"]] = (arm, seed)
-            print(
-                f"{run_name(arm, seed)}: experiment {experiment['id']} ({experiment['status']})",
-                flush=True,
-            )
+    for study, arm, seed in queue:
+        if (results / study.name / "runs" / f"{run_name(arm, seed)}.csv").exists():
+            continue
+        spec = spec_of(study, arm, seed)
+        pair = (spec.task, spec.algorithm)
+        if pair not in listed:  # one listing per pair, not one per run
+            listed[pair] = experiments_of(api, *pair)
+        experiment = adopt(listed[pair], spec)
+        if experiment is None:
+            # One key per run: the service compares the resolved specs, so a default added
+            # by a later release is the same request, and a changed study gets a 409.
+            key = f"{study.name}/{run_name(arm, seed)}"
+            experiment = api.submit(spec.model_dump(mode="json"), idempotency_key=key)
+        pending[experiment["id"]] = (study, arm, seed)
+        print(
+            f"{study.name}/{run_name(arm, seed)}: experiment {experiment['id']} "
+            f"({experiment['status']})",
+            flush=True,
+        )
     while pending:
-        for experiment_id, (arm, seed) in list(pending.items()):
+        for experiment_id, (study, arm, seed) in list(pending.items()):
+            name = f"{study.name}/{run_name(arm, seed)}"
             e = api.experiment(experiment_id)
             if e["status"] in ("queued", "running"):
                 continue
@@ -462,12 +553,13 @@ def run_study(
                 if retried.get(experiment_id, 0) < retries:  # resumes from its checkpoint
                     retried[experiment_id] = retried.get(experiment_id, 0) + 1
                     api.retry(experiment_id)
-                    print(f"{run_name(arm, seed)}: {e['status']} ({e['error']}); retried")
+                    print(f"{name}: {e['status']} ({e['error']}); retried")
                     continue
                 del pending[experiment_id]
-                print(f"{run_name(arm, seed)}: {e['status']} ({e['error']}); not recorded")
+                print(f"{name}: {e['status']} ({e['error']}); not recorded")
                 continue
             del pending[experiment_id]
+            out = results / study.name
             text = api.metrics_csv(experiment_id)
             assert len(list(csv.DictReader(io.StringIO(text)))) == e["epochs_total"]
             (out / "runs").mkdir(parents=True, exist_ok=True)
@@ -475,9 +567,11 @@ def run_study(
             meta = {"experiment": e, "code": [code_of(c) for c in claims_of(e)]}
             (out / "runs" / f"{run_name(arm, seed)}.json").write_text(json.dumps(meta, indent=1))
             (out / "runs" / f"{run_name(arm, seed)}.csv").write_text(text)
-            print(f"recorded {run_name(arm, seed)} (experiment {experiment_id})", flush=True)
+            # The trained policy (torch.load-able), to evaluate it again from the files alone.
+            (out / "runs" / f"{run_name(arm, seed)}.pt").write_bytes(api.policy(experiment_id))
+            print(f"recorded {name} (experiment {experiment_id})", flush=True)
             try:
-                write_outputs(study, out, command)
+                write_outputs(study, out, study_command(study))
             except Exception as error:  # the run is on disk; --report-only rebuilds the rest
                 print(f"the report was not rebuilt ({error!r}); run --report-only", flush=True)
             if commit:
@@ -485,14 +579,36 @@ def run_study(
         time.sleep(poll)
 
 
+def suite_of(study: Study) -> str | None:
+    return next(
+        (suite for suite, runs in SUITES.items() if any(run[0] == study.name for run in runs)),
+        None,
+    )
+
+
+def study_command(study: Study) -> str:
+    """The command that runs (or resumes) the study: its suite's, where it belongs to one."""
+    suite = suite_of(study)
+    which = ["--suite", suite] if suite else ["--study", study.name]
+    return shlex.join(["python", "benchmarks/study.py", *which])
+
+
+def suite_queue(suite: str) -> list[tuple[Study, str, int]]:
+    """The suite's runs in its order."""
+    return [(STUDIES[name], arm, seed) for name, arm, seed in SUITES[suite]]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--study", choices=sorted(STUDIES), default="reach-v3-2e6")
+    p.add_argument("--suite", choices=sorted(SUITES), help="run a suite's studies, in its order")
     p.add_argument("--seeds", type=int, nargs="+", help="default: the study's own")
     p.add_argument("--arms", nargs="+", help="default: every arm of the study")
     p.add_argument("--url", help="a running service; default: start one here")
     p.add_argument("--results", type=Path, default=ROOT / "results")
-    p.add_argument("--data", type=Path, help="the started service's data; default runs/study/NAME")
+    p.add_argument(
+        "--data", type=Path, help="the started service's data; default runs/study/NAME (or SUITE)"
+    )
     p.add_argument("--report-only", action="store_true")
     p.add_argument(
         "--versus", metavar="ARM", help="only write report-vs-ARM.md: every arm paired against ARM"
@@ -502,33 +618,43 @@ def main() -> None:
     p.add_argument("--commit", action="store_true", help="commit each recorded run (git)")
     args = p.parse_args()
 
-    study = STUDIES[args.study]
-    if args.seeds:
-        study = Study(study.name, study.common, study.arms, tuple(args.seeds))
-    if args.arms:
-        unknown = set(args.arms) - set(study.arms)
-        if unknown:
-            p.error(f"unknown arms {sorted(unknown)}; the study has {sorted(study.arms)}")
-        study = Study(study.name, study.common, {a: study.arms[a] for a in args.arms}, study.seeds)
-    out = args.results / study.name
-    out.mkdir(parents=True, exist_ok=True)
-    # The command that runs (or resumes) this study, whatever this invocation was.
-    command = shlex.join(["python", "benchmarks/study.py", "--study", study.name])
-    if args.versus:
-        if args.versus not in study.arms:
-            p.error(f"--versus: unknown arm {args.versus!r}; the study has {sorted(study.arms)}")
-        print(f"wrote {write_versus(study, out, args.versus)}")
-        return
+    if args.suite:
+        if args.seeds or args.arms or args.versus:
+            p.error("--suite runs its own arms and seeds; name --study for --seeds/--arms/--versus")
+        queue = suite_queue(args.suite)
+        studies = list({study.name: study for study, _, _ in queue}.values())
+    else:
+        study = STUDIES[args.study]
+        if args.seeds:
+            study = replace(study, seeds=tuple(args.seeds))
+        if args.arms:
+            unknown = set(args.arms) - set(study.arms)
+            if unknown:
+                p.error(f"unknown arms {sorted(unknown)}; the study has {sorted(study.arms)}")
+            study = replace(study, arms={a: study.arms[a] for a in args.arms})
+        if args.versus:
+            if args.versus not in study.arms:
+                p.error(
+                    f"--versus: unknown arm {args.versus!r}; the study has {sorted(study.arms)}"
+                )
+            print(f"wrote {write_versus(study, args.results / study.name, args.versus)}")
+            return
+        queue = [(study, arm, seed) for arm, seed in study.runs()]
+        studies = [study]
+    for study in studies:
+        (args.results / study.name).mkdir(parents=True, exist_ok=True)
     if args.report_only:
-        write_outputs(study, out, command)
+        for study in studies:
+            write_outputs(study, args.results / study.name, study_command(study))
         return
-    if study.pre_registered and (refusal := check_frozen(study)):
-        sys.exit(refusal)
+    for study in studies:
+        if study.pre_registered and (refusal := check_frozen(study)):
+            sys.exit(refusal)
 
     server = None
     url = args.url
     if url is None:
-        data = args.data or ROOT / "runs" / "study" / study.name
+        data = args.data or ROOT / "runs" / "study" / (args.suite or studies[0].name)
         try:
             server = LocalService(data, own_ray=False).start(timeout=300)
         except RuntimeError as error:
@@ -536,12 +662,13 @@ def main() -> None:
         url = server.url
         print(f"service at {url} (data in {data})", flush=True)
     try:
-        run_study(study, out, ApiClient(url), command, args.poll, args.retries, args.commit)
+        run_study(queue, args.results, ApiClient(url), args.poll, args.retries, args.commit)
     finally:
         if server is not None:
             server.stop(timeout=600)  # graceful: the running epoch is checkpointed first
-    write_outputs(study, out, command)
-    print(f"wrote {out}")
+    for study in studies:
+        write_outputs(study, args.results / study.name, study_command(study))
+        print(f"wrote {args.results / study.name}")
 
 
 def stop_on_sigterm(signum: int, frame: object) -> None:

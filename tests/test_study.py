@@ -186,3 +186,22 @@ def test_a_study_is_reported_against_its_control_as_against_maml(tmp_path):
     assert "minus tilted-direct-permuted: mean [95 % t CI]" in versus
     control = final_difference(before["report.md"].decode(), "tilted-direct-permuted")
     assert final_difference(versus, "maml") == -control != 0
+
+
+def test_a_suite_runs_every_run_of_its_studies_once_and_an_arm_may_run_fewer_seeds():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from study import STUDIES, study_command, suite_queue
+
+    pick_place = STUDIES["paper-budget/pick-place-v3-600"]
+    assert pick_place.runs() == [("maml", 0), ("paper-delta", 0), ("maml", 1)]
+    assert pick_place.plan_path == "results/paper-budget/PLAN.md"
+    queued = [(study.name, arm, seed) for study, arm, seed in suite_queue("paper-budget")]
+    planned = [
+        (study.name, arm, seed)
+        for study in STUDIES.values()
+        if study.plan == "paper-budget"
+        for arm, seed in study.runs()
+    ]
+    assert len(queued) == len(set(queued)) and sorted(queued) == sorted(planned)
+    assert study_command(pick_place) == "python benchmarks/study.py --suite paper-budget"
+    assert study_command(STUDIES["smoke"]) == "python benchmarks/study.py --study smoke"
