@@ -253,9 +253,9 @@ class ExperimentSpec(BaseModel):
     )
     curvature: Curvature = Field(
         "gauss-newton",
-        description="how CG multiplies by the KL's Hessian H: gauss-newton (the default since "
-        "0.3.0) multiplies by its exact form at the current theta, J^T F J, written out by "
-        "hand with the meta-gradient; exact applies Pearlmutter's trick through the "
+        description="how CG multiplies by the KL's Hessian H: gauss-newton multiplies by its "
+        "exact form at the current theta, J^T F J, written out by hand with the "
+        "meta-gradient; exact applies Pearlmutter's trick through the "
         "adaptation step, the same matrix to float rounding at 1.9x the update's cost "
         "(docs/ALGORITHM.md, step 6)",
     )

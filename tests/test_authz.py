@@ -2,6 +2,8 @@
 SQLite and PostgreSQL. The routes come from the app itself, so a new route without an
 access class here fails the test instead of skipping it."""
 
+import re
+
 import httpx
 import pytest
 
@@ -14,10 +16,11 @@ from tests.test_api import client_for
 from tests.test_auth import SPEC, SWEEP, bearer
 
 PUBLIC, READ, SUBMIT, OWN, ADMIN = "public", "read", "submit", "own", "admin"
+UP = "up"  # public, but a key given is checked: it decides how much /health tells
 ACCESS = {
-    ("GET", "/health"): PUBLIC,
+    ("GET", "/health"): UP,
     ("GET", "/"): PUBLIC,
-    ("GET", "/ui/key.js"): PUBLIC,
+    ("GET", "/ui/{name}.js"): PUBLIC,
     ("GET", "/ui/experiments/{experiment_id}"): PUBLIC,
     ("GET", "/ui/compare"): PUBLIC,
     ("GET", "/openapi.json"): PUBLIC,
@@ -47,6 +50,7 @@ ACCESS = {
 CALLERS = ("anonymous", "revoked", "reader", "owner", "other", "admin")
 REFUSED = {  # access class -> {caller: status}; every other caller is let through
     PUBLIC: {},
+    UP: {"revoked": 401},
     READ: {"anonymous": 401, "revoked": 401},
     SUBMIT: {"anonymous": 401, "revoked": 401, "reader": 403},
     OWN: {"anonymous": 401, "revoked": 401, "reader": 403, "other": 403},
@@ -86,6 +90,7 @@ def test_every_route_admits_exactly_the_callers_its_access_class_allows(tmp_path
         experiment = api.post("/experiments", json=SPEC, headers=headers["owner"]).json()
         sweep = api.post("/sweeps", json=SWEEP, headers=headers["owner"]).json()
         values = {"experiment_id": experiment["id"], "sweep_id": sweep["id"], "fmt": "svg"}
+        values["name"] = "experiment"
         queries = {
             "/reports": f"?ids={experiment['id']}",
             "/ui/compare": f"?ids={experiment['id']}",
@@ -313,6 +318,40 @@ def test_every_answer_carries_the_headers_that_keep_pages_unframed(tmp_path):
             assert headers["x-content-type-options"] == "nosniff"
             assert headers["referrer-policy"] == "same-origin"
             assert "frame-ancestors 'none'" in headers["content-security-policy"]
+
+
+def test_pages_run_no_inline_script_and_the_scripts_they_load_are_served(tmp_path):
+    with client_for(tmp_path) as api:
+        for path in ("/", "/ui/experiments/1", "/ui/compare?ids=1"):
+            page = api.get(path)
+            assert "script-src 'self'" in page.headers["content-security-policy"], path
+            assert "<script>" not in page.text, path
+            for script in re.findall(r'<script src="([^"]+)"', page.text):
+                assert api.get(script).headers["content-type"].startswith("text/javascript")
+        assert api.get("/ui/nothing.js").status_code == 404
+
+
+def test_under_read_auth_the_shells_and_health_tell_an_anonymous_caller_nothing(tmp_path):
+    with client_for(tmp_path, read_auth=True, api_token=ADMIN_TOKEN) as api:
+        admin = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+        ml10 = api.post("/experiments", json={**SPEC, "task": "ML10"}, headers=admin).json()
+        sweep = api.post("/sweeps", json=SWEEP, headers=admin).json()
+        members = [e["id"] for e in sweep["experiments"]]
+        # The same shell for an experiment that exists and one that does not.
+        shell = api.get(f"/ui/experiments/{ml10['id']}")
+        assert shell.status_code == 200 and shell.text == api.get("/ui/experiments/999").text
+        assert "pick-place" not in shell.text and "ML10" not in shell.text
+        compare = api.get(f"/ui/compare?sweep={sweep['id']}")
+        assert compare.status_code == 200 and compare.text == api.get("/ui/compare?sweep=999").text
+        assert not any(f"[{i}" in compare.text or f"{i}]" in compare.text for i in members)
+        anonymous = api.get("/health").json()
+        assert anonymous["status"] == "ok"
+        assert {k for k, v in anonymous.items() if v is not None} == {"status"}
+        full = api.get("/health", headers=admin).json()
+        assert full["queued"] == 1 + len(members) and full["versions"]["torch"]
+        # ... and the key-holder's page gets the classes from the API.
+        shown = api.get(f"/experiments/{ml10['id']}", headers=admin).json()
+        assert "pick-place-v3" in shown["classes"]["train"] and shown["held_out_goals"] == 250
 
 
 def test_a_refused_write_with_a_valid_key_names_its_sender_and_rows_keep_request_order(lab):

@@ -251,9 +251,18 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
     ARTIFACTS.mkdir(exist_ok=True)
     browser.save_screenshot(str(ARTIFACTS / "experiment.png"))
 
-    for bad in ("999999", "abc", "9" * 40):
+    for bad in ("abc", "9" * 40):  # not an id: refused by its form alone
         missing = api.get(f"/ui/experiments/{bad}")
         assert missing.status_code == 404 and f"No experiment {bad}" in missing.text
+    # An id that names nothing: the shell is the same for every id, its script says so.
+    browser.get(server.url + "/ui/experiments/999999")
+    wait_for(lambda: title_of(browser) == "No experiment 999999", timeout=30, what="not found")
+
+
+def title_of(browser) -> str:
+    return browser.execute_script(
+        "const t = document.getElementById('title'); return t ? t.textContent : '';"
+    )
 
 
 def test_an_ml10_experiment_runs_on_ray_and_its_page_shows_success_by_class(server, browser):
@@ -358,15 +367,29 @@ def test_a_comparison_page_puts_arms_side_by_side(server, browser):
 
     ids = ",".join(str(e["id"]) for e in rows)
     assert api.get(f"/ui/compare?ids={ids}").status_code == 200
+    # A run of another task is its own group, never pooled with reach's maml; n counts the
+    # runs that have a value.
+    push = api.post("/experiments", json={"task": "push-v3", **TINY_FIELDS}).json()
+    api.post(f"/experiments/{push['id']}/cancel")
+    browser.get(f"{server.url}/ui/compare?ids={','.join(map(str, maml))},{push['id']}")
+    groups = (
+        'return [...document.querySelectorAll("#at-epoch tr[data-arm]")].map(r => r.dataset.arm)'
+    )
+    wait_for(lambda: browser.execute_script(groups), timeout=30, what="the groups")
+    assert browser.execute_script(groups) == ["reach-v3 · maml", "push-v3 · maml"]
+    counts = 'return [...document.querySelectorAll("#at-epoch td.n")].map(t => t.textContent)'
+    assert browser.execute_script(counts) == ["2 of 2", "0 of 1"]
+    malformed = (("ids=a,b", "No experiments"), ("sweep=abc", "No sweep abc"), ("", "No"))
+    for query, message in malformed:
+        missing = api.get(f"/ui/compare?{query}")
+        assert missing.status_code == 404 and message in missing.text, (query, missing.text)
     for query, message in (
         ("ids=999999", "No experiments 999999"),
         (f"ids={ids},999998", "No experiments 999998"),
-        ("ids=a,b", "No experiments"),
-        ("sweep=abc", "No sweep abc"),
-        ("", "No experiments"),
+        ("sweep=999999", "No sweep 999999"),
     ):
-        missing = api.get(f"/ui/compare?{query}")
-        assert missing.status_code == 404 and message in missing.text, (query, missing.text)
+        browser.get(f"{server.url}/ui/compare?{query}")
+        wait_for(lambda: title_of(browser) == message, timeout=30, what=message)  # noqa: B023
 
 
 def test_with_read_auth_the_dashboard_asks_for_a_key_and_shows_the_owner(tmp_path, browser):
@@ -438,4 +461,48 @@ def test_with_read_auth_the_dashboard_asks_for_a_key_and_shows_the_owner(tmp_pat
         ARTIFACTS.mkdir(exist_ok=True)
         browser.save_screenshot(str(ARTIFACTS / "dashboard-key.png"))
     finally:
+        server.stop()
+
+
+ATTACK = """<!doctype html><meta charset="utf-8"><title>another site</title>
+<form id="f" method="post" enctype="text/plain" action="{target}/experiments">
+<input name='{{"task": "reach-v3", "epochs": 1, "x": "' value='"}}'></form>
+<script>
+fetch("{target}/experiments", {{method: "POST", mode: "no-cors", body: '{{"task": "reach-v3"}}',
+  headers: {{"Content-Type": "text/plain"}}}}).finally(() => document.getElementById("f").submit());
+</script>"""
+
+
+def test_a_page_of_another_origin_cannot_write_through_the_browser(tmp_path, browser):
+    """With no keys (loopback, auth off) a write needs only the request: a page of another
+    origin makes the browser send one, as a no-cors fetch and as a form. Both get 403."""
+    import http.server
+    import threading
+
+    server = Server(tmp_path, serve_args=("--no-workers",)).start()
+    page = ATTACK.format(target=server.url).encode()
+
+    class Attack(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.end_headers()
+            self.wfile.write(page)
+
+        def log_message(self, *args) -> None:
+            pass
+
+    other = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Attack)
+    threading.Thread(target=other.serve_forever, daemon=True).start()
+    try:
+        api = httpx.Client(base_url=server.url, timeout=30)
+        assert api.post("/experiments", json={"task": "reach-v3", **TINY_FIELDS}).status_code == 201
+        # localhost, not 127.0.0.1: another origin, as another site would be.
+        browser.get(f"http://localhost:{other.server_port}/attack.html")
+        wait_for(
+            lambda: "another origin" in browser.page_source, timeout=30, what="the form's answer"
+        )
+        assert api.get("/experiments").json()["total"] == 1
+    finally:
+        other.shutdown()
         server.stop()

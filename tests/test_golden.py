@@ -1,14 +1,16 @@
 """Golden metrics: a seconds-long run of each paper algorithm must give the recorded numbers
 (core/golden.py says what they pin and how to record them again, on purpose)."""
 
+import json
 import os
 import subprocess
 import sys
+import tomllib
 
 import pytest
 
 from core import NUMERIC_PINS
-from core.golden import UNNAMED, VARIANT_RUNS, golden_rows, golden_runs, recorded, records
+from core.golden import RECORDED, UNNAMED, VARIANT_RUNS, golden_rows, golden_runs, recorded, records
 from core.machine import numeric_platform
 from core.spec import ALGORITHMS
 
@@ -50,3 +52,33 @@ def test_a_process_of_ours_runs_the_pinned_kernels_unless_its_caller_set_other_o
     # MKL's default branch: the process is named by the kernels it runs, not as pinned.
     assert platform_of_a_fresh_process(MKL_CBWR="").endswith(" AVX2")
     assert platform_of_a_fresh_process(ATEN_CPU_CAPABILITY="default").endswith(" DEFAULT")
+
+
+def git(*args: str) -> str | None:
+    done = subprocess.run(["git", *args], capture_output=True, text=True, cwd=RECORDED.parent)
+    return done.stdout if done.returncode == 0 else None
+
+
+def version_tuple(text: str) -> tuple[int, ...]:
+    return tuple(int(part) for part in text.lstrip("v").split("."))
+
+
+def test_numbers_that_change_for_a_recorded_platform_come_with_a_new_release():
+    """Against the newest release tag: a platform recorded there whose rows differ now needs
+    a newer version in pyproject.toml (a new platform's record needs none)."""
+    tags = git("tag", "--list", "v*", "--sort=-v:refname")
+    if not tags:
+        pytest.skip("not a git checkout with release tags")
+    tag = tags.split()[0]
+    released = json.loads(git("show", f"{tag}:core/golden_metrics.json") or "{}")
+    version = tomllib.loads((RECORDED.parents[1] / "pyproject.toml").read_text())["project"][
+        "version"
+    ]
+    moved = [p for p, rows in records().items() if p in released and released[p] != rows]
+    if moved:
+        assert version_tuple(version) > version_tuple(tag), (
+            f"the golden numbers of {moved} differ from {tag}'s: bump the version in "
+            "pyproject.toml and say why in CHANGELOG.md"
+        )
+    else:
+        assert version_tuple(version) >= version_tuple(tag)

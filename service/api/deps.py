@@ -128,9 +128,13 @@ def require(role: Role):
     return check
 
 
-def read_access(caller: CallerDep, settings: SettingsDep) -> None:
+def may_read(caller: Caller, settings: Settings) -> bool:
     """With METARL_READ_AUTH (and authentication on), a read needs a key of any role."""
-    if settings.read_auth and caller.auth_on and caller.role is None:
+    return not (settings.read_auth and caller.auth_on and caller.role is None)
+
+
+def read_access(caller: CallerDep, settings: SettingsDep) -> None:
+    if not may_read(caller, settings):
         raise unauthorized("a valid bearer key is required to read (METARL_READ_AUTH)")
 
 

@@ -25,12 +25,26 @@ from service.api.redaction import carries_secret
 
 LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
 WRITES = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+FRAMING = b"frame-ancestors 'none'; base-uri 'none'; form-action 'self'; object-src 'none'"
+# The pages run only the scripts this service serves (service/api/static/*.js): no inline
+# script, nothing from elsewhere. Styles may be inline (the pages' own <style> and bars);
+# pictures and videos fetched with a key are shown from blob: URLs.
+PAGE_POLICY = (
+    b"default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
+    b"img-src 'self' blob: data:; media-src 'self' blob:; " + FRAMING
+)
 SECURITY_HEADERS = [
     (b"x-frame-options", b"DENY"),
     (b"x-content-type-options", b"nosniff"),
     (b"referrer-policy", b"same-origin"),
-    (b"content-security-policy", b"frame-ancestors 'none'; base-uri 'none'; form-action 'self'"),
 ]
+# FastAPI's interactive docs run an inline script and Swagger UI's files: their pages keep
+# only the framing rules.
+DOCS_PATHS = ("/docs", "/docs/oauth2-redirect", "/redoc")
+
+
+def content_security_policy(path: str) -> bytes:
+    return FRAMING if path in DOCS_PATHS else PAGE_POLICY
 
 
 def bearer_key(headers: Headers) -> str | None:
@@ -69,7 +83,8 @@ class Guards:
 
         async def send_with_headers(message: Message) -> None:
             if message["type"] == "http.response.start":
-                message["headers"] = [*message.get("headers", []), *SECURITY_HEADERS]
+                policy = (b"content-security-policy", content_security_policy(scope["path"]))
+                message["headers"] = [*message.get("headers", []), *SECURITY_HEADERS, policy]
             await send(message)
 
         host = headers.get("host", "")

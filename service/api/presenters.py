@@ -10,6 +10,7 @@ from fastapi import Response
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, selectinload
 
+from core.envs import n_tasks, set_classes
 from core.metrics import CSV_COLUMNS, write_csv
 from service.api.schemas import ExperimentOut, StatusEventOut, SweepOut, SweepSummary
 from service.storage import store
@@ -66,6 +67,8 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
                 cancel_requested=e.cancel_requested,
                 history=[StatusEventOut.model_validate(ev) for ev in e.events],
                 links=experiment_links(e.id),
+                classes={split: list(set_classes(e.task, split)) for split in ("train", "test")},
+                held_out_goals=n_tasks(e.task, "test"),
             )
         )
     return out

@@ -58,6 +58,11 @@ class ExperimentOut(BaseModel):
     cancel_requested: bool
     history: list[StatusEventOut]
     links: dict[str, str]
+    classes: dict[str, list[str]] = Field(
+        description="the task's train and held-out env classes, in the order of the "
+        "by-class metric columns (an ML1 task: itself in both)"
+    )
+    held_out_goals: int = Field(description="the held-out goals a video or an evaluation may name")
 
 
 class ExperimentPage(BaseModel):
@@ -151,22 +156,29 @@ class AuditPage(BaseModel):
 
 
 class Health(BaseModel):
+    """Whether the service is up; the rest is null to a caller without a key where reads need
+    one (METARL_READ_AUTH): the queue and the versions are the service's business."""
+
     status: str
-    database: str
-    worker_pool: str | None
+    database: str | None = None
+    worker_pool: str | None = None
     ray: str | None = Field(
         None, description="up, or recovering (the pool restarts or rejoins Ray); null: no pool"
     )
-    queued: int
-    running: int
-    version: str = Field(description="the release, and the commit where the service runs one")
-    versions: dict[str, str | None] = Field(
-        description="Python, the CPU's numeric platform (`cpu`) and the packages that decide "
-        "a run's bits, as installed here"
+    queued: int | None = None
+    running: int | None = None
+    version: str | None = Field(
+        None, description="the release, and the commit where the service runs one"
     )
-    lock: str = Field(
+    versions: dict[str, str | None] | None = Field(
+        None,
+        description="Python, the CPU's numeric platform (`cpu`) and the packages that decide "
+        "a run's bits, as installed here",
+    )
+    lock: str | None = Field(
+        None,
         description="matches, or differs (N packages), or no lock file: the installed "
-        "packages against requirements.lock (`metarl doctor` lists them)"
+        "packages against requirements.lock (`metarl doctor` lists them)",
     )
 
 

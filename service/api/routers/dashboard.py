@@ -11,20 +11,16 @@ from pathlib import Path
 
 from fastapi import APIRouter
 from fastapi.responses import HTMLResponse, Response
-from sqlalchemy import select
 
-from core.envs import TASK_SETS, n_tasks, set_classes
+from core.envs import TASK_SETS
 from core.spec import ALGORITHMS, ML1_TASKS
-from service.api.deps import SessionDep
 from service.api.schemas import MAX_COMPARED
-from service.storage.models import FINAL_STATUSES, Experiment, Status, Sweep
+from service.storage.models import FINAL_STATUSES, Status
 
 router = APIRouter(include_in_schema=False)
 STATIC = Path(__file__).resolve().parents[1] / "static"
-PAGE = (STATIC / "dashboard.html").read_text()
-EXPERIMENT_PAGE = (STATIC / "experiment.html").read_text()
-COMPARE_PAGE = (STATIC / "compare.html").read_text()
-KEY_SCRIPT = (STATIC / "key.js").read_text()
+PAGES = ("dashboard", "experiment", "compare")
+PAGE, EXPERIMENT_PAGE, COMPARE_PAGE = ((STATIC / f"{name}.html").read_text() for name in PAGES)
 
 
 def options(values: Iterable[str], selected: str | None = None) -> str:
@@ -56,28 +52,37 @@ def dashboard() -> str:
     return page()
 
 
-@router.get("/ui/key.js")
-def key_script() -> Response:
-    """What every page loads first: asks for a key when the service wants one."""
-    return Response(KEY_SCRIPT, media_type="text/javascript")
+# The pages' scripts, served as files: the CSP lets no inline script run (guards.py).
+SCRIPTS = {name: (STATIC / f"{name}.js").read_text() for name in ("key", *PAGES)}
+
+
+@router.get("/ui/{name}.js")
+def script(name: str) -> Response:
+    """key.js, which every page loads first (it asks for a key when the service wants
+    one), and each page's own script."""
+    if name not in SCRIPTS:
+        return Response("not found", status_code=404, media_type="text/plain")
+    return Response(SCRIPTS[name], media_type="text/javascript")
+
+
+# The shells below carry no data of the service's: each page's script reads what it shows
+# from the API, with the key where reads need one (METARL_READ_AUTH). So the server looks
+# nothing up for them, and tells nobody whether an experiment or a sweep exists; a malformed
+# address (a word where an id goes) is all it refuses.
 
 
 @router.get("/ui/experiments/{experiment_id}", response_class=HTMLResponse)
-def experiment_page(experiment_id: str, session: SessionDep) -> HTMLResponse:
+def experiment_page(experiment_id: str) -> HTMLResponse:
     """Status and history, the resolved spec, curves, the metric table and downloads; live
     while the experiment runs. An id that names no experiment gets a page that says so."""
-    found = session.get(Experiment, int(experiment_id)) if is_id(experiment_id) else None
-    if found is None:
+    if not is_id(experiment_id):
         return not_found(f"No experiment {experiment_id}")
-    task = found.resolved_spec.task
-    classes = {split: set_classes(task, split) for split in ("train", "test")}
-    values = {
-        "{{ID}}": str(found.id),
-        "{{FINAL_STATUSES}}": json.dumps(sorted(FINAL_STATUSES)),
-        "{{CLASSES}}": json.dumps(classes),
-        "{{LAST_GOAL}}": str(n_tasks(task, "test") - 1),
-    }
-    return HTMLResponse(filled(EXPERIMENT_PAGE, values))
+    return HTMLResponse(experiment_shell())
+
+
+@functools.cache
+def experiment_shell() -> str:
+    return filled(EXPERIMENT_PAGE, {"{{FINAL_STATUSES}}": json.dumps(sorted(FINAL_STATUSES))})
 
 
 def is_id(text: str) -> bool:
@@ -93,23 +98,17 @@ def not_found(message: str) -> HTMLResponse:
 
 
 @router.get("/ui/compare", response_class=HTMLResponse)
-def compare_page(session: SessionDep, ids: str = "", sweep: str = "") -> HTMLResponse:
+def compare_page(ids: str = "", sweep: str = "") -> HTMLResponse:
     """Experiments side by side (`?ids=1,2,3`, or every run of `?sweep=ID`): curves by arm
     with the mean and a band over seeds, any metric at a chosen epoch, the fields of the
     spec that differ, and Table I with the paired evaluation where seeds pair."""
     if sweep:
-        found_sweep = session.get(Sweep, int(sweep)) if is_id(sweep) else None
-        if found_sweep is None:
+        if not is_id(sweep):
             return not_found(f"No sweep {sweep}")
-        wanted = sorted(e.id for e in found_sweep.experiments)
     else:
-        parts = [p for p in ids.split(",") if p]
+        parts = {p for p in ids.split(",") if p}
         if not parts or not all(map(is_id, parts)):
             return not_found(f"No experiments {ids!r}: give ?ids=1,2,3 or ?sweep=ID")
-        wanted = sorted({int(p) for p in parts})
-    if not wanted or len(wanted) > MAX_COMPARED:
-        return not_found(f"Compare 1 to {MAX_COMPARED} experiments, not {len(wanted)}")
-    known = set(session.scalars(select(Experiment.id).where(Experiment.id.in_(wanted))))
-    if missing := [i for i in wanted if i not in known]:
-        return not_found(f"No experiments {', '.join(map(str, missing))}")
-    return HTMLResponse(filled(COMPARE_PAGE, {"{{IDS}}": json.dumps(wanted)}))
+        if len(parts) > MAX_COMPARED:
+            return not_found(f"Compare 1 to {MAX_COMPARED} experiments, not {len(parts)}")
+    return HTMLResponse(COMPARE_PAGE)

@@ -6,7 +6,7 @@ from fastapi import APIRouter, Request
 from sqlalchemy import func, select
 
 from service import environment
-from service.api.deps import SessionDep
+from service.api.deps import CallerDep, SessionDep, SettingsDep, may_read
 from service.api.schemas import Health, error_responses
 from service.storage.models import Experiment, Status
 
@@ -14,7 +14,11 @@ router = APIRouter(tags=["health"], responses=error_responses(400, 413))
 
 
 @router.get("/health", response_model=Health)
-def health(request: Request, session: SessionDep) -> Health:
+def health(
+    request: Request, session: SessionDep, caller: CallerDep, settings: SettingsDep
+) -> Health:
+    if not may_read(caller, settings):
+        return Health(status="ok")  # up, and nothing else, to a caller who may not read
     counts = dict(
         session.execute(select(Experiment.status, func.count()).group_by(Experiment.status)).all()
     )

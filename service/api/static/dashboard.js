@@ -1,0 +1,136 @@
+const $ = (q) => document.querySelector(q);
+// service.models.Status, rendered into the page by the server
+const FINAL = new Set(JSON.parse(document.body.dataset.finalStatuses));
+const RUNNING = document.body.dataset.running;
+let selected = null, lastEpoch = -1, offset = 0;
+const PAGE = 50;
+
+function query() {
+  const params = new URLSearchParams({order: "desc", limit: PAGE, offset});
+  for (const name of ["status", "task", "algorithm", "sweep", "owner"]) {
+    const value = document.querySelector(`#filters [name="${name}"]`).value.trim();
+    if (value) params.set(name, value);
+  }
+  return params;
+}
+
+function esc(s) { return String(s).replace(/[&<>"]/g, (c) => ({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;"}[c])); }
+
+async function refresh() {
+  const response = await fetch(`/experiments?${query()}`);
+  if (!response.ok) { $("#page-info").textContent = "bad filter"; return; }
+  const page = await response.json();
+  if (!page.items.length && offset > 0) { offset = Math.max(0, offset - PAGE); return refresh(); }
+  const last = Math.min(offset + page.items.length, page.total);
+  $("#page-info").textContent = `${page.total ? offset + 1 : 0}-${last} of ${page.total}, newest first`;
+  const rows = page.items.map((e) => {
+    const pct = Math.round(100 * e.epochs_done / e.epochs_total);
+    const eta = e.eta_seconds == null ? "" : (e.eta_seconds / 60).toFixed(1) + " min";
+    const cancel = !FINAL.has(e.status) && !e.cancel_requested
+      ? `<button class="cancel" data-id="${e.id}">cancel</button>` : "";
+    return `<tr data-id="${e.id}"><td><a href="#" class="pick" data-id="${e.id}">${e.id}</a></td>
+      <td class="owner">${esc(e.owner ?? "")}</td><td>${esc(e.task)}</td><td>${esc(e.algorithm)}</td><td>${e.seed}</td>
+      <td class="status ${e.status}">${e.status}</td>
+      <td><span class="bar"><div style="width:${pct}%"></div></span>
+        <span class="epochs">${e.epochs_done}/${e.epochs_total}</span></td>
+      <td>${eta}</td>
+      <td><a class="page" href="${e.links.page}">page</a> <a href="${e.links.csv}">csv</a> <a href="${e.links.plot}">plot</a></td>
+      <td>${cancel}</td></tr>`;
+  });
+  $("#experiments tbody").innerHTML = rows.join("");
+  if (selected === null && page.items.length) {
+    // A running experiment if there is one, else the newest: never an empty image.
+    const running = page.items.find((e) => e.status === RUNNING);
+    select((running || page.items[0]).id);
+  }
+  const sweeps = await (await fetch("/sweeps")).json();
+  $("#sweeps tbody").innerHTML = sweeps.map((s) => `<tr><td>${s.id}</td>
+    <td>${sweepStatus(s.counts)}</td>
+    <td><a href="${s.links.csv}">csv</a> <a href="${s.links.plot}">plot</a>
+    <a href="${s.links.report}">report</a> <a class="compare" href="${s.links.compare}">compare</a></td></tr>`).join("");
+}
+
+function sweepStatus(counts) {
+  // {"succeeded": 3, "running": 1} -> a bar of the finished share and "3 succeeded, 1 running"
+  const total = Object.values(counts).reduce((a, b) => a + b, 0);
+  const done = Object.entries(counts).filter(([k]) => FINAL.has(k)).reduce((a, [, n]) => a + n, 0);
+  const pct = total ? Math.round(100 * done / total) : 0;
+  const words = Object.entries(counts).map(([k, n]) => `${n} ${esc(k)}`).join(", ");
+  return `<span class="bar"><div style="width:${pct}%"></div></span>
+    <span class="sweep-status">${words || "empty"}</span>`;
+}
+
+function select(id) {
+  selected = id; lastEpoch = -1;
+  $("#no-curve").hidden = true; $("#curve").hidden = false;
+  $("#curve-title").textContent = `(experiment ${id})`;
+  pollCurve();
+}
+
+async function pollCurve() {
+  if (selected === null) return;
+  const rows = await (await fetch(`/experiments/${selected}/metrics?after=${lastEpoch}`)).json();
+  if (rows.length || lastEpoch === -1) {
+    if (rows.length) lastEpoch = rows[rows.length - 1].epoch;
+    showImage($("#curve"), `/experiments/${selected}/plot.svg?upto=${lastEpoch}`);
+  }
+}
+
+document.querySelectorAll("#filters select, #filters input").forEach((el) =>
+  el.addEventListener("change", () => { offset = 0; refresh(); }));
+$("#newer").addEventListener("click", () => { offset = Math.max(0, offset - PAGE); refresh(); });
+$("#older").addEventListener("click", () => { offset += PAGE; refresh(); });
+
+document.addEventListener("click", async (event) => {
+  const t = event.target;
+  if (t.classList.contains("cancel")) {
+    await fetch(`/experiments/${t.dataset.id}/cancel`, {method: "POST"});
+    refresh();
+  } else if (t.classList.contains("pick")) {
+    event.preventDefault();
+    select(Number(t.dataset.id));
+  }
+});
+
+$("#submit").addEventListener("submit", async (event) => {
+  event.preventDefault();
+  const form = new FormData(event.target);
+  document.querySelectorAll(".error").forEach((el) => (el.textContent = ""));
+  let settings;
+  try { settings = JSON.parse(form.get("settings") || "{}"); }
+  catch (e) { $('[data-for="settings"]').textContent = "not valid JSON"; return; }
+  const number = (v) => (v.trim() !== "" && !isNaN(Number(v)) ? Number(v) : v);
+  const seeds = form.get("seeds").trim();
+  let url, body;
+  if (seeds) {
+    url = "/sweeps";
+    body = {tasks: [form.get("task")], algorithms: [form.get("algorithm")],
+            seeds: seeds.split(/[\s,]+/).map(number),
+            settings: {...settings, epochs: number(form.get("epochs"))}};
+  } else {
+    url = "/experiments";
+    body = {...settings, task: form.get("task"), algorithm: form.get("algorithm"),
+            seed: number(form.get("seed")), epochs: number(form.get("epochs"))};
+  }
+  const response = await fetch(url, {method: "POST", headers: {"content-type": "application/json"},
+                                     body: JSON.stringify(body)});
+  const answer = await response.json();
+  if (response.status === 422) {
+    for (const error of answer.detail) {
+      const field = error.loc.filter((p) => p !== "body" && p !== "settings")[0] || "settings";
+      const slot = document.querySelector(`[data-for="${field}"]`) || $('[data-for="settings"]');
+      slot.textContent = `${field}: ${error.msg}`;
+    }
+    $("#submit-result").textContent = "rejected";
+  } else if (response.ok) {
+    $("#submit-result").textContent = url === "/sweeps"
+      ? `created sweep ${answer.id}` : `created experiment ${answer.id}`;
+    refresh();
+  } else {
+    $("#submit-result").textContent = `error ${response.status}: ${JSON.stringify(answer.detail)}`;
+  }
+});
+
+refresh();
+setInterval(refresh, 2000);
+setInterval(pollCurve, 2000);
