@@ -464,16 +464,6 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
 ADOPTION_ORDER = ("succeeded", "running", "queued", "failed")
 
 
-def experiments_of(api: ApiClient, task: str, algorithm: str) -> list[dict[str, Any]]:
-    """Every experiment of the service with this task and algorithm, all pages."""
-    found: list[dict[str, Any]] = []
-    while True:
-        page = api.experiments(task=task, algorithm=algorithm, limit=500, offset=len(found))
-        found += page["items"]
-        if not page["items"] or len(found) >= page["total"]:
-            return found
-
-
 def adopt(candidates: list[dict[str, Any]], spec: ExperimentSpec) -> dict[str, Any] | None:
     """The experiment among `candidates` with exactly this resolved spec, not cancelled.
 
@@ -530,7 +520,7 @@ def run_study(
         spec = spec_of(study, arm, seed)
         pair = (spec.task, spec.algorithm)
         if pair not in listed:  # one listing per pair, not one per run
-            listed[pair] = experiments_of(api, *pair)
+            listed[pair] = api.all_experiments(task=spec.task, algorithm=spec.algorithm)
         experiment = adopt(listed[pair], spec)
         if experiment is None:
             # One key per run: the service compares the resolved specs, so a default added

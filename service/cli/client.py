@@ -73,6 +73,15 @@ class ApiClient:
         params = {k: v for k, v in filters.items() if v is not None}
         return self._call("GET", "/experiments", params=params).json()
 
+    def all_experiments(self, **filters: Any) -> list[dict[str, Any]]:
+        """Every experiment the filters match, all pages, oldest first."""
+        found: list[dict[str, Any]] = []
+        while True:
+            page = self.experiments(**filters, limit=500, offset=len(found))
+            found += page["items"]
+            if not page["items"] or len(found) >= page["total"]:
+                return found
+
     def sweep_status(self, sweep_id: int) -> dict[str, Any]:
         return self._call("GET", f"/sweeps/{sweep_id}").json()
 
