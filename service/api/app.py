@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import re
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -165,7 +165,9 @@ async def method_not_allowed(request: Request, error: Exception) -> JSONResponse
     return JSONResponse({"detail": "Method Not Allowed"}, status_code=405, headers=headers)
 
 
-def refusal(status_code: int, headers: dict[str, str] | None = None):
+def refusal(
+    status_code: int, headers: dict[str, str] | None = None
+) -> Callable[[Request, Exception], Awaitable[JSONResponse]]:
     async def handler(request: Request, error: Exception) -> JSONResponse:
         return JSONResponse({"detail": str(error)}, status_code=status_code, headers=headers)
 

@@ -9,7 +9,7 @@ owner's or an admin's (403 otherwise); with METARL_READ_AUTH reads need a key to
 from __future__ import annotations
 
 import secrets
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Annotated
 
@@ -112,7 +112,7 @@ def get_caller(
 CallerDep = Annotated[Caller, Depends(get_caller)]
 
 
-def require(role: Role):
+def require(role: Role) -> Callable[[Caller], Caller]:
     """A dependency: the caller's role must allow `role` (401 without a key, 403 with one
     that does not)."""
 

@@ -84,7 +84,7 @@ class LocalService:
         self.log = data_dir / f"server-{self.port}.log"
         self.process: subprocess.Popen | None = None
 
-    def start(self, timeout: float = 180):
+    def start(self, timeout: float = 180) -> LocalService:
         """Start it and wait until /health answers; RuntimeError with the log's tail if not."""
         self.data_dir.mkdir(parents=True, exist_ok=True)
         serve = ["serve", "--port", str(self.port), "--data-dir", str(self.data_dir)]

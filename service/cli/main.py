@@ -8,7 +8,7 @@ import os
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 from pydantic import ValidationError
 
@@ -18,6 +18,12 @@ from service.api.schemas import PRIORITY_HELP
 from service.cli.client import ApiError
 from service.storage.models import Status
 from workers.versions import ClusterRefusedError
+
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session, sessionmaker
+
+    from service.cli.client import ApiClient
+    from service.settings import Settings
 
 
 def format_validation_error(error: ValidationError) -> str:
@@ -139,7 +145,7 @@ def iterate_run(spec: ExperimentSpec, args: argparse.Namespace) -> Iterator[Epoc
 # -- the service ---------------------------------------------------------------------------
 
 
-def settings_from(args: argparse.Namespace, **extra: Any):
+def settings_from(args: argparse.Namespace, **extra: Any) -> Settings:
     """Settings from the environment, overridden by the flags the user gave."""
     from service.settings import Settings
 
@@ -160,7 +166,7 @@ def is_loopback(host: str) -> bool:
         return False  # a host name: it may resolve to any address
 
 
-def open_database(settings: Any):
+def open_database(settings: Settings) -> sessionmaker[Session]:
     """A session factory on the service's database, migrated to the newest schema."""
     from service.storage.db import (
         make_engine,
@@ -354,7 +360,7 @@ def client_token(args: argparse.Namespace) -> str | None:
     return os.environ.get("METARL_TOKEN") or os.environ.get("METARL_API_TOKEN")
 
 
-def client(args: argparse.Namespace):
+def client(args: argparse.Namespace) -> ApiClient:
     from service.cli.client import ApiClient
 
     return ApiClient(args.url, client_token(args))

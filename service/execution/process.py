@@ -24,6 +24,8 @@ import sys
 import threading
 import uuid
 
+from sqlalchemy.orm import Session, sessionmaker
+
 from service.settings import Settings
 from service.storage import store
 from service.storage.db import (
@@ -76,7 +78,7 @@ def _die_with_parent() -> None:
 class WorkerSupervisor:
     """Runs `metarl worker` as a child process and restarts it when it dies."""
 
-    def __init__(self, settings: Settings, sessions) -> None:
+    def __init__(self, settings: Settings, sessions: sessionmaker[Session]) -> None:
         self.settings = settings
         self.sessions = sessions
         self.process: subprocess.Popen | None = None

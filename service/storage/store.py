@@ -239,7 +239,7 @@ def claim_next(
     return session.get(Experiment, claimed)
 
 
-def _owned(experiment_id: int, worker_id: str):
+def _owned(experiment_id: int, worker_id: str) -> tuple[Any, ...]:
     return (
         Experiment.id == experiment_id,
         Experiment.worker_id == worker_id,
