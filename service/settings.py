@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Annotated, Literal
 
 from pydantic import AliasChoices, Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+# The service's settings, whole, as JSON, for the worker process it starts: a setting given in
+# code (the lease time in a test, say) reaches the worker as it is, not re-read from METARL_*.
+WHOLE_SETTINGS = "METARL_SETTINGS_JSON"
 
 
 class Settings(BaseSettings):
@@ -113,3 +118,13 @@ class Settings(BaseSettings):
         if self.database_url:
             return self.database_url
         return f"sqlite:///{(self.data_dir / 'metarl.sqlite').resolve()}"
+
+
+def settings_here(**given: object) -> Settings:
+    """This process's settings: its parent's whole where a service started it
+    (WHOLE_SETTINGS), else the environment's; `given` (flags) over either."""
+    # Taken out of the environment: what this process starts (Ray's workers) needs none of it.
+    whole = os.environ.pop(WHOLE_SETTINGS, None)
+    if whole is None:
+        return Settings(**given)  # type: ignore[arg-type]
+    return Settings.model_validate({**Settings.model_validate_json(whole).model_dump(), **given})

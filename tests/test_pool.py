@@ -1,5 +1,6 @@
 """The queue and the worker pool on a real database (SQLite and PostgreSQL) and a real Ray."""
 
+import os
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -154,3 +155,17 @@ def test_a_failing_database_write_reruns_the_epoch_and_loses_nothing(
         for name, value in expected.to_row().items():
             if name not in TIMING_COLUMNS:
                 assert getattr(row, name) == value, name
+
+
+def test_the_worker_process_gets_the_services_settings_whole(monkeypatch, tmp_path):
+    """The supervisor hands its settings to `metarl worker` as one object: one given in code
+    (here the lease) reaches the worker, whatever METARL_* says, and its flags still win."""
+    from service.settings import WHOLE_SETTINGS, settings_here
+
+    given = Settings(data_dir=tmp_path, lease_seconds=7.5, heartbeat_seconds=0.5, max_running=3)
+    monkeypatch.setenv(WHOLE_SETTINGS, given.model_dump_json())
+    monkeypatch.setenv("METARL_LEASE_SECONDS", "99")
+    got = settings_here(max_running=1)
+    assert got == given.model_copy(update={"max_running": 1})
+    assert WHOLE_SETTINGS not in os.environ  # nothing the worker starts inherits it
+    assert settings_here().lease_seconds == 99  # without it: the environment's

@@ -146,12 +146,13 @@ def iterate_run(spec: ExperimentSpec, args: argparse.Namespace) -> Iterator[Epoc
 
 
 def settings_from(args: argparse.Namespace, **extra: Any) -> Settings:
-    """Settings from the environment, overridden by the flags the user gave."""
-    from service.settings import Settings
+    """Settings from the environment (or the whole settings of the service that started this
+    process), overridden by the flags the user gave."""
+    from service.settings import settings_here
 
     flags = ("host", "port", "data_dir", "max_running", "rollout_workers", "ray_address")
     given = {k: getattr(args, k) for k in flags if getattr(args, k, None) is not None}
-    return Settings(**given, **{k: v for k, v in extra.items() if v is not None})
+    return settings_here(**given, **{k: v for k, v in extra.items() if v is not None})
 
 
 def is_loopback(host: str) -> bool:

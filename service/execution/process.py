@@ -26,7 +26,7 @@ import uuid
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from service.settings import Settings
+from service.settings import WHOLE_SETTINGS, Settings
 from service.storage import store
 from service.storage.db import (
     make_engine,
@@ -97,18 +97,8 @@ class WorkerSupervisor:
 
     def _spawn(self) -> None:
         self.worker_id = f"pool-{uuid.uuid4().hex[:12]}"
-        s = self.settings
         command = [sys.executable, "-m", "service.cli", "worker", "--worker-id", self.worker_id]
-        command += ["--data-dir", str(s.data_dir)]
-        env = {**os.environ, "METARL_MAX_RUNNING": str(s.max_running)}
-        if s.database_url:
-            env["METARL_DATABASE_URL"] = s.database_url
-        if s.rollout_workers:
-            env["METARL_ROLLOUT_WORKERS"] = str(s.rollout_workers)
-        if s.ray_address:
-            env["RAY_ADDRESS"] = s.ray_address
-        if s.ray_num_cpus:
-            env["METARL_RAY_NUM_CPUS"] = str(s.ray_num_cpus)
+        env = {**os.environ, WHOLE_SETTINGS: self.settings.model_dump_json()}
         self.process = subprocess.Popen(command, env=env, preexec_fn=_die_with_parent)
         log.info("worker process %d started (%s)", self.process.pid, self.worker_id)
 
