@@ -4,44 +4,66 @@ from __future__ import annotations
 
 import csv
 from dataclasses import asdict, dataclass, fields
-from typing import IO, Any, get_args, get_origin, get_type_hints
+from typing import IO, Annotated, Any, get_args, get_origin, get_type_hints
 
 
+# Each column with what it holds: the one declaration the CSV, the metrics table, the API's
+# rows and docs/METRICS.md (service/reference.py) follow. Columns added after 0.1.0 hold None
+# in rows stored before them.
 @dataclass(frozen=True)
 class EpochMetrics:
-    epoch: int
-    env_steps: int  # cumulative training env steps (meta-test steps not counted)
-    train_success_pre: float
-    train_success_post: float
-    train_return_pre: float
-    train_return_post: float
-    test_success: float | None  # None on epochs without meta-test
-    test_return: float | None
-    mean_kl: float
-    ls_step: int  # accepted line-search index, -1 if none
-    meta_loss: float
-    spsa_weights: tuple[float, ...] | None  # the weighting's x after the update; None for MAML
-    sample_seconds: float
-    learn_seconds: float
-    test_seconds: float  # the meta-tests of this epoch, the final one included
-    epoch_seconds: float
-    # Added with the weighting options; rows stored before them hold None.
-    mean_surrogate: float | None  # unweighted mean_i L_i: comparable across algorithms
-    relative_weights: tuple[float, ...] | None  # weight of each slot's L_i in J (mean 1)
-    weight_signal: tuple[float, ...] | None  # per-slot signal l_i that fed the update
-    weight_signal_corr: float | None  # Pearson's r of relative_weights and weight_signal
-    train_tasks: tuple[int, ...] | None  # ML1 train-task index of each slot
-    final_test_success: float | None  # last epoch only: meta-test on `final_test_tasks`
-    final_test_return: float | None
-    # Added with the direct update: r(applied relative weights, those of the optimum at the
-    # estimates before the epoch's looks); 1 where only the design is applied.
-    weight_design_corr: float | None
-    # Added with the task sets (ML10, ML45); None for ML1. Success of each class of the set's
-    # train classes (post-adaptation, this epoch's meta-batch) or held-out classes (each
-    # meta-test), in the order of core.envs.set_classes; None for a class with no task there.
-    train_success_by_class: tuple[float | None, ...] | None
-    test_success_by_class: tuple[float | None, ...] | None
-    final_test_success_by_class: tuple[float | None, ...] | None
+    epoch: Annotated[int, "the meta-iteration, from 0"]
+    env_steps: Annotated[int, "cumulative training env steps (meta-test steps not counted)"]
+    train_success_pre: Annotated[float, "meta-train success before adaptation"]
+    train_success_post: Annotated[float, "meta-train success after the adaptation step"]
+    train_return_pre: Annotated[float, "mean meta-train episode return before adaptation"]
+    train_return_post: Annotated[float, "mean meta-train episode return after adaptation"]
+    test_success: Annotated[
+        float | None,
+        "meta-test success on held-out tasks after adaptation; empty on epochs without a meta-test",
+    ]
+    test_return: Annotated[float | None, "mean meta-test episode return after adaptation"]
+    mean_kl: Annotated[float, "mean KL of the accepted meta-update"]
+    ls_step: Annotated[int, "the accepted line-search index, -1 if none"]
+    meta_loss: Annotated[float, "the objective the line search minimised (weighted for SPSA)"]
+    spsa_weights: Annotated[
+        tuple[float, ...] | None, "the weighting's x after the update, every entry; empty for maml"
+    ]
+    sample_seconds: Annotated[float, "wall seconds sampling the epoch's episodes"]
+    learn_seconds: Annotated[float, "wall seconds of the meta-update"]
+    test_seconds: Annotated[float, "wall seconds of this epoch's meta-tests, the final one too"]
+    epoch_seconds: Annotated[float, "wall seconds of the whole epoch"]
+    mean_surrogate: Annotated[
+        float | None,
+        "the unweighted mean_i L_i at the accepted theta: comparable across algorithms",
+    ]
+    relative_weights: Annotated[
+        tuple[float, ...] | None,
+        "the weight of each slot's L_i in J as applied (mean 1; uniform in the warm-up)",
+    ]
+    weight_signal: Annotated[tuple[float, ...] | None, "each slot's signal l_i that fed the update"]
+    weight_signal_corr: Annotated[float | None, "Pearson's r of relative_weights and weight_signal"]
+    train_tasks: Annotated[tuple[int, ...] | None, "the train-task index of each slot"]
+    final_test_success: Annotated[
+        float | None, "last epoch only: meta-test success on `final_test_tasks` held-out tasks"
+    ]
+    final_test_return: Annotated[float | None, "last epoch only: its mean episode return"]
+    weight_design_corr: Annotated[
+        float | None,
+        "r(applied relative weights, those of the optimum at the estimates before "
+        "the epoch's looks); 1 where only the design is applied",
+    ]
+    train_success_by_class: Annotated[
+        tuple[float | None, ...] | None,
+        "task sets only: post-adaptation success of each "
+        "train class in this epoch's meta-batch, in the order of the experiment's `classes`",
+    ]
+    test_success_by_class: Annotated[
+        tuple[float | None, ...] | None, "task sets only: each held-out class's meta-test success"
+    ]
+    final_test_success_by_class: Annotated[
+        tuple[float | None, ...] | None, "task sets only: each held-out class's final success"
+    ]
 
     def to_row(self) -> dict[str, Any]:
         """JSON-ready values: vectors as lists, missing values None."""
@@ -53,6 +75,10 @@ class EpochMetrics:
 
 
 CSV_COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(EpochMetrics))
+COLUMN_MEANINGS: dict[str, str] = {
+    name: hint.__metadata__[0]
+    for name, hint in get_type_hints(EpochMetrics, include_extras=True).items()
+}
 
 
 def column_type(name: str) -> tuple[type, bool]:
