@@ -544,6 +544,11 @@ def test_a_report_of_any_experiments_and_its_refusals(api):
     assert report.status_code == 200 and report.json()["arms"] == ["maml"]
     assert report.json()["unfinished"] == ids  # queued runs are listed, not averaged in
     assert "Table I" in api.get(f"/reports?ids={ids[0]}&format=md").text
+    # A browser asks for a page (Accept: text/html first) and gets one; format= still wins.
+    browser = {"Accept": "text/html,application/xhtml+xml,*/*;q=0.8"}
+    page = api.get(f"/reports?ids={ids[0]}", headers=browser)
+    assert page.headers["content-type"].startswith("text/html") and "Table I" in page.text
+    assert api.get(f"/reports?ids={ids[0]}&format=json", headers=browser).json()["arms"]
     missing = api.get(f"/reports?ids={ids[0]},999999")
     assert missing.status_code == 404 and "999999" in missing.json()["detail"]
     assert api.get("/reports?ids=1,x").status_code == 422

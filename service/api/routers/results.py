@@ -7,7 +7,7 @@ import threading
 from dataclasses import asdict
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, HTTPException, Path, Query, Response
+from fastapi import APIRouter, Header, HTTPException, Path, Query, Response
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 from sqlalchemy import select
 
@@ -163,13 +163,24 @@ def experiment_video(
     )
 
 
-ReportFormat = Annotated[Literal["json", "md", "html"], Query()]
+ReportFormat = Annotated[
+    Literal["json", "md", "html"] | None,
+    Query(description="json, md or html; unset: html for a browser (Accept: text/html), else json"),
+]
+Accept = Annotated[str, Header(include_in_schema=False)]
 Threshold = Annotated[float, Query(ge=0.0, le=1.0)]
 
 
 def report_response(
-    runs: list[Run], title: str, curves: str | None, format: str, threshold: float
+    runs: list[Run],
+    title: str,
+    curves: str | None,
+    format: str | None,
+    threshold: float,
+    accept: str,
 ) -> Response:
+    if format is None:  # a link opened in a browser reads as a page
+        format = "html" if accept.split(",")[0].strip().startswith("text/html") else "json"
     report = build_report(runs, threshold)
     if format == "md":
         return PlainTextResponse(to_markdown(report), media_type="text/markdown")
@@ -186,13 +197,13 @@ def report_response(
 def sweep_report(
     sweep: SweepDep,
     session: SessionDep,
-    format: ReportFormat = "json",
+    format: ReportFormat = None,
     threshold: Threshold = 0.5,
+    accept: Accept = "",
 ) -> Response:
     runs = load_runs(session, list(sweep.experiments))
-    return report_response(
-        runs, f"sweep {sweep.id}", sweep_links(sweep.id)["plot"], format, threshold
-    )
+    plot = sweep_links(sweep.id)["plot"]
+    return report_response(runs, f"sweep {sweep.id}", plot, format, threshold, accept)
 
 
 @router.get(
@@ -211,8 +222,9 @@ def experiments_report(
             "one arm are grouped, seeds pair across arms",
         ),
     ],
-    format: ReportFormat = "json",
+    format: ReportFormat = None,
     threshold: Threshold = 0.5,
+    accept: Accept = "",
 ) -> Response:
     """The sweep report's sections (Table I, the paired evaluation, the weights) for any
     set of experiments: how the comparison page puts arms side by side."""
@@ -223,4 +235,5 @@ def experiments_report(
     missing = sorted(set(wanted) - {e.id for e in found})
     if missing:
         raise HTTPException(404, f"no experiments {', '.join(map(str, missing))}")
-    return report_response(load_runs(session, found), "comparison", None, format, threshold)
+    runs = load_runs(session, found)
+    return report_response(runs, "comparison", None, format, threshold, accept)
