@@ -192,8 +192,10 @@ def test_uniform_weights_make_the_same_meta_update_as_maml(arm):
     gap = float((weighted - maml).norm() / maml.norm())
     if arm.get("weighting", "paper") == "paper":
         # J = (1/w^2) mean(L) + const: the step is the same once TRPO normalises it; what is
-        # left is float32 rounding of the 9x larger gradient, amplified by CG on the Fisher.
-        assert gap < 1e-2
+        # left is float32 rounding of the 9x larger gradient, amplified by CG on the Fisher:
+        # 0.0028 with MKL's default branch on an AMD AVX2 host, 0.0129 with the pinned one
+        # (MKL_CBWR=AVX2, core/__init__.py). Skewed weights move it by more than 0.05.
+        assert gap < 3e-2
     else:
         assert gap < 1e-5  # softmax weights sum to 1: J is mean(L) up to rounding
     # Non-uniform weights do change the step, by far more than that.
