@@ -224,6 +224,8 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
         ".map(r => [r.cells[0].textContent, r.cells[1].textContent]))"
     )
     assert spec["task"] == '"reach-v3"' and spec["weighting"] == '"tilted"'
+    header = "return document.getElementById('final-header').textContent"
+    assert browser.execute_script(header) == "final (2 of 50 held-out)"  # what it ran on
     assert spec.keys() == done["spec"].keys()  # the whole resolved spec
     labels = browser.execute_script(
         "return [...document.querySelectorAll('#chart-success polyline')].map(p => p.dataset.label)"
@@ -306,6 +308,8 @@ def test_an_ml10_experiment_runs_on_ray_and_its_page_shows_success_by_class(serv
         ".map(r => r.cells[0].textContent)"
     )
     assert "reach-v3" not in held_out and "door-close-v3" in held_out
+    header = "return document.getElementById('final-header').textContent"
+    assert browser.execute_script(header) == "final (5 per held-out class)"
     ARTIFACTS.mkdir(exist_ok=True)
     browser.save_screenshot(str(ARTIFACTS / "experiment-ml10.png"))
 

@@ -85,6 +85,10 @@ async function refresh() {
   $("#title").textContent = `Experiment ${experiment.id}`;
   document.title = `metarl experiment ${experiment.id}`;
   CLASSES = experiment.classes;
+  // The final meta-test's true size: N goals of ML1's held-out set, or N of each class.
+  const n = experiment.spec.final_test_tasks, perClass = experiment.classes.test.length > 1;
+  $("#final-header").textContent = n === 0 ? "final (none)"
+    : `final (${n}${perClass ? " per held-out class" : ` of ${experiment.held_out_goals} held-out`})`;
   $("#goal").max = experiment.held_out_goals - 1;
   const fresh = await (await fetch(`/experiments/${ID}/metrics?after=${lastEpoch}`)).json();
   rows = rows.concat(fresh);
@@ -93,7 +97,7 @@ async function refresh() {
   $("#status").className = experiment.status;
   const eta = experiment.eta_seconds == null ? "" : `, about ${(experiment.eta_seconds / 60).toFixed(1)} min to go`;
   $("#summary").textContent = `${experiment.task}, ${experiment.spec.algorithm}, seed ${experiment.seed}: ` +
-    `epoch ${experiment.epochs_done} of ${experiment.epochs_total}, ${experiment.env_steps} env steps${eta}` +
+    `${experiment.epochs_done} of ${experiment.epochs_total} epochs done (numbered from 0), ${experiment.env_steps} env steps${eta}` +
     (experiment.error ? `; error: ${experiment.error}` : "");
   const kept = rows.filter((r) => r.test_success != null).map((r) => r.epoch);
   $("#downloads").innerHTML = `<a href="${experiment.links.csv}">metrics.csv</a> · ` +
