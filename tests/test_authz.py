@@ -392,3 +392,15 @@ def test_a_flood_stays_within_the_rate_limit_the_row_cap_and_the_retention(tmp_p
         rows = api.get("/audit", headers=admin, params={"limit": 500}).json()["items"]
         assert len(rows) == 30
         assert all(len(r["path"]) <= 600 + MAX_LOGGED_QUERY for r in rows)
+
+
+def test_the_rate_limit_forgets_callers_whose_buckets_are_full_again():
+    from service.api.guards import RateLimit
+
+    limit = RateLimit(app=None, per_minute=60)  # type: ignore[arg-type]
+    for who in range(RateLimit.PRUNE_ABOVE + 1):  # a flood of distinct keys, one request each
+        assert limit._take(f"key {who}", now=0.0) == 0.0
+    assert limit._take("address a", now=0.5) == 0.0
+    assert len(limit.buckets) == RateLimit.PRUNE_ABOVE + 2  # none full yet: all kept
+    assert limit._take("address a", now=120.0) == 0.0  # a minute on, they are full again
+    assert list(limit.buckets) == ["address a"]

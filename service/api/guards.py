@@ -127,8 +127,21 @@ class RateLimit:
         self.rate = per_minute / 60.0  # tokens a second
         self.buckets: dict[str, tuple[float, float]] = {}  # who -> (tokens, at)
 
+    # Past this many buckets, the full ones are let go: a full bucket is the same as none,
+    # so memory holds the callers of about the last minute, not every caller ever seen.
+    PRUNE_ABOVE = 4096
+
+    def _prune(self, now: float) -> None:
+        self.buckets = {
+            who: (tokens, at)
+            for who, (tokens, at) in self.buckets.items()
+            if tokens + (now - at) * self.rate < self.capacity
+        }
+
     def _take(self, who: str, now: float) -> float:
         """Take a token from `who`'s bucket: 0 if there was one, else the seconds to wait."""
+        if len(self.buckets) > self.PRUNE_ABOVE:
+            self._prune(now)
         tokens, at = self.buckets.get(who, (self.capacity, now))
         tokens = min(self.capacity, tokens + (now - at) * self.rate)
         if tokens < 1:
