@@ -13,7 +13,7 @@ FLOORS = [
     ("service.settings", "service.provenance", "service.environment", "service.storage"),
     ("service.execution",),
     ("service.api",),
-    ("service.cli",),
+    ("service.cli", "service.client", "service.reference"),  # the edges: clients and tools
 ]
 
 
