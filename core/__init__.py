@@ -10,13 +10,23 @@ from pathlib import Path
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
-def _has_avx2(cpuinfo: Path = Path("/proc/cpuinfo")) -> bool:
+def cpuinfo_field(name: str, cpuinfo: Path = Path("/proc/cpuinfo")) -> str | None:
+    """The value of the first `name : value` line of /proc/cpuinfo (`vendor_id`, `flags`);
+    None where the kernel does not say. Here, not in core/machine.py: the pins below need it
+    before torch loads."""
     try:
-        flags = next(
-            line for line in cpuinfo.read_text().splitlines() if line.startswith("flags")
-        ).split()
-    except (OSError, StopIteration):
-        return False
+        text = cpuinfo.read_text()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() == name:
+            return value.strip()
+    return None
+
+
+def _has_avx2() -> bool:
+    flags = (cpuinfo_field("flags") or "").split()
     return "avx2" in flags and "fma" in flags
 
 

@@ -16,25 +16,16 @@ kernels it really runs, as before the pins: `AuthenticAMD AVX512`.
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from core import NUMERIC_PINS
+from core import NUMERIC_PINS, cpuinfo_field
 
 
-def cpu_vendor(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
+def cpu_vendor() -> str:
     """`GenuineIntel`, `AuthenticAMD`, ...; `unknown` where the kernel does not say."""
-    try:
-        text = cpuinfo.read_text()
-    except OSError:
-        return "unknown"
-    for line in text.splitlines():
-        key, _, value = line.partition(":")
-        if key.strip() == "vendor_id":
-            return value.strip()
-    return "unknown"
+    return cpuinfo_field("vendor_id") or "unknown"
 
 
 def pinned() -> bool:

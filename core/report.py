@@ -349,10 +349,11 @@ def hindsight_corr(run: Run) -> float | None:
 
 def weight_trace(run: Run) -> WeightTrace | None:
     """None for a run without weights (maml)."""
-    weights = [w for row in applied_rows(run) if (w := row.get("relative_weights"))]
+    applied = applied_rows(run)
+    weights = [w for row in applied if (w := row.get("relative_weights"))]
     if not weights:
         return None
-    corrs = [c for row in applied_rows(run) if (c := row.get("weight_signal_corr")) is not None]
+    corrs = [c for row in applied if (c := row.get("weight_signal_corr")) is not None]
     xs = np.array([x for row in run.rows if (x := row.get("spsa_weights"))], dtype=float)
     moves = float((np.diff(xs, axis=0) != 0).sum(axis=0).mean()) if len(xs) > 1 else None
     fed = signals_by_entry(update_rows(run), run.weights_by_task)
