@@ -112,17 +112,14 @@ TILTED_DIRECT = {**DIRECT, "weighting": "tilted", "tilt_temperature": 0.25}
 STUDY_2E6 = dict(
     preset="standard", epochs=20, eval_every=5, spsa_warmup_epochs=5, final_test_tasks=50
 )
+# The paper-budget studies' path, today's defaults written out so that a later default
+# changes nothing there: the batched env path and the exact curvature (J^T F J on every
+# step).
+BATCHED_EXACT = dict(env_backend="batched", curvature="gauss-newton", curvature_subsample=1)
 # The paper's protocol on ML1 (10 tasks x 10 episodes x 500 steps, 1e5 env steps an epoch),
-# meta-tests every 20 epochs on 10 held-out goals, the final one on all 50; the batched env
-# path and the exact curvature (J^T F J on every step), the defaults, written out.
+# meta-tests every 20 epochs on 10 held-out goals, the final one on all 50.
 PAPER_BUDGET = dict(
-    preset="standard",
-    eval_every=20,
-    n_test_tasks=10,
-    final_test_tasks=50,
-    env_backend="batched",
-    curvature="gauss-newton",
-    curvature_subsample=1,
+    preset="standard", eval_every=20, n_test_tasks=10, final_test_tasks=50, **BATCHED_EXACT
 )
 # Meta-World+'s MAML-TRPO on ML10 (rainx0r/metaworld-algorithms, maml_trpo_ml10.py): a
 # meta-batch of 20, 10 episodes of 500 steps, 1.5e7 env steps (75 epochs of 2e5), a
@@ -136,9 +133,7 @@ ML10_METAWORLD_PLUS = dict(
     n_test_tasks=10,
     final_test_tasks=40,
     final_test_episodes=3,
-    env_backend="batched",
-    curvature="gauss-newton",
-    curvature_subsample=1,
+    **BATCHED_EXACT,
 )
 # The first two studies ran with the defaults before 0.3.0 (metaworld's envs, the exact
 # curvature), named so that today's defaults do not change what they mean.
@@ -305,12 +300,22 @@ def code_of(claim: dict[str, Any] | None) -> str:
     return f"{(claim['commit'] or 'no git')[:12]}{'+dirty' if claim['dirty'] else ''}"
 
 
-def recorded_claims(out: Path) -> dict[str, list[dict[str, Any] | None]]:
-    """{run: the provenance of each of its claims} for every run recorded in results/."""
+def cpu_of(claim: dict[str, Any] | None) -> str:
+    """The CPU platform a claim names; `not recorded` for one from before claims named it."""
+    return (claim or {}).get("cpu") or "not recorded"
+
+
+def recorded_experiments(out: Path) -> dict[str, dict[str, Any]]:
+    """{run: its experiment, as recorded} for every run recorded in results/."""
     return {
-        path.stem: claims_of(json.loads(path.read_text())["experiment"])
+        path.stem: json.loads(path.read_text())["experiment"]
         for path in sorted((out / "runs").glob("*.json"))
     }
+
+
+def claims_by_run(experiments: dict[str, dict[str, Any]]) -> dict[str, list[dict[str, Any] | None]]:
+    """{run: the provenance of each of its claims}."""
+    return {name: claims_of(e) for name, e in experiments.items()}
 
 
 def platforms_by_seed(
@@ -322,7 +327,7 @@ def platforms_by_seed(
     spread: dict[int, dict[str, list[str]]] = {}
     for seed in study.seeds:
         runs = {
-            name: sorted({(c or {}).get("cpu") or "not recorded" for c in claims[name]})
+            name: sorted({cpu_of(c) for c in claims[name]})
             for arm, arm_seed in study.runs()
             if arm_seed == seed and (name := run_name(arm, seed)) in claims
         }
@@ -342,16 +347,15 @@ def claim_endings(experiment: dict[str, Any]) -> list[str]:
     ]
 
 
-def resume_lines(out: Path) -> list[str]:
+def resume_lines(experiments: dict[str, dict[str, Any]]) -> list[str]:
     """A table of the recorded runs claimed more than once: each claim's end and CPU."""
     rows = []
-    for path in sorted((out / "runs").glob("*.json")):
-        experiment = json.loads(path.read_text())["experiment"]
+    for name, experiment in experiments.items():
         claims = claims_of(experiment)
         if len(claims) > 1:
-            cpus = " / ".join((c or {}).get("cpu") or "not recorded" for c in claims)
+            cpus = " / ".join(cpu_of(c) for c in claims)
             ends = " / ".join(claim_endings(experiment))
-            rows.append(f"| {path.stem} | {len(claims)} | {ends} | {cpus} |")
+            rows.append(f"| {name} | {len(claims)} | {ends} | {cpus} |")
     if not rows:
         return ["Runs resumed (claimed more than once): none", ""]
     return [
@@ -393,7 +397,7 @@ def write_versus(study: Study, out: Path, baseline: str) -> Path:
     return path
 
 
-def write_outputs(study: Study, out: Path, command: str) -> None:
+def write_outputs(study: Study, out: Path) -> None:
     from service.api.plots import render
 
     runs = load_runs(study, out)
@@ -416,13 +420,14 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
         if study.pre_registered
         else f"written by commit {git('rev-parse', 'HEAD')}"
     )
-    claims = recorded_claims(out)
+    experiments = recorded_experiments(out)
+    claims = claims_by_run(experiments)
     mixed, unrecorded = mixed_code(claims)
     spread = platforms_by_seed(claims, study)
     lines = [
         f"# Study {study.name} ({state})",
         "",
-        f"Command: `{command}`",
+        f"Command: `{study_command(study)}`",
         "",
         f"Code: {code}; each run's claims record theirs in runs/*.json. This summary was "
         f"written with {versions}; Python {python}, on a {cpu} CPU",
@@ -447,7 +452,7 @@ def write_outputs(study: Study, out: Path, command: str) -> None:
             if unrecorded
             else []
         ),
-        *resume_lines(out),
+        *resume_lines(experiments),
         f"Common spec fields: `{json.dumps(study.common)}`",
         "",
         "| arm | spec fields | seeds finished |",
@@ -561,7 +566,7 @@ def run_study(
             (out / "runs" / f"{run_name(arm, seed)}.pt").write_bytes(api.policy(experiment_id))
             print(f"recorded {name} (experiment {experiment_id})", flush=True)
             try:
-                write_outputs(study, out, study_command(study))
+                write_outputs(study, out)
             except Exception as error:  # the run is on disk; --report-only rebuilds the rest
                 print(f"the report was not rebuilt ({error!r}); run --report-only", flush=True)
             if commit:
@@ -635,7 +640,7 @@ def main() -> None:
         (args.results / study.name).mkdir(parents=True, exist_ok=True)
     if args.report_only:
         for study in studies:
-            write_outputs(study, args.results / study.name, study_command(study))
+            write_outputs(study, args.results / study.name)
         return
     for study in studies:
         if study.pre_registered and (refusal := check_frozen(study)):
@@ -657,7 +662,7 @@ def main() -> None:
         if server is not None:
             server.stop(timeout=600)  # graceful: the running epoch is checkpointed first
     for study in studies:
-        write_outputs(study, args.results / study.name, study_command(study))
+        write_outputs(study, args.results / study.name)
         print(f"wrote {args.results / study.name}")
 
 

@@ -123,7 +123,13 @@ def test_a_pre_registered_study_runs_only_from_its_plans_commit():
 
 def test_a_seed_whose_arms_ran_on_two_cpu_platforms_is_named(tmp_path):
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from study import STUDIES, platform_spread, platforms_by_seed, recorded_claims
+    from study import (
+        STUDIES,
+        claims_by_run,
+        platform_spread,
+        platforms_by_seed,
+        recorded_experiments,
+    )
 
     def claimed(*cpus: str | None) -> dict:
         history = [{"reason": "submitted", "provenance": None}]
@@ -143,7 +149,7 @@ def test_a_seed_whose_arms_ran_on_two_cpu_platforms_is_named(tmp_path):
     }
     for name, run in written.items():
         (runs / f"{name}.json").write_text(json.dumps(run))
-    spread = platforms_by_seed(recorded_claims(tmp_path), STUDIES["smoke"])
+    spread = platforms_by_seed(claims_by_run(recorded_experiments(tmp_path)), STUDIES["smoke"])
     assert spread == {1: {"maml-s1": ["not recorded"], "tilted-s1": ["AuthenticAMD AVX2"]}}
     named = platform_spread(1, spread[1])
     assert named == "1 (maml-s1: not recorded, tilted-s1: AuthenticAMD AVX2)"
