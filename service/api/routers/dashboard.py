@@ -53,13 +53,13 @@ def dashboard() -> str:
 
 
 # The pages' scripts, served as files: the CSP lets no inline script run (guards.py).
-SCRIPTS = {name: (STATIC / f"{name}.js").read_text() for name in ("key", *PAGES)}
+SCRIPTS = {name: (STATIC / f"{name}.js").read_text() for name in ("key", "page", *PAGES)}
 
 
 @router.get("/ui/{name}.js")
 def script(name: str) -> Response:
     """key.js, which every page loads first (it asks for a key when the service wants
-    one), and each page's own script."""
+    one), page.js, the helpers every page shares, and each page's own script."""
     if name not in SCRIPTS:
         return Response("not found", status_code=404, media_type="text/plain")
     return Response(SCRIPTS[name], media_type="text/javascript")

@@ -1,6 +1,4 @@
 let IDS = [];  // from ?ids=1,2,3 or ?sweep=ID, read with the key
-const $ = (q) => document.querySelector(q);
-const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;"}[c]));
 const fmt = (v, d = 3) => v == null ? "-" : Number(v).toFixed(d);
 const COLORS = ["#06c", "#3a7", "#a60", "#b00", "#708", "#888"];
 let runs = [];  // [{experiment, rows}]

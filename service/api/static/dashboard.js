@@ -1,4 +1,3 @@
-const $ = (q) => document.querySelector(q);
 // service.models.Status, rendered into the page by the server
 const FINAL = new Set(JSON.parse(document.body.dataset.finalStatuses));
 const RUNNING = document.body.dataset.running;
@@ -13,8 +12,6 @@ function query() {
   }
   return params;
 }
-
-function esc(s) { return String(s).replace(/[&<>"]/g, (c) => ({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;"}[c])); }
 
 async function refresh() {
   const response = await fetch(`/experiments?${query()}`);

@@ -2,8 +2,6 @@
 const ID = decodeURIComponent(location.pathname.split("/").pop());
 const FINAL = new Set(JSON.parse(document.body.dataset.finalStatuses));
 let CLASSES = {train: [], test: []};  // a task set's train and held-out classes, in its order
-const $ = (q) => document.querySelector(q);
-const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;"}[c]));
 const fmt = (v, d = 3) => v == null ? "" : Number(v).toFixed(d);
 const COLORS = ["#888", "#3a7", "#06c", "#a60"];
 let rows = [], lastEpoch = -1;
