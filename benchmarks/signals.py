@@ -150,7 +150,7 @@ def replay_direct(
                 predictive.append(r)
             p = weighting.designed_weights(config, state.estimate, index)
             spread.append(float(p.max() / p.min()))
-        state = weighting.update(config, state, index, signal, epoch, spec.seed)
+        state = weighting.update(config, state, index, signal, epoch=epoch, seed=spec.seed)
     return statistics.fmean(predictive), statistics.median(spread)
 
 

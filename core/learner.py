@@ -177,11 +177,11 @@ class MetaLearner:
         if config is None or state is None:
             return EpochWeights(None, None, False, lambda losses: losses.mean())
         index = weighting.entries(config, slots, task_indices)
-        applied = weighting.applied_values(config, state, index, self.spec.seed, epoch)
+        applied = weighting.applied_values(config, state, index, seed=self.spec.seed, epoch=epoch)
         active = weighting.is_active(config, epoch)
 
         def objective(losses: torch.Tensor) -> torch.Tensor:
-            return weighting.objective(config, applied, losses) if active else losses.mean()
+            return config.rule.objective(applied, losses) if active else losses.mean()
 
         return EpochWeights(index, applied, active, objective)
 
@@ -283,11 +283,13 @@ class MetaLearner:
         # The paper's signal is measured at the accepted theta: no step, no measurement.
         # A difficulty signal does not depend on the step, so it always counts.
         if config.signal != "surrogate" or accepted_step >= 0:
-            state = weighting.update(config, state, weights.index, signal, epoch, self.spec.seed)
+            state = weighting.update(
+                config, state, weights.index, signal, epoch=epoch, seed=self.spec.seed
+            )
         self.weights = state
         # As applied: the warm-up's J is the plain mean, whatever x holds meanwhile.
         relative = (
-            weighting.relative_weights(config, weights.applied)
+            config.rule.relative(weights.applied)
             if weights.active
             else torch.ones(len(weights.index), dtype=torch.float64)
         )

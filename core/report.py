@@ -219,6 +219,19 @@ def _std(values: list[float]) -> float | None:
     return statistics.stdev(values) if len(values) > 1 else None
 
 
+@dataclass(frozen=True)
+class Spread:
+    """Values' count, mean and sample sd (sd None below two values, mean below one)."""
+
+    n: int
+    mean: float | None
+    sd: float | None
+
+
+def spread(values: list[float]) -> Spread:
+    return Spread(len(values), _mean(values), _std(values))
+
+
 @dataclass
 class Cell:
     mean: float | None
@@ -340,7 +353,8 @@ def hindsight_corr(run: Run) -> float | None:
         estimate = statistics.fmean(signal) + torch.tensor(
             [mean_of[e] for e in entries], dtype=torch.float64
         )
-        best = weighting.relative_weights(run.weighting, weighting.optimum(run.weighting, estimate))
+        rule = run.weighting.rule
+        best = rule.relative(rule.optimum(estimate))
         r = correlation(torch.tensor(applied, dtype=torch.float64), best)
         if r is not None:
             corrs.append(r)

@@ -43,6 +43,9 @@ ML1_TASKS: tuple[str, ...] = tuple(sorted(ALL_V3_ENVIRONMENTS))
 ALGORITHMS: tuple[str, ...] = ("maml", "maml-spsa-delta", "maml-spsa-track")
 
 Algorithm = Literal["maml", "maml-spsa-delta", "maml-spsa-track"]
+# The fields each run of a sweep takes from the sweep's own lists (and `metarl submit` from
+# flags of their own), with the name of that list; every other field is a shared setting.
+SWEEP_LISTS: dict[str, str] = {"task": "tasks", "algorithm": "algorithms", "seed": "seeds"}
 PresetName = Literal["paper", "standard"]
 
 

@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Protocol
 
 import torch
 
@@ -62,6 +62,164 @@ Kind = Literal["paper", "uncertainty", "tilted"]
 WeightsBy = Literal["slot", "task", "class"]
 Signal = Literal["surrogate", "return-gap", "failure-rate"]
 Update = Literal["spsa", "gradient", "direct"]
+
+
+class Rule(Protocol):
+    """A kind of weighting: what its x is, the objective J and the relative weights it
+    applies, the measurement M(x; l) its updates minimise, M's optimum and the gains."""
+
+    def start(self, slots: int) -> float:
+        """Every entry's x before any update: where the weights are uniform."""
+        ...
+
+    def objective(self, values: torch.Tensor, losses: torch.Tensor) -> torch.Tensor:
+        """J from the per-task surrogate losses L_i and the applied entries x_B."""
+        ...
+
+    def relative(self, values: torch.Tensor) -> torch.Tensor:
+        """The weight each task's L_i gets in J, relative to a uniform mean (mean 1)."""
+        ...
+
+    def measure(self, values: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
+        """M(x_B; l), the function SPSA minimises."""
+        ...
+
+    def gradient(self, values: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
+        """grad_x M(x; l), exact."""
+        ...
+
+    def optimum(self, signal: torch.Tensor) -> torch.Tensor:
+        """argmin_x M(x; l), within the clip."""
+        ...
+
+    def clip(self, values: torch.Tensor) -> torch.Tensor: ...
+
+    def gains(self, n: int) -> tuple[float, float]:
+        """(a_n, c_n) at the 1-based counter n."""
+        ...
+
+    def renormalized(self, values: torch.Tensor, n: int) -> torch.Tensor:
+        """x after the n-th SPSA step, rescaled where the rule says so."""
+        ...
+
+
+@dataclass(frozen=True)
+class PaperRule:
+    """x = w: J = (1/B) sum_i (L_i / w_i^2 + ln w_i^2), r ~ w^-2, M = F(w; l); SPSA's
+    decaying gains alpha_n, beta_n; w >= min_weight."""
+
+    spsa: SpsaConfig
+
+    def start(self, slots: int) -> float:
+        return 1.0 / slots  # w = 1/T
+
+    def objective(self, values: torch.Tensor, losses: torch.Tensor) -> torch.Tensor:
+        return weighted_meta_loss(values.to(losses.dtype), losses)
+
+    def relative(self, values: torch.Tensor) -> torch.Tensor:
+        inverse = values.double() ** -2
+        return inverse / inverse.mean()
+
+    def measure(self, values: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
+        return weighted_meta_loss(values, signal)
+
+    def gradient(self, values: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
+        """(2 / w - 2 l / w^3) / B, the paper's F."""
+        return (2.0 / values - 2.0 * signal / values**3) / len(values)
+
+    def optimum(self, signal: torch.Tensor) -> torch.Tensor:
+        """w = sqrt(l)."""
+        return self.clip(signal.clamp(min=0.0).sqrt())
+
+    def clip(self, values: torch.Tensor) -> torch.Tensor:
+        return values.clamp(min=self.spsa.min_weight)
+
+    def gains(self, n: int) -> tuple[float, float]:
+        return step_sizes(n, self.spsa)
+
+    def renormalized(self, values: torch.Tensor, n: int) -> torch.Tensor:
+        """||w|| = 1 every `normalize_every` steps (none when 0)."""
+        every = self.spsa.normalize_every
+        return values / values.norm() if every and n % every == 0 else values
+
+
+@dataclass(frozen=True)
+class SoftmaxRule:
+    """J = sum_i p_i L_i with p a softmax of x_B, r = B p; x = 0 is uniform. Constant gain a
+    and perturbation c."""
+
+    gain: float
+    perturbation: float
+
+    def probabilities(self, values: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def start(self, slots: int) -> float:
+        return 0.0
+
+    def objective(self, values: torch.Tensor, losses: torch.Tensor) -> torch.Tensor:
+        return (self.probabilities(values.to(losses.dtype)) * losses).sum()
+
+    def relative(self, values: torch.Tensor) -> torch.Tensor:
+        return len(values) * self.probabilities(values.double())
+
+    def gains(self, n: int) -> tuple[float, float]:
+        return self.gain, self.perturbation
+
+    def renormalized(self, values: torch.Tensor, n: int) -> torch.Tensor:
+        return values  # the clip alone bounds x
+
+
+@dataclass(frozen=True)
+class UncertaintyRule(SoftmaxRule):
+    """x = s = ln w^2, p = softmax(-s_B), M = (1/B) sum_i (l_i e^-s_i + s_i); optimum
+    s_i = ln l_i, so p ~ 1/l (the easy tasks up); s in [ln floor, 0]."""
+
+    floor: float
+
+    def probabilities(self, values: torch.Tensor) -> torch.Tensor:
+        return torch.softmax(-values, dim=0)
+
+    def measure(self, values: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
+        return (signal * torch.exp(-values) + values).mean()
+
+    def gradient(self, values: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
+        """(1 - l e^-s) / B."""
+        return (1.0 - signal * torch.exp(-values)) / len(values)
+
+    def optimum(self, signal: torch.Tensor) -> torch.Tensor:
+        """s = ln l."""
+        return self.clip(signal.clamp(min=self.floor).log())
+
+    def clip(self, values: torch.Tensor) -> torch.Tensor:
+        return values.clamp(math.log(self.floor), 0.0)
+
+
+@dataclass(frozen=True)
+class TiltedRule(SoftmaxRule):
+    """x = eta, p = softmax(eta_B), M = (1/B) sum_i (tau eta_i^2 / 2 - eta_i l_i); optimum
+    eta_i = l_i / tau, so p ~ exp(l / tau) (the hard tasks up); eta in [-clip, clip]."""
+
+    temperature: float
+    tilt_clip: float
+
+    def probabilities(self, values: torch.Tensor) -> torch.Tensor:
+        return torch.softmax(values, dim=0)
+
+    def measure(self, values: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
+        return (self.temperature * values**2 / 2 - values * signal).mean()
+
+    def gradient(self, values: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
+        """(tau eta - l) / B."""
+        return (self.temperature * values - signal) / len(values)
+
+    def optimum(self, signal: torch.Tensor) -> torch.Tensor:
+        """eta = (l - mean l) / tau: the softmax is the same for any shift of eta, and
+        centring keeps the clip on the spread of the batch's signal, not on its level."""
+        return self.clip((signal - signal.mean()) / self.temperature)
+
+    def clip(self, values: torch.Tensor) -> torch.Tensor:
+        return values.clamp(-self.tilt_clip, self.tilt_clip)
 
 
 @dataclass(frozen=True)
@@ -79,6 +237,15 @@ class WeightingConfig:
     floor: float  # w^2 floor, uncertainty
     update: Update
     prior_looks: float  # k: the direct estimate's pull toward the average task
+
+    @property
+    def rule(self) -> Rule:
+        """The kind's rule, with the knobs it takes (the one place the kind is looked at)."""
+        if self.kind == "paper":
+            return PaperRule(self.spsa)
+        if self.kind == "uncertainty":
+            return UncertaintyRule(self.gain, self.perturbation, self.floor)
+        return TiltedRule(self.gain, self.perturbation, self.temperature, self.tilt_clip)
 
 
 @dataclass(frozen=True)
@@ -105,7 +272,7 @@ class WeightState:
 
 def initial_state(config: WeightingConfig, n_slots: int) -> WeightState:
     """w = 1/T (the paper), s = 0 or eta = 0 (uniform softmax); no looks yet."""
-    start = 1.0 / n_slots if config.kind == "paper" else 0.0
+    start = config.rule.start(n_slots)
     return WeightState.unobserved(torch.full((config.entries,), start, dtype=torch.float64))
 
 
@@ -137,24 +304,12 @@ def estimated_signal(config: WeightingConfig, estimate: SignalEstimate) -> torch
     return centred_estimate(config, estimate) + (estimate.level or 0.0)
 
 
-def optimum(config: WeightingConfig, signal: torch.Tensor) -> torch.Tensor:
-    """argmin_x M(x; l) within the clip: w = sqrt(l), s = ln l, eta = (l - mean l) / tau.
-
-    Tilted's softmax is the same for any shift of eta; centring keeps its clip on the
-    spread of the batch's signal, not on its level.
-    """
-    if config.kind == "paper":
-        return clip(config, signal.clamp(min=0.0).sqrt())
-    if config.kind == "uncertainty":
-        return clip(config, signal.clamp(min=config.floor).log())
-    return clip(config, (signal - signal.mean()) / config.temperature)
-
-
 def designed_weights(
     config: WeightingConfig, estimate: SignalEstimate, index: torch.Tensor
 ) -> torch.Tensor:
     """The relative weights of the optimum at the estimates of the batch's entries."""
-    return relative_weights(config, optimum(config, estimated_signal(config, estimate)[index]))
+    rule = config.rule
+    return rule.relative(rule.optimum(estimated_signal(config, estimate)[index]))
 
 
 def is_active(config: WeightingConfig, epoch: int) -> bool:
@@ -170,74 +325,18 @@ def entries(config: WeightingConfig, slots: int, task_indices: list[int]) -> tor
 
 
 def applied_values(
-    config: WeightingConfig, state: WeightState, index: torch.Tensor, seed: int, epoch: int
+    config: WeightingConfig, state: WeightState, index: torch.Tensor, *, seed: int, epoch: int
 ) -> torch.Tensor:
     """x_B as the objective uses it (direct: the optimum at the estimates), permuted each
     epoch under the control."""
     if config.update == "direct":
-        values = optimum(config, estimated_signal(config, state.estimate)[index])
+        values = config.rule.optimum(estimated_signal(config, state.estimate)[index])
     else:
         values = state.values[index]
     if config.permute:
         order = streams.weight_permutation(seed, epoch).permutation(len(values))
         values = values[torch.from_numpy(order)]
     return values
-
-
-def softmax_weights(config: WeightingConfig, values: torch.Tensor) -> torch.Tensor:
-    return torch.softmax(-values if config.kind == "uncertainty" else values, dim=0)
-
-
-def objective(config: WeightingConfig, values: torch.Tensor, losses: torch.Tensor) -> torch.Tensor:
-    """J from the per-task surrogate losses L_i and the applied entries x_B."""
-    values = values.to(losses.dtype)
-    if config.kind == "paper":
-        return weighted_meta_loss(values, losses)
-    return (softmax_weights(config, values) * losses).sum()
-
-
-def relative_weights(config: WeightingConfig, values: torch.Tensor) -> torch.Tensor:
-    """The weight each task's L_i gets in J, relative to a uniform mean (mean 1)."""
-    if config.kind == "paper":
-        inverse = values.double() ** -2
-        return inverse / inverse.mean()
-    return len(values) * softmax_weights(config, values.double())
-
-
-def measure(config: WeightingConfig, values: torch.Tensor, signal: torch.Tensor) -> torch.Tensor:
-    """M(x_B; l), the function SPSA minimises."""
-    if config.kind == "paper":
-        return weighted_meta_loss(values, signal)
-    if config.kind == "uncertainty":
-        return (signal * torch.exp(-values) + values).mean()
-    return (config.temperature * values**2 / 2 - values * signal).mean()
-
-
-def measure_gradient(
-    config: WeightingConfig, values: torch.Tensor, signal: torch.Tensor
-) -> torch.Tensor:
-    """grad_x M(x; l), exact: (2 / w - 2 l / w^3) / B (the paper's F), (1 - l e^-s) / B
-    (uncertainty), (tau eta - l) / B (tilted)."""
-    if config.kind == "paper":
-        return (2.0 / values - 2.0 * signal / values**3) / len(values)
-    if config.kind == "uncertainty":
-        return (1.0 - signal * torch.exp(-values)) / len(values)
-    return (config.temperature * values - signal) / len(values)
-
-
-def gains(config: WeightingConfig, n: int) -> tuple[float, float]:
-    """(a_n, c_n) at the 1-based counter n."""
-    if config.kind == "paper":
-        return step_sizes(n, config.spsa)
-    return config.gain, config.perturbation
-
-
-def clip(config: WeightingConfig, values: torch.Tensor) -> torch.Tensor:
-    if config.kind == "paper":
-        return values.clamp(min=config.spsa.min_weight)
-    if config.kind == "uncertainty":
-        return values.clamp(math.log(config.floor), 0.0)
-    return values.clamp(-config.tilt_clip, config.tilt_clip)
 
 
 def task_signal(
@@ -260,6 +359,7 @@ def update(
     state: WeightState,
     index: torch.Tensor,
     signal: torch.Tensor,
+    *,
     epoch: int,
     seed: int,
 ) -> WeightState:
@@ -271,28 +371,24 @@ def update(
         return WeightState(estimated_signal(config, estimate), estimate)
     if not is_active(config, epoch):
         return WeightState(state.values, estimate, state.previous_signal)
+    rule = config.rule
     if config.update == "gradient":
         values = state.values.clone()
         x = values[index]
-        values[index] = clip(config, x - config.gain * measure_gradient(config, x, signal))
+        values[index] = rule.clip(x - config.gain * rule.gradient(x, signal))
         return WeightState(values, estimate)
     track = config.spsa.variant == "track"
     if track and state.previous_signal is None:
         return WeightState(state.values, estimate, signal)  # Track's first call stores l_n
     n = epoch + 1  # 1-based counter so that n^decay is defined at the first epoch
-    a_n, c_n = gains(config, n)
+    a_n, c_n = rule.gains(n)
     delta = perturbation(seed, epoch, len(index))
     plus = state.previous_signal if track else signal
     assert plus is not None
-    stepped = spsa_step(
-        lambda x, s: measure(config, x, s), state.values[index], plus, signal, delta, a_n, c_n
-    )
+    stepped = spsa_step(rule.measure, state.values[index], plus, signal, delta, a_n, c_n)
     values = state.values.clone()
-    values[index] = clip(config, stepped)
-    every = config.spsa.normalize_every
-    if config.kind == "paper" and every and n % every == 0:
-        values = values / values.norm()
-    return WeightState(values, estimate, signal if track else None)
+    values[index] = rule.clip(stepped)
+    return WeightState(rule.renormalized(values, n), estimate, signal if track else None)
 
 
 def correlation(x: torch.Tensor, y: torch.Tensor) -> float | None:

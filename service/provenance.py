@@ -9,8 +9,6 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
-from workers.versions import bit_deciding_versions
-
 CHECKOUT = Path(__file__).resolve().parents[1]
 
 
@@ -33,6 +31,10 @@ def checkout_state(checkout: Path = CHECKOUT) -> tuple[str | None, bool | None]:
 
 def provenance(checkout: Path = CHECKOUT) -> dict[str, Any]:
     """{commit, dirty, python, cpu, packages}."""
+    # Here, not at the top: the CPU's platform loads torch and NumPy, which `metarl --version`
+    # (a caller of `release`) does without.
+    from workers.versions import bit_deciding_versions
+
     commit, dirty = checkout_state(checkout)
     packages = bit_deciding_versions()
     return {

@@ -101,7 +101,8 @@ def wait_for(predicate, timeout: float = 300, interval: float = 0.3, what: str =
 def tiny_flags(max_steps: int = 30, eval_every: int = 0) -> list[str]:
     """`metarl run|submit` flags of TINY_FIELDS on reach-v3: a spec flag where the field has
     one, `--set` for the rest."""
-    from service.cli.main import PER_RUN_FLAGS, SPEC_FLAGS
+    from core.spec import SWEEP_LISTS
+    from service.cli.spec_flags import SPEC_FLAGS
 
     fields = {
         **TINY_FIELDS,
@@ -111,7 +112,7 @@ def tiny_flags(max_steps: int = 30, eval_every: int = 0) -> list[str]:
     }
     flags: list[str] = []
     for name, value in fields.items():
-        if name in PER_RUN_FLAGS + SPEC_FLAGS:
+        if name in (*SWEEP_LISTS, *SPEC_FLAGS):
             flags += ["--" + name.replace("_", "-"), str(value)]
         else:
             flags += ["--set", f"{name}={json.dumps(value)}"]

@@ -25,9 +25,10 @@ ACCESS = {
     ("GET", "/ui/compare"): PUBLIC,
     ("GET", "/openapi.json"): PUBLIC,
     ("GET", "/docs"): PUBLIC,
-    ("GET", "/docs/oauth2-redirect"): PUBLIC,
     ("GET", "/redoc"): PUBLIC,
+    ("GET", "/ui/vendor/{name}"): PUBLIC,
     ("GET", "/experiments"): READ,
+    ("GET", "/experiments/groups"): READ,
     ("GET", "/experiments/{experiment_id}"): READ,
     ("GET", "/experiments/{experiment_id}/metrics"): READ,
     ("GET", "/experiments/{experiment_id}/metrics.csv"): READ,
@@ -94,6 +95,7 @@ def test_every_route_admits_exactly_the_callers_its_access_class_allows(tmp_path
         queries = {
             "/reports": f"?ids={experiment['id']}",
             "/ui/compare": f"?ids={experiment['id']}",
+            "/experiments/groups": "?group_by=task",
         }
 
         answers = {}
@@ -231,7 +233,7 @@ def test_the_cli_takes_its_key_from_a_file_or_the_environment_and_warns_on_the_c
 ):
     import argparse
 
-    from service.cli.main import client_token
+    from service.cli.remote import client_token
 
     key_file = tmp_path / "key"
     key_file.write_text("mrl_from_file\n")

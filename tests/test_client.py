@@ -2,6 +2,8 @@
 metrics as DataFrames equal to what the REST API and its CSV say."""
 
 import io
+import subprocess
+import sys
 
 import pandas as pd
 import pytest
@@ -39,3 +41,62 @@ def test_a_sweep_from_a_notebook_and_its_runs_and_metrics_as_dataframes(client):
         pd.testing.assert_frame_equal(mine.reset_index(drop=True), csv)
     rows = client.api.metrics(one)
     assert list(client.metrics(one)["test_success"]) == [r["test_success"] for r in rows]
+
+
+def test_the_runs_table_sorts_and_groups_by_results_and_the_cli_prints_it(client):
+    """After the first test's runs: each run's final and best meta-test success are those of
+    its metric rows; a sort by them is ordered, missing values last; groups keep tasks apart
+    and count only runs with a value; `metarl list` prints the same, without torch."""
+    from tests.conftest import metarl
+
+    api = client.api
+    runs = {e["id"]: e for e in api.all_experiments()}
+    assert len(runs) == 3
+    for experiment_id, run in runs.items():
+        rows = api.metrics(experiment_id)
+        tests = [r["test_success"] for r in rows if r["test_success"] is not None]
+        assert run["best_test_success"] == (max(tests) if tests else None)
+        assert run["final_test_success"] == rows[-1]["final_test_success"] is not None
+        assert run["wall_seconds"] == pytest.approx(sum(r["epoch_seconds"] for r in rows))
+
+    by_final = api.experiments(sort="final_test_success", order="desc")["items"]
+    finals = [e["final_test_success"] for e in by_final]
+    assert finals == sorted(finals, reverse=True)
+    assert api.experiments(sort="task")["items"][0]["id"] == max(runs)  # push first
+
+    groups = api.groups(group_by=["task", "arm"])
+    assert [g["key"] for g in groups] == [
+        {"task": "reach-v3", "arm": "maml"},
+        {"task": "push-v3", "arm": "maml"},
+    ]
+    reach = groups[0]
+    values = [runs[i]["final_test_success"] for i in reach["ids"]]
+    assert reach["final_test_success"]["n"] == 2
+    assert reach["final_test_success"]["mean"] == pytest.approx(sum(values) / 2)
+    assert groups[1]["final_test_success"]["sd"] is None  # one run: no spread
+    by_spec = api.groups(group_by=["inner_lr"], task="reach-v3")
+    assert [len(g["ids"]) for g in by_spec] == [2]
+    with pytest.raises(Exception, match="neither a field"):
+        api.groups(group_by=["no_such_field"])
+
+    probe = (
+        "import sys; from service.cli.main import main; rc = main(sys.argv[1:]); "
+        "print('loaded:', sorted(m for m in ('torch', 'metaworld', 'ray', 'sqlalchemy') "
+        "if m in sys.modules)); sys.exit(rc)"
+    )
+    listed = subprocess.run(
+        [sys.executable, "-c", probe, "list", "--url", api.url, "--sort", "final_test_success"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert listed.returncode == 0, listed.stderr
+    assert "loaded: []" in listed.stdout
+    header, *lines = listed.stdout.splitlines()
+    assert header.split()[:4] == ["id", "status", "task", "arm"]
+    assert f"{by_final[-1]['final_test_success']:.3f}" in lines[0]  # ascending: lowest first
+    grouped = metarl("list", "--url", api.url, "--group-by", "task", "arm")
+    assert grouped.returncode == 0, grouped.stderr
+    assert "reach-v3" in grouped.stdout and "(2)" in grouped.stdout
+    bad = metarl("list", "--url", api.url, "--sort", "no_such_column")
+    assert bad.returncode == 1 and "sort" in bad.stderr

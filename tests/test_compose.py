@@ -80,7 +80,7 @@ def test_the_compose_environment_gives_valid_settings_when_the_host_sets_nothing
 
 
 def test_serve_refuses_an_open_door_unless_told_it_is_one(tmp_path):
-    from service.cli.main import is_loopback
+    from service.cli.admin import is_loopback
     from tests.conftest import metarl
 
     assert all(map(is_loopback, ["127.0.0.1", "127.8.0.1", "localhost", "::1", "[::1]"]))

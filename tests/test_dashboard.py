@@ -227,11 +227,15 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
     header = "return document.getElementById('final-header').textContent"
     assert browser.execute_script(header) == "final (2 of 50 held-out)"  # what it ran on
     assert spec.keys() == done["spec"].keys()  # the whole resolved spec
-    labels = browser.execute_script(
-        "return [...document.querySelectorAll('#chart-success polyline')].map(p => p.dataset.label)"
-    )
-    assert labels == ["train pre", "train post", "meta-test"]
+    assert chart_lines(browser, "chart-success") == ["train pre", "train post", "meta-test"]
+    check_chart_axes_and_hover(browser, "chart-success", "epoch (from 0)", "success rate")
     assert not browser.execute_script("return document.getElementById('weights-figure').hidden")
+    note = browser.execute_script(
+        "return document.querySelector('#chart-weights .annotation').textContent"
+    )
+    assert note.startswith(("largest spread (max − min) ", "no spread")), note
+    ARTIFACTS.mkdir(exist_ok=True)
+    browser.save_screenshot(str(ARTIFACTS / "experiment-charts.png"))
     # One kept policy per meta-tested epoch (every epoch here), each a real download.
     kept = browser.execute_script(
         "return [...document.querySelectorAll('a.kept')].map(a => a.href)"
@@ -314,23 +318,60 @@ def test_an_ml10_experiment_runs_on_ray_and_its_page_shows_success_by_class(serv
     browser.save_screenshot(str(ARTIFACTS / "experiment-ml10.png"))
 
 
-def test_a_comparison_page_puts_arms_side_by_side(server, browser):
-    api = httpx.Client(base_url=server.url, timeout=30)
+def chart_lines(browser, chart: str) -> list[str]:
+    """The names of a plotly chart's lines, as its legend lists them."""
+    return browser.execute_script(
+        "return document.getElementById(arguments[0]).data"
+        ".filter(t => t.showlegend !== false).map(t => t.name)",
+        chart,
+    )
+
+
+def check_chart_axes_and_hover(browser, chart: str, x_title: str, y_title: str) -> None:
+    """Ticks on both axes, their titles, and the values shown under the pointer."""
+    found = browser.execute_script(
+        "const c = document.getElementById(arguments[0]);"
+        "return [c.querySelectorAll('.xtick').length, c.querySelectorAll('.ytick').length,"
+        " c.querySelector('.g-xtitle').textContent, c.querySelector('.g-ytitle').textContent]",
+        chart,
+    )
+    assert found[0] >= 2 and found[1] >= 3 and found[2:] == [x_title, y_title], found
+    hover = browser.execute_script(
+        "const c = document.getElementById(arguments[0]);"
+        "Plotly.Fx.hover(c, {xval: c.data[c.data.length - 1].x[0]});"
+        "return c.querySelector('.hoverlayer').textContent",
+        chart,
+    )
+    last = chart_lines(browser, chart)[-1]
+    assert last in hover, hover
+
+
+def finished_sweep(api: httpx.Client, tasks: list[str]) -> dict:
+    """tasks x (maml, maml-spsa-delta) x seeds 0 and 1, one epoch each, run ahead of the
+    paging test's sweep; the sweep once every run succeeded."""
     sweep = api.post(
         "/sweeps",
         json={
-            "tasks": ["reach-v3"],
+            "tasks": tasks,
             "algorithms": ["maml", "maml-spsa-delta"],
             "seeds": [0, 1],
             "settings": {**TINY_FIELDS, "epochs": 1, "spsa_warmup_epochs": 0},
-            "priority": 10,  # ahead of the paging test's sweep
+            "priority": 10,
         },
     ).json()
-    wait_for(
-        lambda: api.get(f"/sweeps/{sweep['id']}").json()["counts"] == {"succeeded": 4},
-        timeout=300,
+    size = len(tasks) * 4
+    return wait_for(
+        lambda: (
+            (s := api.get(f"/sweeps/{sweep['id']}").json())["counts"] == {"succeeded": size} and s
+        ),
+        timeout=150 * size,
         what="the sweep to finish",
     )
+
+
+def test_a_comparison_page_puts_arms_side_by_side(server, browser):
+    api = httpx.Client(base_url=server.url, timeout=30)
+    sweep = finished_sweep(api, ["reach-v3"])
     browser.get(server.url + sweep["links"]["compare"])
 
     wait_for(
@@ -340,14 +381,17 @@ def test_a_comparison_page_puts_arms_side_by_side(server, browser):
         ),
         what="the report",
     )
-    legend = browser.execute_script(
-        "return [...document.querySelectorAll('#curves .legend')].map(t => t.textContent)"
-    )
-    assert legend == ["maml (n=2)", "maml-spsa-delta (n=2)"]
-    assert (
-        browser.execute_script("return document.querySelectorAll('#curves polygon.band').length")
-        == 2
-    )
+    # One epoch from uniform weights: the weighted arm's curve is maml's, and says so.
+    assert chart_lines(browser, "curves") == [
+        "maml (n=2)",
+        "maml-spsa-delta (n=2) = maml, drawn dotted",
+    ]
+    bands = "return document.getElementById('curves').data.filter(t => t.fill === 'tonexty')"
+    assert [b["name"] for b in browser.execute_script(bands)] == [
+        "maml ± sd",
+        "maml-spsa-delta ± sd",
+    ]
+    check_chart_axes_and_hover(browser, "curves", "epoch (from 0)", "meta-test success")
     # Only the fields that differ between the four runs.
     differing = browser.execute_script(
         "return [...document.querySelectorAll('#spec-diff th')].map(t => t.textContent)"
@@ -394,6 +438,83 @@ def test_a_comparison_page_puts_arms_side_by_side(server, browser):
     ):
         browser.get(f"{server.url}/ui/compare?{query}")
         wait_for(lambda: title_of(browser) == message, timeout=30, what=message)  # noqa: B023
+
+
+def test_the_runs_table_sorts_and_groups_a_sweep_and_compares_the_selected(server, browser):
+    """Two tasks x two arms x two seeds: sorted by final success, grouped by (task, arm)
+    with n per group, and two runs of different tasks compared without being pooled."""
+    api = httpx.Client(base_url=server.url, timeout=30)
+    sweep = finished_sweep(api, ["reach-v3", "push-v3"])
+    runs = sweep["experiments"]
+    browser.get(server.url + "/")
+
+    def script(code: str, *args):
+        return browser.execute_script(code, *args)
+
+    def info() -> str:
+        return script("return document.getElementById('page-info').textContent")
+
+    script(
+        "const s = document.querySelector('#filters [name=sweep]'); s.value = arguments[0];"
+        "s.dispatchEvent(new Event('change'));",
+        str(sweep["id"]),
+    )
+    wait_for(lambda: info().endswith("of 8, newest first"), timeout=30, what="the sweep filter")
+    script("document.querySelector('th[data-sort=final_test_success]').click()")
+    wait_for(lambda: "by final, highest first" in info(), timeout=30, what="the sort")
+    shown = wait_for(
+        lambda: (
+            len(
+                f := script(
+                    "return [...document.querySelectorAll('#experiments td.final')]"
+                    ".map(t => t.textContent)"
+                )
+            )
+            == 8
+            and f
+        ),
+        timeout=30,
+        what="eight rows",
+    )
+    finals = sorted((e["final_test_success"] for e in runs), reverse=True)
+    assert shown == [f"{v:.3f}" for v in finals]
+
+    script(
+        "const g = document.querySelector('#filters [name=group_by]'); g.value = 'task arm';"
+        "g.dispatchEvent(new Event('change'));"
+    )
+    cells = (
+        "return [...document.querySelectorAll('#groups tr.group')]"
+        ".map(r => [...r.children].slice(0, 3).map(c => c.textContent))"
+    )
+    groups = wait_for(lambda: len(g := script(cells)) == 4 and g, timeout=30, what="the groups")
+    expected = sorted([task, arm, "2"] for task, arm in {(e["task"], e["arm"]) for e in runs})
+    assert len(expected) == 4 and sorted(groups) == expected
+    ARTIFACTS.mkdir(exist_ok=True)
+    browser.save_screenshot(str(ARTIFACTS / "runs-table.png"))
+
+    reach, push = (
+        next(e["id"] for e in runs if e["task"] == task and e["algorithm"] == "maml")
+        for task in ("reach-v3", "push-v3")
+    )
+    for experiment_id in (reach, push):
+        script(f"document.querySelector('input.choose[data-id=\"{experiment_id}\"]').click()")
+    assert script("return document.getElementById('selected-count').textContent") == "2 selected"
+    script("document.getElementById('compare-selected').click()")
+    wait_for(lambda: "/ui/compare" in browser.current_url, timeout=30, what="the compare page")
+    assert browser.current_url.endswith(f"ids={min(reach, push)},{max(reach, push)}")
+    arms = 'return [...document.querySelectorAll("#at-epoch tr[data-arm]")].map(r => r.dataset.arm)'
+    wait_for(lambda: script(arms), timeout=30, what="the compared groups")
+    assert sorted(script(arms)) == ["push-v3 · maml", "reach-v3 · maml"]
+
+    # An experiment's page leads to its sweep (grid and settings), its siblings and back.
+    browser.get(server.url + runs[0]["links"]["page"])
+    siblings = "return document.querySelectorAll('#family a.sibling').length"
+    wait_for(lambda: script(siblings) == 7, timeout=30, what="the sibling runs")
+    family = script("return document.getElementById('family').textContent")
+    assert "tasks reach-v3, push-v3 × algorithms maml, maml-spsa-delta × seeds 0, 1" in family
+    crumbs = script("return document.getElementById('crumbs').textContent")
+    assert crumbs == f"all experiments › sweep {sweep['id']} › experiment {runs[0]['id']}"
 
 
 def test_with_read_auth_the_dashboard_asks_for_a_key_and_shows_the_owner(tmp_path, browser):
@@ -510,3 +631,38 @@ def test_a_page_of_another_origin_cannot_write_through_the_browser(tmp_path, bro
     finally:
         other.shutdown()
         server.stop()
+
+
+def test_the_api_docs_render_from_the_services_own_files(server, browser):
+    """Swagger UI and ReDoc with every script and style from the service (no CDN, a strict
+    CSP): what a machine without internet sees."""
+
+    def script(code: str):
+        return browser.execute_script(code)
+
+    def fetched_elsewhere() -> list[list[str]]:
+        # [address, what fetched it] of every resource from another origin but an image:
+        # ReDoc's sidebar asks cdn.redoc.ly for its logo, which the CSP's img-src refuses.
+        return [
+            entry
+            for entry in script(
+                "return performance.getEntriesByType('resource')"
+                ".map(e => [e.name, e.initiatorType])"
+            )
+            if not entry[0].startswith(server.url) and entry[1] != "img"
+        ]
+
+    browser.get(server.url + "/docs")
+    operations = "return document.querySelectorAll('.opblock').length"
+    wait_for(lambda: script(operations) > 10, timeout=60, what="Swagger UI's operations")
+    assert fetched_elsewhere() == []
+    assert "/experiments/groups" in script("return document.body.textContent")
+    ARTIFACTS.mkdir(exist_ok=True)
+    browser.save_screenshot(str(ARTIFACTS / "docs.png"))
+
+    browser.get(server.url + "/redoc")
+    rendered = "return !!document.querySelector('redoc h1') && document.body.textContent"
+    text = wait_for(lambda: script(rendered), timeout=60, what="ReDoc's page")
+    assert "metarl" in text and "/experiments/groups" in text
+    assert fetched_elsewhere() == []
+    browser.save_screenshot(str(ARTIFACTS / "redoc.png"))

@@ -41,13 +41,11 @@ def simulate(config: weighting.WeightingConfig, difficulty: torch.Tensor, seed: 
         index = weighting.entries(config, 10, tasks)
         level = 0.6 - 0.4 * epoch / EPOCHS  # the policy learns: every task gets easier
         truth = level + difficulty
-        applied = weighting.applied_values(config, state, index, seed, epoch)
-        designed_on_truth = weighting.relative_weights(
-            config, weighting.optimum(config, truth[index])
-        )
-        epochs.append((weighting.relative_weights(config, applied), designed_on_truth))
+        applied = weighting.applied_values(config, state, index, seed=seed, epoch=epoch)
+        designed_on_truth = config.rule.relative(config.rule.optimum(truth[index]))
+        epochs.append((config.rule.relative(applied), designed_on_truth))
         look = truth[index] + LOOK_SD * torch.from_numpy(rng.standard_normal(10))
-        state = weighting.update(config, state, index, look, epoch, seed)
+        state = weighting.update(config, state, index, look, epoch=epoch, seed=seed)
     return state, epochs
 
 
@@ -65,9 +63,7 @@ def test_the_direct_weights_reach_the_optimum_at_the_true_difficulties_in_a_doze
             assert 11 <= float(state.estimate.looks.mean()) <= 13
             learned = weighting.designed_weights(config, state.estimate, torch.arange(50))
             level = 0.6 - 0.4 * (EPOCHS - 1) / EPOCHS
-            truth = weighting.relative_weights(
-                config, weighting.optimum(config, level + difficulty)
-            )
+            truth = config.rule.relative(config.rule.optimum(level + difficulty))
             rs.append(weighting.correlation(learned, truth))
         mean, each = floor[kind]
         assert np.mean(rs) >= mean and min(rs) >= each, (kind, rs)
@@ -92,7 +88,9 @@ def test_an_estimate_pulls_a_task_with_few_looks_toward_the_average():
     config = direct(weighting="tilted", weight_prior_looks=2.0)
     config = replace(config, entries=4)
     state = weighting.initial_state(config, 2)
-    state = weighting.update(config, state, torch.tensor([0, 1]), torch.tensor([0.5, 0.3]), 0, 0)
+    state = weighting.update(
+        config, state, torch.tensor([0, 1]), torch.tensor([0.5, 0.3]), epoch=0, seed=0
+    )
     # Centred looks +0.1 and -0.1, each shrunk by 1 / (1 + 2); the level is the batch's 0.4.
     expected = torch.tensor([0.4 + 0.1 / 3, 0.4 - 0.1 / 3, 0.4, 0.4], dtype=torch.float64)
     assert torch.allclose(state.values, expected)
@@ -147,7 +145,7 @@ def test_the_gradient_update_steps_along_ms_exact_gradient():
         config = replace(spec.weighting_config(), entries=3)
         state = weighting.initial_state(config, 2)
         signal = torch.tensor([0.2, 0.4], dtype=torch.float64)
-        state = weighting.update(config, state, torch.tensor([0, 2]), signal, 0, 0)
+        state = weighting.update(config, state, torch.tensor([0, 2]), signal, epoch=0, seed=0)
         untouched = 0.5 if kind == "paper" else 0.0
         expected = torch.tensor([expected[0], untouched, expected[1]]).double()
         assert torch.allclose(state.values, expected)

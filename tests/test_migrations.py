@@ -77,7 +77,7 @@ def test_the_status_column_takes_only_the_five_statuses(database_url):
     from sqlalchemy import text
     from sqlalchemy.exc import IntegrityError
 
-    from service.storage.models import Status
+    from service.storage.status import Status
 
     upgrade_to_head(database_url)
     insert = text(

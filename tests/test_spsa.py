@@ -46,7 +46,7 @@ def spsa_update(state: WeightState, losses, epoch: int, seed: int, config: SpsaC
         update="spsa",
         prior_looks=1.0,
     )
-    return update(paper, state, torch.arange(len(losses)), losses, epoch, seed)
+    return update(paper, state, torch.arange(len(losses)), losses, epoch=epoch, seed=seed)
 
 
 def F(w, L):

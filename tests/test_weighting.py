@@ -74,7 +74,7 @@ def simulate(cfg: weighting.WeightingConfig, difficulty: torch.Tensor, epochs: i
         tasks = [t.index for t in sample_train_tasks("reach-v3", 10, 0, epoch)]
         noisy = difficulty[tasks] + 0.05 * torch.from_numpy(rng.standard_normal(10))
         index = weighting.entries(cfg, 10, tasks)
-        state = weighting.update(cfg, state, index, noisy, epoch, 0)
+        state = weighting.update(cfg, state, index, noisy, epoch=epoch, seed=0)
     return state.values
 
 
@@ -90,7 +90,7 @@ def test_new_weightings_learn_their_optimum_and_the_papers_do_not():
     # weights hardly move and follow the perturbation signs, not the difficulties.
     w = simulate(config(**common), difficulty, 1000)
     assert abs(weighting.correlation(w, difficulty.sqrt())) < 0.5
-    p = weighting.relative_weights(config(**common), w)
+    p = config(**common).rule.relative(w)
     assert float(p.max() - p.min()) < 0.1
 
 
@@ -100,29 +100,31 @@ def test_objectives_measurements_and_relative_weights_by_hand():
     e = torch.exp(torch.tensor([1.0, 0.0, -0.5], dtype=torch.float64))
     p_unc = e / e.sum()
     unc = config(weighting="uncertainty")
-    assert torch.isclose(weighting.objective(unc, x, losses), (p_unc * losses).sum())
-    assert torch.allclose(weighting.relative_weights(unc, x), 3 * p_unc)
+    assert torch.isclose(unc.rule.objective(x, losses), (p_unc * losses).sum())
+    assert torch.allclose(unc.rule.relative(x), 3 * p_unc)
     l = torch.tensor([0.3, 0.6, 0.9], dtype=torch.float64)
     expected = float((l * torch.exp(-x) + x).mean())
-    assert math.isclose(float(weighting.measure(unc, x, l)), expected, rel_tol=1e-12)
+    assert math.isclose(float(unc.rule.measure(x, l)), expected, rel_tol=1e-12)
     tilted = config(weighting="tilted", tilt_temperature=0.5)
     expected = float((0.5 * x**2 / 2 - x * l).mean())
-    assert math.isclose(float(weighting.measure(tilted, x, l)), expected, rel_tol=1e-12)
+    assert math.isclose(float(tilted.rule.measure(x, l)), expected, rel_tol=1e-12)
     w = torch.tensor([0.5, 1.0, 2.0], dtype=torch.float64)
     inverse = w**-2
-    assert torch.allclose(weighting.relative_weights(config(), w), inverse / inverse.mean())
+    assert torch.allclose(config().rule.relative(w), inverse / inverse.mean())
 
 
 def test_only_the_sampled_tasks_move_and_clips_hold():
     cfg = config(weighting="tilted", weights_by="task", spsa_warmup_epochs=0, weight_gain=50.0)
     state = weighting.initial_state(cfg, 3)
     index = torch.tensor([4, 17, 30])
-    new = weighting.update(cfg, state, index, torch.tensor([0.9, 0.1, 0.5]), 0, 0)
+    new = weighting.update(cfg, state, index, torch.tensor([0.9, 0.1, 0.5]), epoch=0, seed=0)
     moved = set(torch.nonzero(new.values != state.values).flatten().tolist())
     assert moved and moved <= {4, 17, 30}
     assert float(new.values.abs().max()) <= 4.0
     unc = config(weighting="uncertainty", weights_by="task", spsa_warmup_epochs=0, weight_gain=50.0)
-    new = weighting.update(unc, weighting.initial_state(unc, 3), index, torch.zeros(3), 0, 0)
+    new = weighting.update(
+        unc, weighting.initial_state(unc, 3), index, torch.zeros(3), epoch=0, seed=0
+    )
     assert float(new.values.min()) >= math.log(1e-2) and float(new.values.max()) <= 0.0
 
 
@@ -130,11 +132,13 @@ def test_the_permutation_control_shuffles_what_is_applied_not_what_is_learned():
     cfg = config(weighting="tilted", weight_permutation=True)
     state = weighting.WeightState.unobserved(torch.arange(10, dtype=torch.float64))
     index = torch.arange(10)
-    applied = [weighting.applied_values(cfg, state, index, 0, epoch) for epoch in range(5)]
+    applied = [
+        weighting.applied_values(cfg, state, index, seed=0, epoch=epoch) for epoch in range(5)
+    ]
     assert all(sorted(a.tolist()) == list(range(10)) for a in applied)
     assert len({tuple(a.tolist()) for a in applied}) == 5
     plain = config(weighting="tilted")
-    assert torch.equal(weighting.applied_values(plain, state, index, 0, 3), state.values)
+    assert torch.equal(weighting.applied_values(plain, state, index, seed=0, epoch=3), state.values)
 
 
 def test_signals():

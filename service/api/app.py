@@ -21,7 +21,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from service import provenance
 from service.api.guards import Guards, RateLimit, bearer_key
 from service.api.redaction import redact_target
-from service.api.routers import audit, dashboard, experiments, health, results, sweeps
+from service.api.routers import audit, dashboard, docs, experiments, health, results, sweeps
 from service.settings import Settings
 from service.storage import store
 from service.storage.db import (
@@ -207,6 +207,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         title="metarl",
         version=provenance.release(),
         lifespan=lifespan,
+        docs_url=None,  # routers/docs.py serves both, from local files
+        redoc_url=None,
         description="Meta-RL experiments (MAML-TRPO, MAML SPSA-Delta, MAML SPSA-Track) "
         "on Meta-World ML1, queued and run on Ray.",
     )
@@ -222,7 +224,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     if settings.rate_limit_per_minute is not None:
         app.add_middleware(RateLimit, per_minute=settings.rate_limit_per_minute)
     app.add_middleware(AuditLog)  # outermost: refusals by the size limit are logged too
-    for module in (experiments, sweeps, results, audit, health, dashboard):
+    for module in (experiments, sweeps, results, audit, health, dashboard, docs):
         app.include_router(module.router)
     publish_optional_token(app)
     return app

@@ -38,13 +38,13 @@ SECURITY_HEADERS = [
     (b"x-content-type-options", b"nosniff"),
     (b"referrer-policy", b"same-origin"),
 ]
-# FastAPI's interactive docs run an inline script and Swagger UI's files: their pages keep
-# only the framing rules.
-DOCS_PATHS = ("/docs", "/docs/oauth2-redirect", "/redoc")
+# The API docs are served pages like the others (routers/docs.py); ReDoc renders in a web
+# worker it makes from a blob: URL.
+REDOC_POLICY = PAGE_POLICY + b"; worker-src 'self' blob:"
 
 
 def content_security_policy(path: str) -> bytes:
-    return FRAMING if path in DOCS_PATHS else PAGE_POLICY
+    return REDOC_POLICY if path == "/redoc" else PAGE_POLICY
 
 
 def bearer_key(headers: Headers) -> str | None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import json
 from collections import Counter
 from typing import Any
 
@@ -12,36 +13,33 @@ from sqlalchemy.orm import Session, selectinload
 
 from core.envs import n_tasks, set_classes
 from core.metrics import CSV_COLUMNS, write_csv
-from service.api.schemas import ExperimentOut, StatusEventOut, SweepOut, SweepSummary
+from core.report import Spread, spread
+from service.api.schemas import (
+    GROUP_FIELDS,
+    ExperimentGroup,
+    ExperimentOut,
+    StatusEventOut,
+    SweepOut,
+    SweepSummary,
+)
 from service.storage import store
-from service.storage.models import METRIC, Experiment, MetricRow, Status, Sweep
+from service.storage.models import Experiment, MetricRow, Sweep
+from service.storage.results import summaries_of
+from service.storage.status import Status
 
 SWEEP_CSV_COLUMNS = ("experiment_id", "owner", "task", "algorithm", "seed", *CSV_COLUMNS)
 
 
 def present_experiments(session: Session, experiments: list[Experiment]) -> list[ExperimentOut]:
-    """Experiments with their progress (epochs done, env steps, ETA) in one aggregate query."""
-    ids = [e.id for e in experiments]
-    progress = {
-        row.experiment_id: row
-        for row in session.execute(
-            select(
-                MetricRow.experiment_id,
-                func.count().label("done"),
-                func.max(METRIC.env_steps).label("steps"),
-                func.avg(METRIC.epoch_seconds).label("seconds"),
-            )
-            .where(MetricRow.experiment_id.in_(ids))
-            .group_by(MetricRow.experiment_id)
-        )
-    }
+    """Experiments with their progress and results (epochs done, env steps, ETA, best and
+    final meta-test success), summed up in one aggregate query."""
+    summaries = summaries_of(session, [e.id for e in experiments])
     out = []
     for e in experiments:
-        p = progress.get(e.id)
-        done = p.done if p else 0
+        summary = summaries[e.id]
         eta = None
-        if e.status == Status.RUNNING and p is not None:
-            eta = float(p.seconds) * (e.epochs - done)
+        if e.status == Status.RUNNING and summary.mean_epoch_seconds is not None:
+            eta = summary.mean_epoch_seconds * (e.epochs - summary.epochs_done)
         out.append(
             ExperimentOut(
                 id=e.id,
@@ -53,9 +51,12 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
                 owner=e.owner,
                 sweep_id=e.sweep_id,
                 spec=e.spec,
-                epochs_done=done,
+                epochs_done=summary.epochs_done,
                 epochs_total=e.epochs,
-                env_steps=int(p.steps) if p else 0,
+                env_steps=summary.env_steps,
+                wall_seconds=summary.wall_seconds,
+                best_test_success=summary.best_test_success,
+                final_test_success=summary.final_test_success,
                 created_at=e.created_at,
                 started_at=e.started_at,
                 finished_at=e.finished_at,
@@ -72,6 +73,33 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
             )
         )
     return out
+
+
+def group_key(experiment: ExperimentOut, fields: list[str]) -> dict[str, Any]:
+    """The experiment's value of each grouping field: its own, else its resolved spec's."""
+    own = experiment.model_dump(include=set(GROUP_FIELDS))
+    return {f: own[f] if f in GROUP_FIELDS else experiment.spec.get(f) for f in fields}
+
+
+def group_experiments(experiments: list[ExperimentOut], fields: list[str]) -> list[ExperimentGroup]:
+    """The experiments grouped by `fields`, in the order of each group's first experiment."""
+    groups: dict[str, list[ExperimentOut]] = {}
+    for e in experiments:
+        groups.setdefault(json.dumps(group_key(e, fields), sort_keys=True), []).append(e)
+
+    def of(members: list[ExperimentOut], column: str) -> Spread:
+        return spread([v for m in members if (v := getattr(m, column)) is not None])
+
+    return [
+        ExperimentGroup(
+            key=group_key(members[0], fields),
+            ids=[m.id for m in members],
+            final_test_success=of(members, "final_test_success"),
+            best_test_success=of(members, "best_test_success"),
+            wall_seconds=of(members, "wall_seconds"),
+        )
+        for members in groups.values()
+    ]
 
 
 def experiment_links(experiment_id: int) -> dict[str, str]:
@@ -116,6 +144,7 @@ def summarise_sweeps(session: Session, sweeps: list[Sweep]) -> list[SweepSummary
             created_at=s.created_at,
             counts=counts[s.id],
             links=sweep_links(s.id),
+            request=s.request,
         )
         for s in sweeps
     ]

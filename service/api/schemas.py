@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, field_validator
 
-from core.spec import Algorithm, ExperimentSpec, Int, Seed, TaskName
-from service.storage.models import Status
+from core.report import Spread
+from core.spec import SWEEP_LISTS, Algorithm, ExperimentSpec, Int, Seed, TaskName
+from service.storage.status import PRIORITY_HELP, PRIORITY_RANGE, Status
 
 
 class StatusEventOut(BaseModel):
@@ -41,6 +42,16 @@ class ExperimentOut(BaseModel):
     epochs_done: int
     epochs_total: int
     env_steps: int
+    wall_seconds: float = Field(
+        description="the wall seconds of its epochs, every attempt's, summed"
+    )
+    best_test_success: float | None = Field(
+        description="the highest meta-test success of any epoch; null before the first meta-test"
+    )
+    final_test_success: float | None = Field(
+        description="the final meta-test's success (the last epoch's, on `final_test_tasks` "
+        "held-out tasks); null until the last epoch is done"
+    )
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None
@@ -65,6 +76,24 @@ class ExperimentOut(BaseModel):
     held_out_goals: int = Field(description="the held-out goals a video or an evaluation may name")
 
 
+# What a group of the runs table can be keyed by, besides any spec field (the resolved spec's).
+GROUP_FIELDS = ("task", "algorithm", "arm", "seed", "status", "owner", "sweep_id")
+GroupField = Annotated[
+    str, WithJsonSchema({"type": "string", "enum": [*GROUP_FIELDS, *ExperimentSpec.model_fields]})
+]
+
+
+class ExperimentGroup(BaseModel):
+    """The runs of one value of the grouping fields, with the spread of their results over
+    the runs that have one (n counts those)."""
+
+    key: dict[str, Any] = Field(description="the grouping fields' values")
+    ids: list[int] = Field(description="its experiments, oldest first")
+    final_test_success: Spread
+    best_test_success: Spread
+    wall_seconds: Spread
+
+
 class ExperimentPage(BaseModel):
     items: list[ExperimentOut]
     total: int
@@ -75,9 +104,7 @@ class ExperimentPage(BaseModel):
 DISTINCT: dict[str, Any] = {"uniqueItems": True}
 
 
-PRIORITY_RANGE = (-1000, 1000)
 MAX_COMPARED = 200  # experiments in one comparison: its page and GET /reports
-PRIORITY_HELP = "the queue runs higher first, equal ones in submission order"
 
 
 class ExperimentPatch(BaseModel):
@@ -88,13 +115,10 @@ class ExperimentPatch(BaseModel):
     priority: Int = Field(ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=PRIORITY_HELP)
 
 
-PER_RUN_FIELDS = ("task", "algorithm", "seed")  # a sweep's lists, not its settings
-
-
 def _settings_schema(schema: dict[str, Any]) -> None:
     """The settings are spec fields: their schema is the spec's, less the per-run fields."""
     spec = ExperimentSpec.model_json_schema()["properties"]
-    schema["properties"] = {k: v for k, v in spec.items() if k not in PER_RUN_FIELDS}
+    schema["properties"] = {k: v for k, v in spec.items() if k not in SWEEP_LISTS}
     schema["additionalProperties"] = False
 
 
@@ -129,10 +153,13 @@ class SweepSummary(BaseModel):
     created_at: datetime
     counts: dict[str, int]
     links: dict[str, str]
+    request: dict[str, Any] = Field(
+        description="what was asked: its tasks, algorithms and seeds, the settings every run "
+        "shares, the priority"
+    )
 
 
 class SweepOut(SweepSummary):
-    request: dict[str, Any]
     experiments: list[ExperimentOut]
 
 

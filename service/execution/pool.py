@@ -22,7 +22,8 @@ from core.spec import ExperimentSpec
 from service import provenance
 from service.settings import Settings
 from service.storage import store
-from service.storage.models import Experiment, Status
+from service.storage.models import Experiment
+from service.storage.status import Status
 from workers.cluster import Cluster, Reservation
 from workers.runner import ExperimentRunner
 

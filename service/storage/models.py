@@ -26,27 +26,7 @@ from sqlalchemy.types import TypeEngine
 
 from core.metrics import CSV_COLUMNS, column_type
 from core.spec import ExperimentSpec
-
-
-class Status(StrEnum):
-    """An experiment's state: queued -> running -> succeeded | failed | cancelled.
-
-    A running experiment goes back to queued when its pool releases it (shutdown) or its
-    lease lapses; from a final state it never moves again.
-    """
-
-    QUEUED = "queued"
-    RUNNING = "running"
-    SUCCEEDED = "succeeded"
-    FAILED = "failed"
-    CANCELLED = "cancelled"
-
-    @property
-    def is_final(self) -> bool:
-        return self in FINAL_STATUSES
-
-
-FINAL_STATUSES = frozenset({Status.SUCCEEDED, Status.FAILED, Status.CANCELLED})
+from service.storage.status import Status
 
 
 class Role(StrEnum):

@@ -29,12 +29,12 @@ from service.storage.models import (
     MetricRow,
     PolicySnapshot,
     Role,
-    Status,
     StatusEvent,
     Sweep,
     User,
     utcnow,
 )
+from service.storage.status import Status
 
 
 def changed(session: Session, statement: Executable) -> CursorResult[Any]:

@@ -15,7 +15,7 @@ from fastapi.responses import HTMLResponse, Response
 from core.envs import TASK_SETS
 from core.spec import ALGORITHMS, ML1_TASKS
 from service.api.schemas import MAX_COMPARED
-from service.storage.models import FINAL_STATUSES, Status
+from service.storage.status import FINAL_STATUSES, Status
 
 router = APIRouter(include_in_schema=False)
 STATIC = Path(__file__).resolve().parents[1] / "static"
@@ -53,13 +53,16 @@ def dashboard() -> str:
 
 
 # The pages' scripts, served as files: the CSP lets no inline script run (guards.py).
-SCRIPTS = {name: (STATIC / f"{name}.js").read_text() for name in ("key", "page", *PAGES)}
+SCRIPTS = {
+    name: (STATIC / f"{name}.js").read_text() for name in ("key", "page", "charts", "docs", *PAGES)
+}
 
 
 @router.get("/ui/{name}.js")
 def script(name: str) -> Response:
     """key.js, which every page loads first (it asks for a key when the service wants
-    one), page.js, the helpers every page shares, and each page's own script."""
+    one), page.js, the helpers every page shares, and each page's own script (docs.js:
+    the API docs')."""
     if name not in SCRIPTS:
         return Response("not found", status_code=404, media_type="text/plain")
     return Response(SCRIPTS[name], media_type="text/javascript")

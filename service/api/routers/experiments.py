@@ -5,9 +5,9 @@ from __future__ import annotations
 from datetime import timedelta
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Header, HTTPException, Query, Request, Response, status
+from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response, status
+from fastapi.exceptions import RequestValidationError
 from sqlalchemy import func, select
-from sqlalchemy.orm import selectinload
 
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
@@ -21,17 +21,25 @@ from service.api.deps import (
     Submitter,
     allowed_priority,
 )
-from service.api.presenters import csv_response, metric_dicts, present_experiments
+from service.api.presenters import (
+    csv_response,
+    group_experiments,
+    metric_dicts,
+    present_experiments,
+)
 from service.api.schemas import (
-    PRIORITY_HELP,
-    PRIORITY_RANGE,
+    GROUP_FIELDS,
+    ExperimentGroup,
     ExperimentOut,
     ExperimentPage,
     ExperimentPatch,
+    GroupField,
     error_responses,
 )
 from service.storage import store
-from service.storage.models import METRIC, Experiment, MetricRow, Status, StatusEvent
+from service.storage.models import METRIC, Experiment, MetricRow, StatusEvent
+from service.storage.results import ExperimentFilter, SortKey, page_of_experiments
+from service.storage.status import PRIORITY_HELP, PRIORITY_RANGE, Status
 
 router = APIRouter(
     prefix="/experiments",
@@ -75,43 +83,69 @@ def submit_experiment(
     return present_experiments(session, [experiment])[0]
 
 
-@router.get("", response_model=ExperimentPage)
-def list_experiments(
-    session: SessionDep,
+def experiment_filter(
     status_: Annotated[Status | None, Query(alias="status")] = None,
     task: Annotated[str | None, Query(max_length=64)] = None,
     algorithm: Annotated[str | None, Query(max_length=32)] = None,
     sweep: Annotated[int | None, Query(ge=1, le=2**62)] = None,
     owner: Annotated[str | None, Query(max_length=64, description="the submitter")] = None,
+) -> ExperimentFilter:
+    return ExperimentFilter(status_, task, algorithm, sweep, owner)
+
+
+Matching = Annotated[ExperimentFilter, Depends(experiment_filter)]
+
+
+@router.get("", response_model=ExperimentPage)
+def list_experiments(
+    session: SessionDep,
+    where: Matching,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=2**62)] = 0,
+    sort: Annotated[
+        SortKey, Query(description="the column to sort by; missing values last, ties by id")
+    ] = "id",
     order: Annotated[
-        Literal["asc", "desc"], Query(description="by id; desc: newest first")
+        Literal["asc", "desc"], Query(description="of `sort`; desc: highest (newest) first")
     ] = "asc",
 ) -> ExperimentPage:
-    conditions: list[Any] = []
-    if status_ is not None:
-        conditions.append(Experiment.status == status_)
-    if task is not None:
-        conditions.append(Experiment.task == task)
-    if algorithm is not None:
-        conditions.append(Experiment.algorithm == algorithm)
-    if sweep is not None:
-        conditions.append(Experiment.sweep_id == sweep)
-    if owner is not None:
-        conditions.append(Experiment.owner == owner)
-    total = session.scalar(select(func.count()).select_from(Experiment).where(*conditions)) or 0
-    page = session.scalars(
-        select(Experiment)
-        .where(*conditions)
-        .options(selectinload(Experiment.events))  # history without a query per row
-        .order_by(Experiment.id.desc() if order == "desc" else Experiment.id)
-        .limit(limit)
-        .offset(offset)
-    ).all()
+    total, page = page_of_experiments(session, where, sort, order == "desc", limit, offset)
     return ExperimentPage(
-        items=present_experiments(session, list(page)), total=total, limit=limit, offset=offset
+        items=present_experiments(session, page), total=total, limit=limit, offset=offset
     )
+
+
+@router.get("/groups", response_model=list[ExperimentGroup])
+def group_experiments_by(
+    session: SessionDep,
+    where: Matching,
+    group_by: Annotated[
+        list[GroupField],
+        Query(
+            min_length=1,
+            max_length=5,
+            description=f"fields to group by: {', '.join(GROUP_FIELDS)} or any spec field "
+            "(repeat the parameter for several)",
+        ),
+    ],
+) -> list[ExperimentGroup]:
+    unknown = [
+        f for f in group_by if f not in GROUP_FIELDS and f not in ExperimentSpec.model_fields
+    ]
+    if unknown:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ("query", "group_by"),
+                    "type": "value_error",
+                    "msg": f"{f!r} is neither a field of the runs table nor a spec field",
+                    "input": f,
+                }
+                for f in unknown
+            ]
+        )
+    _, experiments = page_of_experiments(session, where, limit=None)
+    return group_experiments(present_experiments(session, experiments), group_by)
 
 
 def version_tag(session: SessionDep, experiment: Experiment, what: str) -> str:

@@ -8,7 +8,8 @@ from sqlalchemy import func, select
 from service import environment
 from service.api.deps import CallerDep, SessionDep, SettingsDep, may_read
 from service.api.schemas import Health, error_responses
-from service.storage.models import Experiment, Status
+from service.storage.models import Experiment
+from service.storage.status import Status
 
 router = APIRouter(tags=["health"], responses=error_responses(400, 413))
 

@@ -20,7 +20,8 @@ from service.api.plots import render
 from service.api.presenters import metric_dicts, sweep_links
 from service.api.schemas import MAX_COMPARED, error_responses
 from service.storage import store
-from service.storage.models import METRIC, Experiment, MetricRow, Status
+from service.storage.models import METRIC, Experiment, MetricRow
+from service.storage.status import Status
 
 router = APIRouter(
     tags=["results"], dependencies=[ReadAccess], responses=error_responses(400, 401, 404, 413)

@@ -10,7 +10,7 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 from sqlalchemy import select
 
-from core.spec import ExperimentSpec
+from core.spec import SWEEP_LISTS, ExperimentSpec
 from service.api.deps import (
     ReadAccess,
     SessionDep,
@@ -26,7 +26,7 @@ from service.api.presenters import (
     present_sweep,
     summarise_sweeps,
 )
-from service.api.schemas import PER_RUN_FIELDS, SweepIn, SweepOut, SweepSummary, error_responses
+from service.api.schemas import SweepIn, SweepOut, SweepSummary, error_responses
 from service.storage import store
 from service.storage.models import METRIC, Experiment, MetricRow, Sweep
 
@@ -52,7 +52,7 @@ def expand(sweep: SweepIn, max_size: int) -> list[ExperimentSpec]:
                 }
             ]
         )
-    clashes = [k for k in PER_RUN_FIELDS if k in sweep.settings]
+    clashes = [k for k in SWEEP_LISTS if k in sweep.settings]
     if clashes:
         raise RequestValidationError(
             [
@@ -80,8 +80,7 @@ def expand(sweep: SweepIn, max_size: int) -> list[ExperimentSpec]:
 
 def _sweep_loc(loc: tuple) -> tuple:
     field = loc[0] if loc else "settings"
-    plural = {"task": "tasks", "algorithm": "algorithms", "seed": "seeds"}
-    return (plural[field],) if field in plural else ("settings", *loc)
+    return (SWEEP_LISTS[field],) if field in SWEEP_LISTS else ("settings", *loc)
 
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=SweepOut)

@@ -1,6 +1,5 @@
 let IDS = [];  // from ?ids=1,2,3 or ?sweep=ID, read with the key
 const fmt = (v, d = 3) => v == null ? "-" : Number(v).toFixed(d);
-const COLORS = ["#06c", "#3a7", "#a60", "#b00", "#708", "#888"];
 let runs = [];  // [{experiment, rows}]
 
 // Runs grouped by (task, arm): runs of two tasks are never pooled. Each group is keyed by
@@ -24,9 +23,15 @@ function runLabel(run, members) {
   return shared ? `s${seed} (#${run.experiment.id})` : `s${seed}`;
 }
 
+function meanSd(values) {
+  const mean = values.reduce((a, b) => a + b, 0) / values.length;
+  const sd = values.length > 1
+    ? Math.sqrt(values.reduce((a, v) => a + (v - mean) ** 2, 0) / (values.length - 1)) : null;
+  return {mean, sd};
+}
+
 function drawCurves() {
-  const metric = $("#metric").value, axis = $("#axis").value, svg = $("#curves");
-  const W = +svg.getAttribute("width"), H = +svg.getAttribute("height"), L = 50, B = 30;
+  const metric = $("#metric").value, axis = $("#axis").value;
   const groups = [...arms()].map(([arm, members]) => {
     const byX = new Map();
     for (const { rows } of members) for (const r of rows) {
@@ -34,31 +39,27 @@ function drawCurves() {
       if (!byX.has(r[axis])) byX.set(r[axis], []);
       byX.get(r[axis]).push(r[metric]);
     }
-    const points = [...byX].sort((a, b) => a[0] - b[0]).map(([x, v]) =>
-      [x, v.reduce((a, b) => a + b, 0) / v.length, Math.min(...v), Math.max(...v)]);
-    return { arm, n: members.filter((m) => m.rows.some((r) => r[metric] != null)).length, points };
+    const points = [...byX].sort((a, b) => a[0] - b[0]).map(([x, v]) => ({x, ...meanSd(v)}));
+    return {arm, n: members.filter((m) => m.rows.some((r) => r[metric] != null)).length, points};
   });
-  const all = groups.flatMap((g) => g.points);
+  // A group whose curve is another's, point for point, would hide under it: say so.
+  const key = (g) => JSON.stringify(g.points.map((p) => [p.x, p.mean]));
+  const lines = groups.map((g, i) => {
+    const twin = groups.slice(0, i).find((h) => key(h) === key(g));
+    const banded = g.points.some((p) => p.sd != null);
+    return {
+      name: `${g.arm} (n=${g.n})` + (twin ? ` = ${twin.arm}, drawn dotted` : ""),
+      x: g.points.map((p) => p.x), y: g.points.map((p) => p.mean), dash: twin ? "dot" : "solid",
+      band: banded ? {name: `${g.arm} ± sd`, low: g.points.map((p) => p.mean - (p.sd ?? 0)),
+                      high: g.points.map((p) => p.mean + (p.sd ?? 0))} : null,
+    };
+  });
   const rate = metric.includes("success");  // success rates on their whole scale, 0 to 1
-  const x1 = Math.max(1, ...all.map((p) => p[0]));
-  const y1 = rate ? 1 : Math.max(1e-12, ...all.map((p) => p[3]));
-  const y0 = Math.min(0, ...all.map((p) => p[2]));
-  const X = (x) => L + (W - L - 10) * x / x1, Y = (y) => H - B - (H - B - 10) * (y - y0) / (y1 - y0 || 1);
-  let out = `<line x1="${L}" y1="${H - B}" x2="${W - 10}" y2="${H - B}" stroke="#999"/>
-    <line x1="${L}" y1="10" x2="${L}" y2="${H - B}" stroke="#999"/>
-    <text x="${L - 4}" y="14" text-anchor="end" font-size="10">${fmt(y1)}</text>
-    <text x="${L - 4}" y="${H - B}" text-anchor="end" font-size="10">${fmt(y0)}</text>
-    <text x="${W - 10}" y="${H - 8}" text-anchor="end" font-size="10">${axis} ${x1}</text>`;
-  groups.forEach((g, i) => {
-    const c = COLORS[i % COLORS.length];
-    const band = g.points.map((p) => `${X(p[0])},${Y(p[3])}`).concat(
-      g.points.slice().reverse().map((p) => `${X(p[0])},${Y(p[2])}`)).join(" ");
-    out += `<polygon class="band" points="${band}" fill="${c}" fill-opacity="0.15" stroke="none"/>`;
-    out += `<polyline class="mean" data-arm="${esc(g.arm)}" fill="none" stroke="${c}" stroke-width="2"
-      points="${g.points.map((p) => `${X(p[0])},${Y(p[1])}`).join(" ")}"/>`;
-    out += `<text class="legend" x="${L + 8}" y="${24 + 14 * i}" font-size="11" fill="${c}">${esc(g.arm)} (n=${g.n})</text>`;
+  lineChart($("#curves"), lines, {
+    xTitle: axis === "epoch" ? "epoch (from 0)" : "env steps (meta-train)",
+    yTitle: $("#metric").selectedOptions[0].textContent, yRange: rate ? [0, 1] : undefined,
+    height: 420, note: "the mean over each group's seeds; its band ± 1 sample sd (none for one seed)",
   });
-  svg.innerHTML = out;
 }
 
 function drawAtEpoch() {
@@ -66,8 +67,7 @@ function drawAtEpoch() {
   $("#at-epoch tbody").innerHTML = [...arms()].map(([arm, members]) => {
     const values = members.map((m) => [runLabel(m, members), (m.rows.find((r) => r.epoch === epoch) || {})[metric]]);
     const known = values.map((v) => v[1]).filter((v) => v != null);
-    const mean = known.length ? known.reduce((a, b) => a + b, 0) / known.length : null;
-    const sd = known.length > 1 ? Math.sqrt(known.reduce((a, v) => a + (v - mean) ** 2, 0) / (known.length - 1)) : null;
+    const { mean, sd } = known.length ? meanSd(known) : {mean: null, sd: null};
     const perSeed = values.map(([label, v]) => `${label}: ${fmt(v)}`).join(", ");
     return `<tr data-arm="${esc(arm)}"><td>${esc(arm)}</td><td class="n">${known.length} of ${members.length}</td>
       <td class="mean">${fmt(mean)}</td><td>${fmt(sd)}</td><td>${perSeed}</td></tr>`;

@@ -2,15 +2,56 @@
 const FINAL = new Set(JSON.parse(document.body.dataset.finalStatuses));
 const RUNNING = document.body.dataset.running;
 let selected = null, lastEpoch = -1, offset = 0;
+let sort = "id", order = "desc";  // newest first until a header is clicked
+const chosen = new Set();  // the rows ticked for "compare the selected", kept across refreshes
 const PAGE = 50;
 
-function query() {
-  const params = new URLSearchParams({order: "desc", limit: PAGE, offset});
+function filters() {
+  const params = new URLSearchParams();
   for (const name of ["status", "task", "algorithm", "sweep", "owner"]) {
     const value = document.querySelector(`#filters [name="${name}"]`).value.trim();
     if (value) params.set(name, value);
   }
   return params;
+}
+
+function query() {
+  const params = filters();
+  for (const [k, v] of Object.entries({sort, order, limit: PAGE, offset})) params.set(k, v);
+  return params;
+}
+
+const figure = (v) => (v == null ? "-" : v.toFixed(3));
+const spread = (s) => (s.n === 0 ? "- (0)"
+  : `${s.mean.toFixed(3)}${s.sd == null ? "" : " ± " + s.sd.toFixed(3)} (${s.n})`);
+
+function sortWords() {
+  if (sort === "id") return order === "desc" ? "newest first" : "oldest first";
+  const name = document.querySelector(`th[data-sort="${sort}"]`).textContent;
+  return `by ${name}, ${order === "desc" ? "highest" : "lowest"} first`;
+}
+
+async function refreshGroups() {
+  const fields = document.querySelector('#filters [name="group_by"]').value.trim().split(/[\s,]+/).filter(Boolean);
+  $("#groups").hidden = $("#groups-note").hidden = !fields.length;
+  if (!fields.length) return;
+  const params = filters();
+  fields.forEach((f) => params.append("group_by", f));
+  const response = await fetch(`/experiments/groups?${params}`);
+  if (!response.ok) {
+    const detail = (await response.json()).detail;
+    $("#groups thead tr").innerHTML = "<th>group by</th>";
+    $("#groups tbody").innerHTML = `<tr><td class="error">${esc(detail.map((d) => d.msg).join("; "))}</td></tr>`;
+    return;
+  }
+  const groups = await response.json();
+  $("#groups thead tr").innerHTML = [...fields, "runs", "final: mean ± sd (n)", "best: mean ± sd (n)", ""]
+    .map((h) => `<th>${esc(h)}</th>`).join("");
+  $("#groups tbody").innerHTML = groups.map((g) => `<tr class="group">
+    ${fields.map((f) => `<td>${esc(String(g.key[f]))}</td>`).join("")}
+    <td class="number">${g.ids.length}</td><td class="number final">${spread(g.final_test_success)}</td>
+    <td class="number">${spread(g.best_test_success)}</td>
+    <td><a href="/ui/compare?ids=${g.ids.join(",")}">compare</a></td></tr>`).join("");
 }
 
 async function refresh() {
@@ -19,22 +60,31 @@ async function refresh() {
   const page = await response.json();
   if (!page.items.length && offset > 0) { offset = Math.max(0, offset - PAGE); return refresh(); }
   const last = Math.min(offset + page.items.length, page.total);
-  $("#page-info").textContent = `${page.total ? offset + 1 : 0}-${last} of ${page.total}, newest first`;
+  $("#page-info").textContent = `${page.total ? offset + 1 : 0}-${last} of ${page.total}, ${sortWords()}`;
+  document.querySelectorAll("th[data-sort]").forEach((th) => {
+    th.classList.toggle("sorted-asc", th.dataset.sort === sort && order === "asc");
+    th.classList.toggle("sorted-desc", th.dataset.sort === sort && order === "desc");
+  });
   const rows = page.items.map((e) => {
     const pct = Math.round(100 * e.epochs_done / e.epochs_total);
     const eta = e.eta_seconds == null ? "" : (e.eta_seconds / 60).toFixed(1) + " min";
     const cancel = !FINAL.has(e.status) && !e.cancel_requested
       ? `<button class="cancel" data-id="${e.id}">cancel</button>` : "";
-    return `<tr data-id="${e.id}"><td><a href="#" class="pick" data-id="${e.id}">${e.id}</a></td>
-      <td class="owner">${esc(e.owner ?? "")}</td><td>${esc(e.task)}</td><td>${esc(e.algorithm)}</td><td>${e.seed}</td>
+    const ticked = chosen.has(e.id) ? " checked" : "";
+    return `<tr data-id="${e.id}"><td><input type="checkbox" class="choose" data-id="${e.id}"${ticked}></td>
+      <td><a href="#" class="pick" data-id="${e.id}">${e.id}</a></td>
+      <td class="owner">${esc(e.owner ?? "")}</td><td>${esc(e.task)}</td><td class="arm">${esc(e.arm)}</td><td>${e.seed}</td>
       <td class="status ${e.status}">${e.status}</td>
       <td><span class="bar"><div style="width:${pct}%"></div></span>
         <span class="epochs">${e.epochs_done}/${e.epochs_total}</span></td>
-      <td>${eta}</td>
+      <td>${eta}</td><td class="number best">${figure(e.best_test_success)}</td>
+      <td class="number final">${figure(e.final_test_success)}</td>
+      <td class="number">${(e.wall_seconds / 60).toFixed(1)}</td>
       <td><a class="page" href="${e.links.page}">page</a> <a href="${e.links.csv}">csv</a> <a href="${e.links.plot}">plot</a></td>
       <td>${cancel}</td></tr>`;
   });
   $("#experiments tbody").innerHTML = rows.join("");
+  await refreshGroups();
   if (selected === null && page.items.length) {
     // A running experiment if there is one, else the newest: never an empty image.
     const running = page.items.find((e) => e.status === RUNNING);
@@ -42,9 +92,17 @@ async function refresh() {
   }
   const sweeps = await (await fetch("/sweeps")).json();
   $("#sweeps tbody").innerHTML = sweeps.map((s) => `<tr><td>${s.id}</td>
-    <td>${sweepStatus(s.counts)}</td>
+    <td class="grid">${sweepGrid(s.request)}</td><td>${sweepStatus(s.counts)}</td>
     <td><a href="${s.links.csv}">csv</a> <a href="${s.links.plot}">plot</a>
     <a href="${s.links.report}">report</a> <a class="compare" href="${s.links.compare}">compare</a></td></tr>`).join("");
+}
+
+function sweepGrid(request) {
+  // "reach-v3 × maml, maml-spsa-delta × seeds 0-2; epochs 20": what the sweep is.
+  const seeds = request.seeds.length > 3 ? `${request.seeds.length} seeds` : `seeds ${request.seeds.join(", ")}`;
+  const settings = Object.entries(request.settings).map(([k, v]) => `${k} ${JSON.stringify(v)}`).join(", ");
+  return esc(`${request.tasks.join(", ")} × ${request.algorithms.join(", ")} × ${seeds}` +
+    (settings ? `; ${settings}` : ""));
 }
 
 function sweepStatus(counts) {
@@ -77,6 +135,30 @@ document.querySelectorAll("#filters select, #filters input").forEach((el) =>
   el.addEventListener("change", () => { offset = 0; refresh(); }));
 $("#newer").addEventListener("click", () => { offset = Math.max(0, offset - PAGE); refresh(); });
 $("#older").addEventListener("click", () => { offset += PAGE; refresh(); });
+
+document.querySelectorAll("th[data-sort]").forEach((th) => th.addEventListener("click", () => {
+  // A new column starts with its best first: highest results, newest ids; a second click flips.
+  order = th.dataset.sort === sort ? (order === "desc" ? "asc" : "desc")
+    : (["task", "status"].includes(th.dataset.sort) ? "asc" : "desc");
+  sort = th.dataset.sort; offset = 0; refresh();
+}));
+
+function showChosen() {
+  $("#compare-selected").disabled = chosen.size < 1;
+  $("#selected-count").textContent = chosen.size ? `${chosen.size} selected` : "";
+}
+
+$("#compare-selected").addEventListener("click", () => {
+  location.href = `/ui/compare?ids=${[...chosen].sort((a, b) => a - b).join(",")}`;
+});
+
+document.addEventListener("change", (event) => {
+  const t = event.target;
+  if (!t.classList.contains("choose")) return;
+  const id = Number(t.dataset.id);
+  if (t.checked) chosen.add(id); else chosen.delete(id);
+  showChosen();
+});
 
 document.addEventListener("click", async (event) => {
   const t = event.target;

@@ -3,51 +3,49 @@ const ID = decodeURIComponent(location.pathname.split("/").pop());
 const FINAL = new Set(JSON.parse(document.body.dataset.finalStatuses));
 let CLASSES = {train: [], test: []};  // a task set's train and held-out classes, in its order
 const fmt = (v, d = 3) => v == null ? "" : Number(v).toFixed(d);
-const COLORS = ["#888", "#3a7", "#06c", "#a60"];
 let rows = [], lastEpoch = -1;
 
-function chart(svg, series, yMax, yMin) {
-  // series: [{label, points: [[x, y], ...]}]; a line per series, a dot per point.
-  const W = +svg.getAttribute("width"), H = +svg.getAttribute("height"), L = 44, B = 28;
-  const xs = series.flatMap((s) => s.points.map((p) => p[0]));
-  const ys = series.flatMap((s) => s.points.map((p) => p[1]));
-  const x0 = Math.min(0, ...xs), x1 = Math.max(1, ...xs);
-  const y0 = yMin ?? Math.min(0, ...ys), y1 = yMax ?? Math.max(y0 + 1e-12, ...ys);
-  const X = (x) => L + (W - L - 8) * (x - x0) / (x1 - x0 || 1);
-  const Y = (y) => H - B - (H - B - 8) * (y - y0) / (y1 - y0 || 1);
-  let out = `<line x1="${L}" y1="${H - B}" x2="${W - 8}" y2="${H - B}" stroke="#999"/>
-    <line x1="${L}" y1="8" x2="${L}" y2="${H - B}" stroke="#999"/>
-    <text x="${L - 4}" y="12" text-anchor="end" font-size="10">${fmt(y1, 3)}</text>
-    <text x="${L - 4}" y="${H - B}" text-anchor="end" font-size="10">${fmt(y0, 3)}</text>
-    <text x="${W - 8}" y="${H - 8}" text-anchor="end" font-size="10">epoch ${x1}</text>`;
-  series.forEach((s, i) => {
-    const color = COLORS[i % COLORS.length];
-    const pts = s.points.map(([x, y]) => `${X(x)},${Y(y)}`).join(" ");
-    out += `<polyline class="series" data-label="${esc(s.label)}" fill="none" stroke="${color}" points="${pts}"/>`;
-    out += s.points.map(([x, y]) => `<circle cx="${X(x)}" cy="${Y(y)}" r="2" fill="${color}"/>`).join("");
-    out += `<text x="${L + 6 + 110 * i}" y="${H - 8}" font-size="10" fill="${color}">${esc(s.label)}</text>`;
-  });
-  svg.innerHTML = out;
+function series(name) {
+  // The rows that have a value of `name`, against the chosen x (epoch or env steps).
+  const axis = $("#axis").value, found = rows.filter((r) => r[name] != null);
+  return {x: found.map((r) => r[axis]), y: found.map((r) => r[name])};
 }
 
-function column(name) {
-  return rows.filter((r) => r[name] != null).map((r) => [r.epoch, r[name]]);
+function xTitle() {
+  return $("#axis").value === "epoch" ? "epoch (from 0)" : "env steps (meta-train)";
 }
+
+// Below this, the weights' spread is rounding, not weighting: the chart says there is none.
+const NO_SPREAD = 1e-9;
 
 function draw(experiment) {
-  chart($("#chart-success"), [
-    {label: "train pre", points: column("train_success_pre")},
-    {label: "train post", points: column("train_success_post")},
-    {label: "meta-test", points: column("test_success")},
-  ], 1);
-  chart($("#chart-kl"), [{label: "mean KL", points: column("mean_kl")}], Math.max(experiment.spec.max_kl, ...rows.map((r) => r.mean_kl)));
+  lineChart($("#chart-success"), [
+    {name: "train pre", ...series("train_success_pre"), color: "#888"},
+    {name: "train post", ...series("train_success_post"), color: "#3a7"},
+    {name: "meta-test", ...series("test_success"), color: "#06c"},
+  ], {xTitle: xTitle(), yTitle: "success rate", yRange: [0, 1]});
+  const kl = series("mean_kl");
+  const bound = experiment.spec.max_kl;
+  lineChart($("#chart-kl"), [
+    {name: "mean KL", ...kl, color: "#a60"},
+    {name: `max_kl ${bound}`, x: kl.x, y: kl.x.map(() => bound), color: "#b00", dash: "dash"},
+  ], {xTitle: xTitle(), yTitle: "mean KL", yRange: [0, 1.1 * Math.max(bound, ...kl.y)]});
   const weighted = rows.filter((r) => r.relative_weights);
   $("#weights-figure").hidden = !weighted.length;
-  const low = weighted.map((r) => [r.epoch, Math.min(...r.relative_weights)]);
-  const high = weighted.map((r) => [r.epoch, Math.max(...r.relative_weights)]);
-  // Around 1, the uniform weight: the axis spans the range applied, not 0 to the max.
-  if (weighted.length) chart($("#chart-weights"), [{label: "min", points: low}, {label: "max", points: high}],
-    undefined, Math.min(...low.map((p) => p[1])));
+  if (weighted.length) {
+    const axis = $("#axis").value, x = weighted.map((r) => r[axis]);
+    const low = weighted.map((r) => Math.min(...r.relative_weights));
+    const high = weighted.map((r) => Math.max(...r.relative_weights));
+    const widest = Math.max(...high.map((h, i) => h - low[i]));
+    // At least 1 ± 0.05: a spread of 1e-8 is drawn flat, as it is, and the note gives it.
+    const yRange = [Math.min(0.95, ...low) - 0.01, Math.max(1.05, ...high) + 0.01];
+    const note = widest < NO_SPREAD ? "no spread: every weight applied is 1 (uniform)"
+      : `largest spread (max − min) ${widest.toPrecision(3)}`;
+    lineChart($("#chart-weights"), [
+      {name: "largest weight", x, y: high, color: "#708"},
+      {name: "smallest weight", x, y: low, color: "#0aa"},
+    ], {xTitle: xTitle(), yTitle: "relative weight", yRange, note});
+  }
   drawByClass();
   $("#metrics tbody").innerHTML = rows.map((r) => `<tr><td>${r.epoch}</td><td>${r.env_steps}</td>
     <td>${fmt(r.train_success_pre)}</td><td>${fmt(r.train_success_post)}</td><td>${fmt(r.test_success)}</td>
@@ -107,9 +105,37 @@ async function refresh() {
     <td>${h.provenance ? esc((h.provenance.commit || "no git").slice(0, 12) + (h.provenance.dirty ? "+dirty" : "")) : ""}</td></tr>`).join("");
   $("#spec tbody").innerHTML = Object.entries(experiment.spec).map(([k, v]) =>
     `<tr><td>${esc(k)}</td><td class="value">${esc(JSON.stringify(v))}</td></tr>`).join("");
+  shown = experiment;
   draw(experiment);
+  await showFamily(experiment);
   if (!FINAL.has(experiment.status)) setTimeout(refresh, 2000);  // live while it runs
 }
+
+let sweep = null;  // the experiment's sweep, read once: its grid and members do not change
+
+async function showFamily(experiment) {
+  // Breadcrumbs, and the sweep's grid with links to the sibling runs and their comparison.
+  if (experiment.sweep_id == null) {
+    $("#crumbs").innerHTML = `<a href="/">all experiments</a> › experiment ${experiment.id}`;
+    return;
+  }
+  if (sweep === null) {
+    const response = await fetch(`/sweeps/${experiment.sweep_id}`);
+    if (!response.ok) return;
+    sweep = await response.json();
+  }
+  $("#crumbs").innerHTML = `<a href="/">all experiments</a> › <a class="sweep" href="${sweep.links.compare}">sweep ${sweep.id}</a>` +
+    ` › experiment ${experiment.id}`;
+  const grid = ["tasks", "algorithms", "seeds"].map((k) => `${k} ${esc(sweep.request[k].join(", "))}`).join(" × ");
+  const siblings = sweep.experiments.map((e) => e.id === experiment.id
+    ? `<strong>${e.id}</strong>`
+    : `<a class="sibling" href="${e.links.page}" title="${esc(`${e.task} ${e.arm} seed ${e.seed}`)}">${e.id}</a>`);
+  $("#family").hidden = false;
+  $("#family").innerHTML = `Sweep ${sweep.id}: ${grid}; settings ${esc(JSON.stringify(sweep.request.settings))}.` +
+    ` Its runs: ${siblings.join(" · ")} · <a class="compare" href="${sweep.links.compare}">compare them</a>`;
+}
+let shown = null;  // the experiment last drawn, for a redraw on another x
+$("#axis").addEventListener("change", () => { if (shown) draw(shown); });
 refresh();
 $("#render").addEventListener("click", async () => {
   const experiment = await (await fetch(`/experiments/${ID}`)).json();

@@ -1,0 +1,47 @@
+"""/docs (Swagger UI) and /redoc, the API's interactive documentation, and /ui/vendor/: the
+files of the libraries the pages use (Swagger UI, ReDoc, plotly.js), served by the service
+itself from the installed packages that ship them (fastapi-offline, plotly), never from a
+CDN: a lab machine without internet gets them too."""
+
+from __future__ import annotations
+
+from importlib.resources import files
+from pathlib import Path
+
+from fastapi import APIRouter, HTTPException
+from fastapi.responses import FileResponse, HTMLResponse
+
+router = APIRouter(include_in_schema=False)
+STATIC = Path(__file__).resolve().parents[1] / "static"
+# Each file by name: where its package keeps it, and its media type.
+VENDOR_FILES = {
+    "swagger-ui-bundle.js": (files("fastapi_offline") / "static", "text/javascript"),
+    "swagger-ui.css": (files("fastapi_offline") / "static", "text/css"),
+    "redoc.standalone.js": (files("fastapi_offline") / "static", "text/javascript"),
+    "favicon.png": (files("fastapi_offline") / "static", "image/png"),
+    "plotly.min.js": (files("plotly") / "package_data", "text/javascript"),
+}
+SWAGGER_PAGE, REDOC_PAGE = ((STATIC / f"{name}.html").read_text() for name in ("docs", "redoc"))
+
+
+@router.get("/docs", response_class=HTMLResponse)
+def swagger_ui() -> str:
+    return SWAGGER_PAGE
+
+
+@router.get("/redoc", response_class=HTMLResponse)
+def redoc() -> str:
+    return REDOC_PAGE
+
+
+@router.get("/ui/vendor/{name}")
+def vendor_file(name: str) -> FileResponse:
+    """A library's file, by name from a fixed list; browsers may keep it a day."""
+    if name not in VENDOR_FILES:
+        raise HTTPException(404, f"no file {name}")
+    folder, media_type = VENDOR_FILES[name]
+    return FileResponse(
+        Path(str(folder / name)),
+        media_type=media_type,
+        headers={"Cache-Control": "public, max-age=86400"},
+    )

@@ -1,0 +1,203 @@
+"""The commands that talk to a running service over its REST API: submit, sweep, status,
+list, results, policy, video, cancel, priority, retry. They load no torch, Meta-World or
+Ray (`submit` and `sweep` load the spec for their flags only)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from service.cli.client import ApiClient
+from service.storage.status import Status
+
+
+def client_token(args: argparse.Namespace) -> str | None:
+    """The key: --token-file, --token (with a warning), $METARL_TOKEN, $METARL_API_TOKEN."""
+    if args.token_file is not None:
+        try:
+            return Path(args.token_file).read_text().strip() or None
+        except OSError as error:
+            raise ValueError(f"cannot read --token-file {args.token_file}: {error}") from error
+    if args.token is not None:
+        print(
+            "warning: a key given with --token is visible to other users in `ps` and stays in "
+            "the shell's history; use --token-file or $METARL_TOKEN",
+            file=sys.stderr,
+        )
+        return str(args.token)
+    return os.environ.get("METARL_TOKEN") or os.environ.get("METARL_API_TOKEN")
+
+
+def client(args: argparse.Namespace) -> ApiClient:
+    return ApiClient(args.url, client_token(args))
+
+
+def print_experiment(e: dict[str, Any]) -> None:
+    eta = "" if e.get("eta_seconds") is None else f"  ETA {e['eta_seconds'] / 60:.1f} min"
+    priority = f"  priority {e['priority']}" if e.get("priority") else ""
+    owner = f"  ({e['owner']})" if e.get("owner") else ""
+    print(
+        f"experiment {e['id']}: {e['status']}  {e['task']} {e['algorithm']} seed {e['seed']}  "
+        f"epoch {e['epochs_done']}/{e['epochs_total']}  steps {e['env_steps']:.2e}"
+        f"{eta}{priority}{owner}"
+    )
+    if e.get("error"):
+        print(f"  error: {e['error']}")
+
+
+def cmd_submit(args: argparse.Namespace) -> int:
+    from service.cli.spec_flags import spec_fields
+
+    experiment = client(args).submit(spec_fields(args), args.idempotency_key, args.priority)
+    print_experiment(experiment)
+    return 0
+
+
+def cmd_priority(args: argparse.Namespace) -> int:
+    print_experiment(client(args).set_priority(args.id, args.priority))
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from service.cli.spec_flags import spec_fields
+
+    body = {
+        "tasks": args.tasks,
+        "algorithms": args.algorithms,
+        "seeds": args.seeds,
+        "settings": spec_fields(args),
+        "priority": args.priority,
+    }
+    sweep = client(args).sweep(body)
+    print(
+        f"sweep {sweep['id']}: {len(sweep['experiments'])} experiments "
+        f"({', '.join(str(e['id']) for e in sweep['experiments'])})"
+    )
+    return 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    api = client(args)
+    while True:
+        experiment = api.experiment(args.id)
+        print_experiment(experiment)
+        status = Status(experiment["status"])
+        if not args.watch or status.is_final:
+            return 0 if status != Status.FAILED else 1
+        time.sleep(args.interval)
+
+
+def figure(value: float | None, pattern: str = "{:.3f}") -> str:
+    return "-" if value is None else pattern.format(value)
+
+
+def print_table(header: list[str], rows: list[list[str]]) -> None:
+    """Left-aligned columns as wide as their widest cell."""
+    widths = [max(len(r[i]) for r in (header, *rows)) for i in range(len(header))]
+    for row in (header, *rows):
+        print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip())
+
+
+def run_row(e: dict[str, Any]) -> list[str]:
+    return [
+        str(e["id"]),
+        e["status"],
+        e["task"],
+        e["arm"],
+        str(e["seed"]),
+        f"{e['epochs_done']}/{e['epochs_total']}",
+        f"{e['env_steps']:.2e}",
+        figure(e["best_test_success"]),
+        figure(e["final_test_success"]),
+        f"{e['wall_seconds'] / 60:.1f}",
+    ]
+
+
+RUN_HEADER = ["id", "status", "task", "arm", "seed", "epochs", "steps", "best", "final", "min"]
+
+
+def spread_text(spread: dict[str, Any]) -> str:
+    """mean ± sd (n), where n counts the runs that have a value."""
+    if spread["n"] == 0:
+        return "- (0)"
+    sd = "" if spread["sd"] is None else f" ± {spread['sd']:.3f}"
+    return f"{spread['mean']:.3f}{sd} ({spread['n']})"
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    """The runs table: one line per experiment, or per group with the spread of its results."""
+    api = client(args)
+    filters = {
+        "status": args.status,
+        "task": args.task,
+        "algorithm": args.algorithm,
+        "sweep": args.sweep,
+        "owner": args.owner,
+    }
+    if args.group_by:
+        groups = api.groups(group_by=args.group_by, **filters)
+        header = [*args.group_by, "runs", "final: mean ± sd (n)", "best: mean ± sd (n)"]
+        print_table(
+            header,
+            [
+                [
+                    *(str(g["key"][f]) for f in args.group_by),
+                    str(len(g["ids"])),
+                    spread_text(g["final_test_success"]),
+                    spread_text(g["best_test_success"]),
+                ]
+                for g in groups
+            ],
+        )
+        return 0
+    order = "desc" if args.desc else "asc"
+    page = api.experiments(**filters, sort=args.sort, order=order, limit=args.limit)
+    print_table(RUN_HEADER, [run_row(e) for e in page["items"]])
+    print(
+        f"({len(page['items'])} of {page['total']}; best: highest meta-test success, final: "
+        "the last epoch's final meta-test, min: wall minutes of its epochs)"
+    )
+    return 0
+
+
+def cmd_results(args: argparse.Namespace) -> int:
+    api = client(args)
+    if args.sweep:
+        text = api.sweep_csv(args.id)
+    elif args.csv:
+        text = api.metrics_csv(args.id)
+    else:
+        text = json.dumps(api.metrics(args.id), indent=2)
+    if args.out:
+        Path(args.out).write_text(text)
+        print(f"wrote {args.out}")
+    else:
+        sys.stdout.write(text if text.endswith("\n") else text + "\n")
+    return 0
+
+
+def cmd_policy(args: argparse.Namespace) -> int:
+    Path(args.out).write_bytes(client(args).policy(args.id, args.epoch))
+    print(f"wrote {args.out} (load it with torch.load(path, weights_only=True))")
+    return 0
+
+
+def cmd_video(args: argparse.Namespace) -> int:
+    Path(args.out).write_bytes(client(args).video(args.id, args.epoch, args.goal))
+    print(f"wrote {args.out}: goal {args.goal}, before and after adaptation")
+    return 0
+
+
+def cmd_cancel(args: argparse.Namespace) -> int:
+    print_experiment(client(args).cancel(args.id))
+    return 0
+
+
+def cmd_retry(args: argparse.Namespace) -> int:
+    print_experiment(client(args).retry(args.id))
+    return 0
