@@ -679,15 +679,25 @@ def to_markdown(report: Report) -> str:
     return "\n".join(lines)
 
 
-def to_html(report: Report, title: str, curves: str | None = None) -> str:
-    """The report as one HTML page; `curves`: the address of its learning-curve figure."""
+def to_html(
+    report: Report,
+    title: str,
+    curves: str | None = None,
+    links: list[tuple[str, str]] | None = None,
+) -> str:
+    """The report as one HTML page; `curves`: the address of its learning-curve figure;
+    `links`: (text, address) pairs shown above it, where the report is one of a service's
+    pages (the dashboard, its runs)."""
     e = html.escape
     parts = [
         f"<!doctype html><meta charset='utf-8'><title>{e(title)} report</title>",
         "<style>body{font:14px system-ui}td,th{padding:3px 8px;text-align:left;"
         "border-bottom:1px solid #ddd}table{border-collapse:collapse}</style>",
-        f"<h1>{e(title)}</h1>",
     ]
+    if links:
+        anchors = " · ".join(f"<a href='{e(href)}'>{e(text)}</a>" for text, href in links)
+        parts.append(f"<nav class='links'>{anchors}</nav>")
+    parts.append(f"<h1>{e(title)}</h1>")
     for heading, caption, (header, *rows) in sections(report):
         parts.append(f"<h2>{e(heading)}</h2><p>{e(caption)}</p><table><tr>")
         parts += [f"<th>{e(h)}</th>" for h in header]

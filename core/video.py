@@ -4,8 +4,9 @@ The episodes are those of the per-goal count (core/evaluation.py) for that goal:
 slot, phases and action noise, K episodes with theta, the experiment's inner step, K
 episodes with theta'. The first episode of each group is rendered offscreen by MuJoCo
 (Meta-World's `rgb_array` mode; `MUJOCO_GL=egl` or `osmesa` on a machine without a display),
-every `every`-th step, with its success so far written on the frame. Rendering only reads
-the simulation, so the episodes are the same as without it.
+every `every`-th step, with its held-out class, goal and success so far written on the frame.
+Rendering only reads the simulation, so the episodes are the same as without it; the goal's
+site is drawn larger (`mark_goal`), which the physics never looks at.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image, ImageDraw
 
-from core.envs import Benchmark, EpisodeEnvs, TaskRef
+from core.envs import GOALS_PER_CLASS, Benchmark, EpisodeEnvs, TaskRef, set_classes
 from core.evaluation import trained_learner
 from core.policy import NumpyParams
 from core.sampling import EpisodeBatch, Phase, SeedKey, collect_episodes
@@ -37,12 +38,39 @@ def frame_indices(max_episode_steps: int, every: int) -> list[int]:
     return sorted({*range(0, max_episode_steps, every), max_episode_steps - 1})
 
 
-def annotate(frame: np.ndarray, text: str, success: bool) -> np.ndarray:
+def caption(task: str, goal: int, label: str, success: bool) -> tuple[str, str]:
+    """A frame's two lines: which held-out goal (of which class, in a task set), then the
+    phase and the success so far."""
+    classes = set_classes(task, "test")
+    if len(classes) == 1:
+        where = f"{task}, held-out goal {goal}"
+    else:
+        where = f"{classes[goal // GOALS_PER_CLASS]}, its goal {goal % GOALS_PER_CLASS}"
+    return where, f"{label}: {'success' if success else 'no success yet'}"
+
+
+def annotate(frame: np.ndarray, lines: tuple[str, str], success: bool) -> np.ndarray:
     image = Image.fromarray(frame)
     draw = ImageDraw.Draw(image)
-    draw.rectangle((0, 0, image.width, 16), fill=(0, 110, 0) if success else (40, 40, 40))
-    draw.text((4, 2), text, fill=(255, 255, 255))
+    draw.rectangle((0, 0, image.width, 28), fill=(0, 110, 0) if success else (40, 40, 40))
+    for row, text in enumerate(lines):
+        draw.text((4, 2 + 13 * row), text, fill=(255, 255, 255))
     return np.asarray(image)
+
+
+GOAL_MARKER_SCALE = 2.5  # Meta-World's goal sites are 1-2 cm: a few pixels at 240 px
+
+
+def mark_goal(env: object) -> None:
+    """The goal's site larger and opaque on this env's model. A site is a marker: no
+    contact, no mass, so the episode is the same as without it."""
+    model = env.unwrapped.model  # type: ignore[attr-defined]
+    try:
+        site = model.site("goal")
+    except KeyError:  # an env whose goal has no site of that name: left as it is
+        return
+    site.size[:] = site.size * GOAL_MARKER_SCALE
+    site.rgba[3] = 1.0
 
 
 def record(
@@ -55,6 +83,7 @@ def record(
     )
     shown = group.envs[0]
     shown.render_mode = "rgb_array"
+    mark_goal(shown)
     shown.mujoco_renderer.width = shown.mujoco_renderer.height = size
     policy = spec.policy_config()
     steps = set(frame_indices(spec.max_episode_steps, every))
@@ -65,8 +94,8 @@ def record(
 
         def watch(t: int, env: object, success: bool) -> None:
             if t in steps:
-                text = f"goal {goal}, {label}: {'success' if success else 'no success yet'}"
-                frames.append(annotate(shown.render(), text, success))
+                lines = caption(spec.task, goal, label, success)
+                frames.append(annotate(shown.render(), lines, success))
 
         # Slot `goal` of epoch 0: the per-goal count's episodes of this goal.
         key = SeedKey(spec.seed, 0, phase, goal)

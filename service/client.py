@@ -43,9 +43,19 @@ class Client:
     def __init__(self, url: str | None = None, token: str | None = None, timeout: float = 30):
         self.api = ApiClient(url, token, timeout)
 
-    def submit(self, priority: int = 0, idempotency_key: str | None = None, **spec: Any) -> int:
-        """Queue one experiment (the spec's fields as keywords); its id."""
-        made = self.api.submit(spec, idempotency_key=idempotency_key, priority=priority)
+    def submit(
+        self,
+        priority: int = 0,
+        idempotency_key: str | None = None,
+        name: str | None = None,
+        tags: list[str] | None = None,
+        note: str | None = None,
+        **spec: Any,
+    ) -> int:
+        """Queue one experiment (the spec's fields as keywords), with a name, tags and a
+        note where given; its id."""
+        labels = {"name": name, "tags": tags, "note": note}
+        made = self.api.submit(spec, idempotency_key, priority, labels)
         return int(made["id"])
 
     def sweep(
@@ -55,9 +65,14 @@ class Client:
         seeds: list[int],
         settings: dict[str, Any] | None = None,
         priority: int = 0,
+        name: str | None = None,
+        tags: list[str] | None = None,
+        note: str | None = None,
     ) -> list[int]:
-        """Queue tasks x algorithms x seeds (with `settings` for every run); their ids."""
+        """Queue tasks x algorithms x seeds (with `settings` for every run), the sweep named,
+        tagged and annotated where given; their ids."""
         body = dict(tasks=tasks, algorithms=algorithms, seeds=seeds, priority=priority)
+        body |= {k: v for k, v in dict(name=name, tags=tags, note=note).items() if v is not None}
         made = self.api.sweep({**body, "settings": settings or {}})
         return [int(e["id"]) for e in made["experiments"]]
 

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from core.spec import ALGORITHMS, ML1_TASKS, ExperimentSpec
 from service.api.app import create_app
 from service.settings import Settings
-from tests.conftest import TINY_FIELDS
+from tests.conftest import TINY_FIELDS, wait_for
 
 SPEC = {"task": "reach-v3", **TINY_FIELDS}
 
@@ -548,6 +548,10 @@ def test_a_report_of_any_experiments_and_its_refusals(api):
     browser = {"Accept": "text/html,application/xhtml+xml,*/*;q=0.8"}
     page = api.get(f"/reports?ids={ids[0]}", headers=browser)
     assert page.headers["content-type"].startswith("text/html") and "Table I" in page.text
+    # The page leads back: to the dashboard, to the comparison of its runs, to each run.
+    both = api.get(f"/reports?ids={ids[0]},{ids[1]}&format=html").text
+    for href in ("/", f"/ui/compare?ids={ids[0]},{ids[1]}", *(f"/ui/experiments/{i}" for i in ids)):
+        assert f"href='{href}'" in both, href
     assert api.get(f"/reports?ids={ids[0]}&format=json", headers=browser).json()["arms"]
     missing = api.get(f"/reports?ids={ids[0]},999999")
     assert missing.status_code == 404 and "999999" in missing.json()["detail"]
@@ -575,8 +579,71 @@ def test_a_video_needs_a_kept_policy_then_renders_once_and_is_cached(api, data_d
     assert no_goal.status_code == 404 and "0-49" in no_goal.json()["detail"]
     assert api.get(created["links"]["video"], params={"goal": 250}).status_code == 422
     assert api.get(created["links"]["video"], params={"epoch": 7}).status_code == 404
-    video = api.get(created["links"]["video"], params={"goal": 2})
-    assert video.status_code == 200 and video.headers["content-type"] == "image/gif"
+    first = api.get(created["links"]["video"], params={"goal": 2})
+    assert first.status_code == 202 and first.headers["retry-after"] == "2"  # rendering
+    video = wait_for(
+        lambda: (
+            (v := api.get(created["links"]["video"], params={"goal": 2})).status_code == 200 and v
+        ),
+        timeout=300,
+        what="the video",
+    )
+    assert video.headers["content-type"] == "image/gif"
     cached = data_dir / "videos" / f"experiment-{created['id']}-epoch-0-goal-2.gif"
     assert cached.read_bytes() == video.content  # rendered once, served from disk after
     assert api.get(created["links"]["video"], params={"goal": 2}).content == video.content
+
+
+def test_experiments_and_sweeps_carry_a_name_tags_and_a_note_settable_at_submit_and_after(api):
+    made = api.post(
+        "/experiments",
+        json=SPEC,
+        params={"name": "baseline", "tag": ["reach", "paper:table-1"], "note": "first try"},
+    ).json()
+    assert (made["name"], made["tags"], made["note"]) == (
+        "baseline",
+        ["reach", "paper:table-1"],
+        "first try",
+    )
+    other = api.post("/experiments", json={**SPEC, "seed": 1}).json()
+    assert (other["name"], other["tags"], other["note"]) == (None, [], None)
+
+    # A field left out stays; "" clears; the priority is untouched by a relabel.
+    changed = api.patch(f"/experiments/{made['id']}", json={"tags": ["reach", "keep"]}).json()
+    assert (changed["name"], changed["tags"], changed["priority"]) == (
+        "baseline",
+        ["reach", "keep"],
+        0,
+    )
+    cleared = api.patch(f"/experiments/{made['id']}", json={"note": ""}).json()
+    assert cleared["note"] is None and cleared["tags"] == ["reach", "keep"]
+    for bad in ({"tags": ["a b"]}, {"tags": ["x" * 65]}, {"name": "n" * 201}, {"colour": 1}):
+        refused = api.patch(f"/experiments/{made['id']}", json=bad)
+        assert refused.status_code == 422, bad
+    assert api.post("/experiments", json=SPEC, params={"tag": "a,b"}).status_code == 422
+    assert api.get(f"/experiments/{made['id']}").json()["tags"] == ["reach", "keep"]
+
+    # The tag filter matches whole tags: "kee" and "%" find nothing.
+    assert [e["id"] for e in api.get("/experiments", params={"tag": "keep"}).json()["items"]] == [
+        made["id"]
+    ]
+    for partial in ("kee", "%", "_eep"):
+        assert api.get("/experiments", params={"tag": partial}).json()["total"] == 0
+
+    sweep = api.post(
+        "/sweeps",
+        json={
+            "tasks": ["reach-v3"],
+            "algorithms": ["maml"],
+            "seeds": [0],
+            "settings": TINY_FIELDS,
+            "name": "grid",
+            "tags": ["g1"],
+        },
+    ).json()
+    assert (sweep["name"], sweep["tags"], sweep["note"]) == ("grid", ["g1"], None)
+    assert "name" not in sweep["request"] and "tags" not in sweep["request"]
+    relabelled = api.patch(f"/sweeps/{sweep['id']}", json={"note": "the grid of Table I"})
+    assert relabelled.status_code == 200 and relabelled.json()["note"] == "the grid of Table I"
+    listed = {s["id"]: s for s in api.get("/sweeps").json()}
+    assert listed[sweep["id"]]["name"] == "grid" and listed[sweep["id"]]["tags"] == ["g1"]

@@ -44,6 +44,7 @@ ACCESS = {
     ("POST", "/experiments"): SUBMIT,
     ("POST", "/sweeps"): SUBMIT,
     ("PATCH", "/experiments/{experiment_id}"): OWN,
+    ("PATCH", "/sweeps/{sweep_id}"): OWN,
     ("POST", "/experiments/{experiment_id}/cancel"): OWN,
     ("POST", "/experiments/{experiment_id}/retry"): OWN,
     ("GET", "/audit"): ADMIN,
@@ -61,6 +62,7 @@ BODIES = {
     ("POST", "/experiments"): SPEC,
     ("POST", "/sweeps"): SWEEP,
     ("PATCH", "/experiments/{experiment_id}"): {"priority": 1},
+    ("PATCH", "/sweeps/{sweep_id}"): {"name": "renamed"},
 }
 
 

@@ -100,3 +100,27 @@ def test_the_runs_table_sorts_and_groups_by_results_and_the_cli_prints_it(client
     assert "reach-v3" in grouped.stdout and "(2)" in grouped.stdout
     bad = metarl("list", "--url", api.url, "--sort", "no_such_column")
     assert bad.returncode == 1 and "sort" in bad.stderr
+
+
+def test_runs_are_named_tagged_and_annotated_from_the_cli_and_found_by_tag(client):
+    """After the first test's runs: `metarl label` names and tags one, `metarl list --tag`
+    finds it alone, and the notebook's runs carry the labels."""
+    from tests.conftest import metarl
+
+    url = client.api.url
+    first = client.runs()["id"].iloc[0]
+    labelled = metarl("label", str(first), "--url", url, "--name", "best", "--tag", "keep")
+    assert labelled.returncode == 0, labelled.stderr
+    assert "'best'  #keep" in labelled.stdout
+    noted = metarl("label", str(first), "--url", url, "--note", "the one to show")
+    assert "note: the one to show" in noted.stdout
+    listed = metarl("list", "--url", url, "--tag", "keep")
+    assert listed.returncode == 0, listed.stderr
+    rows = listed.stdout.splitlines()[1:-1]
+    assert len(rows) == 1 and rows[0].split()[0] == str(first) and "best #keep" in rows[0]
+    runs = client.runs(tag="keep")
+    assert list(runs["id"]) == [first] and runs["note"].iloc[0] == "the one to show"
+    refused = metarl("label", str(first), "--url", url, "--tag", "no spaces")
+    assert refused.returncode == 1 and "tags" in refused.stderr
+    nothing = metarl("label", str(first), "--url", url)
+    assert nothing.returncode == 2 and "give --name" in nothing.stderr

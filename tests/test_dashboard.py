@@ -245,15 +245,24 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
         "return [...document.querySelectorAll('#history tr')].map(r => r.textContent)"
     )
     assert any("claimed" in h for h in history)
-    # The video of the latest policy on goal 0, rendered on request, shown as an image.
+    # Videos rendered in the background on request, side by side in the panel: the latest
+    # policy on goal 0, then the policy after epoch 0 on goal 1.
+    shown = "return [...document.querySelectorAll('#media img.video')].map(v => v.naturalWidth)"
     browser.execute_script("document.getElementById('render').click()")
-    wait_for(
-        lambda: browser.execute_script(
-            "const v = document.getElementById('video'); return !v.hidden && v.naturalWidth"
-        ),
-        timeout=180,
-        what="the video",
+    wait_for(lambda: browser.execute_script(shown) == [240], timeout=180, what="the video")
+    browser.execute_script(
+        "document.getElementById('video-epoch').value = '0';"
+        "document.getElementById('goal').value = 1;"
+        "document.getElementById('render').click()"
     )
+    wait_for(lambda: browser.execute_script(shown) == [240, 240], timeout=180, what="two videos")
+    captions = browser.execute_script(
+        "return [...document.querySelectorAll('#media figcaption')].map(c => c.textContent)"
+    )
+    assert [c.split(" remove")[0] for c in captions] == [
+        "latest policy, goal 0",
+        "policy after epoch 0, goal 1",
+    ]
     ARTIFACTS.mkdir(exist_ok=True)
     browser.save_screenshot(str(ARTIFACTS / "experiment.png"))
 
@@ -382,6 +391,8 @@ def test_a_comparison_page_puts_arms_side_by_side(server, browser):
         what="the report",
     )
     # One epoch from uniform weights: the weighted arm's curve is maml's, and says so.
+    about = browser.execute_script("return document.getElementById('about').textContent")
+    assert about.startswith(f"Sweep {sweep['id']}: reach-v3 × maml, maml-spsa-delta × seeds 0, 1")
     assert chart_lines(browser, "curves") == [
         "maml (n=2)",
         "maml-spsa-delta (n=2) = maml, drawn dotted",
@@ -512,7 +523,7 @@ def test_the_runs_table_sorts_and_groups_a_sweep_and_compares_the_selected(serve
     siblings = "return document.querySelectorAll('#family a.sibling').length"
     wait_for(lambda: script(siblings) == 7, timeout=30, what="the sibling runs")
     family = script("return document.getElementById('family').textContent")
-    assert "tasks reach-v3, push-v3 × algorithms maml, maml-spsa-delta × seeds 0, 1" in family
+    assert "reach-v3, push-v3 × maml, maml-spsa-delta × seeds 0, 1; epochs 1" in family
     crumbs = script("return document.getElementById('crumbs').textContent")
     assert crumbs == f"all experiments › sweep {sweep['id']} › experiment {runs[0]['id']}"
 

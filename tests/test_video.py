@@ -6,12 +6,12 @@ from itertools import pairwise
 import numpy as np
 from PIL import Image
 
-from core.envs import GOALS_PER_CLASS, TaskRef
+from core.envs import GOALS_PER_CLASS, TaskRef, set_classes
 from core.evaluation import trained_learner
 from core.experiment import adapt_and_sample, local_sampler
 from core.policy import init_params, to_numpy
 from core.sampling import Phase
-from core.video import frame_indices, record, to_gif
+from core.video import caption, frame_indices, record, to_gif
 from tests.conftest import tiny_spec
 
 
@@ -37,3 +37,15 @@ def test_a_video_shows_the_per_goal_counts_episodes_frame_by_frame():
     )
     gif = Image.open(io.BytesIO(to_gif([before, after])))
     assert gif.n_frames == 10
+
+
+def test_a_frame_names_the_held_out_class_and_goal():
+    assert caption("reach-v3", 3, "adapted", True) == (
+        "reach-v3, held-out goal 3",
+        "adapted: success",
+    )
+    second = set_classes("ML10", "test")[1]
+    assert caption("ML10", GOALS_PER_CLASS + 7, "before adaptation", False) == (
+        f"{second}, its goal 7",
+        "before adaptation: no success yet",
+    )

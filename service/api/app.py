@@ -22,6 +22,7 @@ from service import provenance
 from service.api.guards import Guards, RateLimit, bearer_key
 from service.api.redaction import redact_target
 from service.api.routers import audit, dashboard, docs, experiments, health, results, sweeps
+from service.api.videos import VideoRenderer
 from service.settings import Settings
 from service.storage import store
 from service.storage.db import (
@@ -201,6 +202,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if app.state.pool is not None:
                 log.info("stopping the worker process: finishing running epochs")
                 app.state.pool.stop()
+            app.state.videos.close()
             engine.dispose()
 
     app = FastAPI(
@@ -213,6 +215,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         "on Meta-World ML1, queued and run on Ray.",
     )
     app.state.settings = settings
+    app.state.videos = VideoRenderer(settings.data_dir / "videos")
     app.add_exception_handler(RequestValidationError, validation_error)
     app.add_exception_handler(405, method_not_allowed)
     app.add_exception_handler(store.QueueFullError, refusal(429))

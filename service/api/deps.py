@@ -17,6 +17,7 @@ from fastapi import Depends, HTTPException, Path, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
+from service.api.videos import VideoRenderer
 from service.settings import Settings
 from service.storage import store
 from service.storage.models import Experiment, Role, Sweep
@@ -32,6 +33,13 @@ def get_session(request: Request) -> Iterator[Session]:
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+
+def get_videos(request: Request) -> VideoRenderer:
+    return request.app.state.videos
+
+
+VideosDep = Annotated[VideoRenderer, Depends(get_videos)]
 SessionDep = Annotated[Session, Depends(get_session)]
 
 ExperimentId = Annotated[int, Path(ge=0, le=2**62)]
@@ -168,7 +176,15 @@ def changeable_experiment(
     return experiment
 
 
+def changeable_sweep(
+    sweep: SweepDep, caller: Annotated[Caller, Depends(require(Role.SUBMIT))]
+) -> Sweep:
+    may_change(caller, sweep.owner, f"sweep {sweep.id}")
+    return sweep
+
+
 ReadAccess = Depends(read_access)
 Submitter = Annotated[Caller, Depends(require(Role.SUBMIT))]
 Admin = Annotated[Caller, Depends(require(Role.ADMIN))]
 ChangeableExperiment = Annotated[Experiment, Depends(changeable_experiment)]
+ChangeableSweep = Annotated[Sweep, Depends(changeable_sweep)]

@@ -8,8 +8,7 @@ from collections import Counter
 from typing import Any
 
 from fastapi import Response
-from sqlalchemy import func, select
-from sqlalchemy.orm import Session, selectinload
+from sqlalchemy.orm import Session
 
 from core.envs import n_tasks, set_classes
 from core.metrics import CSV_COLUMNS, write_csv
@@ -24,7 +23,7 @@ from service.api.schemas import (
 )
 from service.storage import store
 from service.storage.models import Experiment, MetricRow, Sweep
-from service.storage.results import summaries_of
+from service.storage.results import summaries_of, sweep_members, sweep_status_counts
 from service.storage.status import Status
 
 SWEEP_CSV_COLUMNS = ("experiment_id", "owner", "task", "algorithm", "seed", *CSV_COLUMNS)
@@ -43,6 +42,9 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
         out.append(
             ExperimentOut(
                 id=e.id,
+                name=e.name,
+                tags=e.tags,
+                note=e.note,
                 status=e.status,
                 task=e.task,
                 algorithm=e.algorithm,
@@ -130,16 +132,13 @@ def sweep_links(sweep_id: int) -> dict[str, str]:
 
 def summarise_sweeps(session: Session, sweeps: list[Sweep]) -> list[SweepSummary]:
     """Sweeps with their status counts, in one GROUP BY (no query per sweep)."""
-    counts: dict[int, dict[str, int]] = {s.id: {} for s in sweeps}
-    for sweep_id, status, n in session.execute(
-        select(Experiment.sweep_id, Experiment.status, func.count())
-        .where(Experiment.sweep_id.in_(list(counts)))
-        .group_by(Experiment.sweep_id, Experiment.status)
-    ):
-        counts[sweep_id][status] = n  # type: ignore[index]  # filtered to these sweeps
+    counts = sweep_status_counts(session, [s.id for s in sweeps])
     return [
         SweepSummary(
             id=s.id,
+            name=s.name,
+            tags=s.tags,
+            note=s.note,
             owner=s.owner,
             created_at=s.created_at,
             counts=counts[s.id],
@@ -151,16 +150,12 @@ def summarise_sweeps(session: Session, sweeps: list[Sweep]) -> list[SweepSummary
 
 
 def present_sweep(session: Session, sweep: Sweep) -> SweepOut:
-    experiments = list(
-        session.scalars(
-            select(Experiment)
-            .where(Experiment.sweep_id == sweep.id)
-            .options(selectinload(Experiment.events))
-            .order_by(Experiment.id)
-        )
-    )
+    experiments = sweep_members(session, sweep.id)
     return SweepOut(
         id=sweep.id,
+        name=sweep.name,
+        tags=sweep.tags,
+        note=sweep.note,
         owner=sweep.owner,
         created_at=sweep.created_at,
         counts=dict(Counter(e.status for e in experiments)),

@@ -5,7 +5,14 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    WithJsonSchema,
+    field_validator,
+    model_validator,
+)
 
 from core.report import Spread
 from core.spec import SWEEP_LISTS, Algorithm, ExperimentSpec, Int, Seed, TaskName
@@ -26,7 +33,20 @@ class StatusEventOut(BaseModel):
     )
 
 
-class ExperimentOut(BaseModel):
+TAG_PATTERN = r"^[A-Za-z0-9._:-]{1,64}$"
+Tag = Annotated[str, Field(pattern=TAG_PATTERN)]
+NAME_HELP = "a short name, up to 200 characters"
+TAGS_HELP = "up to 20 tags, each 1-64 letters, digits or . _ : -"
+NOTE_HELP = "a note, up to 4000 characters"
+
+
+class LabelsOut(BaseModel):
+    name: str | None = Field(description=NAME_HELP)
+    tags: list[str] = Field(description=TAGS_HELP)
+    note: str | None = Field(description=NOTE_HELP)
+
+
+class ExperimentOut(LabelsOut):
     id: int
     status: Status
     task: str
@@ -107,12 +127,41 @@ DISTINCT: dict[str, Any] = {"uniqueItems": True}
 MAX_COMPARED = 200  # experiments in one comparison: its page and GET /reports
 
 
-class ExperimentPatch(BaseModel):
-    """The fields of an experiment that may change after it is submitted."""
+class Labels(BaseModel):
+    """A person's words on an experiment or a sweep: a name, tags and a note. Nothing that
+    computes reads them; they may change at any time. A field left out stays as it is;
+    "" clears a name or a note, [] the tags."""
 
     model_config = ConfigDict(extra="forbid")
 
-    priority: Int = Field(ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=PRIORITY_HELP)
+    name: str | None = Field(None, max_length=200, description=NAME_HELP)
+    tags: list[Tag] | None = Field(None, max_length=20, description=TAGS_HELP)
+    note: str | None = Field(None, max_length=4000, description=NOTE_HELP)
+
+    def given(self) -> dict[str, Any]:
+        """The labels this body sets, "" as None."""
+        labels = self.model_dump(include=set(Labels.model_fields), exclude_unset=True)
+        return {k: (v or None) if k != "tags" else (v or []) for k, v in labels.items()}
+
+
+class LabelsPatch(Labels):
+    """A change of labels: at least one field (the schema says so too: minProperties)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"minProperties": 1})
+
+    @model_validator(mode="after")
+    def _changes_something(self) -> LabelsPatch:
+        if not self.model_fields_set:
+            raise ValueError(f"nothing to change: give one of {', '.join(type(self).model_fields)}")
+        return self
+
+
+class ExperimentPatch(LabelsPatch):
+    """The fields of an experiment that may change after it is submitted."""
+
+    priority: Int | None = Field(
+        None, ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=PRIORITY_HELP
+    )
 
 
 def _settings_schema(schema: dict[str, Any]) -> None:
@@ -122,10 +171,9 @@ def _settings_schema(schema: dict[str, Any]) -> None:
     schema["additionalProperties"] = False
 
 
-class SweepIn(BaseModel):
-    """tasks x algorithms x seeds, each with the same shared spec settings."""
-
-    model_config = ConfigDict(extra="forbid")
+class SweepIn(Labels):
+    """tasks x algorithms x seeds, each with the same shared spec settings; the sweep's
+    own name, tags and note."""
 
     tasks: list[TaskName] = Field(min_length=1, max_length=50, json_schema_extra=DISTINCT)
     algorithms: list[Algorithm] = Field(min_length=1, max_length=3, json_schema_extra=DISTINCT)
@@ -147,7 +195,7 @@ class SweepIn(BaseModel):
         return values
 
 
-class SweepSummary(BaseModel):
+class SweepSummary(LabelsOut):
     id: int
     owner: str | None
     created_at: datetime

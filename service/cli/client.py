@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from typing import Any
 
 import httpx
@@ -53,15 +54,30 @@ class ApiClient:
         return response
 
     def submit(
-        self, spec: dict[str, Any], idempotency_key: str | None = None, priority: int = 0
+        self,
+        spec: dict[str, Any],
+        idempotency_key: str | None = None,
+        priority: int = 0,
+        labels: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
+        """Queue one experiment; `labels`: its name, tags and note, where given."""
         headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}
-        params = {"priority": priority} if priority else {}
+        given = {k: v for k, v in (labels or {}).items() if v is not None}
+        params = {**({"priority": priority} if priority else {}), **given}
+        if "tags" in params:
+            params["tag"] = params.pop("tags")
         return self._call("POST", "/experiments", json=spec, headers=headers, params=params).json()
 
     def set_priority(self, experiment_id: int, priority: int) -> dict[str, Any]:
-        body = {"priority": priority}
-        return self._call("PATCH", f"/experiments/{experiment_id}", json=body).json()
+        return self.change(experiment_id, {"priority": priority})
+
+    def change(self, experiment_id: int, changes: dict[str, Any]) -> dict[str, Any]:
+        """PATCH an experiment: its priority, name, tags or note."""
+        return self._call("PATCH", f"/experiments/{experiment_id}", json=changes).json()
+
+    def change_sweep(self, sweep_id: int, labels: dict[str, Any]) -> dict[str, Any]:
+        """PATCH a sweep's name, tags or note."""
+        return self._call("PATCH", f"/sweeps/{sweep_id}", json=labels).json()
 
     def sweep(self, body: dict[str, Any]) -> dict[str, Any]:
         return self._call("POST", "/sweeps", json=body).json()
@@ -115,10 +131,20 @@ class ApiClient:
         link = self._link(self.experiment(experiment_id), "policy")
         return self._call("GET", link, params=params).content
 
-    def video(self, experiment_id: int, epoch: int | None = None, goal: int = 0) -> bytes:
+    def video(
+        self, experiment_id: int, epoch: int | None = None, goal: int = 0, wait: float = 600
+    ) -> bytes:
+        """The GIF, asked for again while the service renders it (202), for up to `wait` s."""
         params = {"goal": goal, **({} if epoch is None else {"epoch": epoch})}
         link = self._link(self.experiment(experiment_id), "video")
-        return self._call("GET", link, params=params).content
+        deadline = time.monotonic() + wait
+        while True:
+            response = self._call("GET", link, params=params)
+            if response.status_code != 202:
+                return response.content
+            if time.monotonic() > deadline:
+                raise ApiError(202, f"the video is still rendering after {wait:.0f} s")
+            time.sleep(float(response.headers.get("retry-after", 2)))
 
     def cancel(self, experiment_id: int) -> dict[str, Any]:
         link = self._link(self.experiment(experiment_id), "cancel")

@@ -178,12 +178,24 @@ def users_arguments(p: argparse.ArgumentParser) -> None:
     users_sub.add_parser("list", help="name, role, state (no keys: they are not stored)")
 
 
+def add_label_flags(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--name", default=None, help=f"the {what}'s name (up to 200 characters)")
+    p.add_argument(
+        "--tag",
+        action="append",
+        default=None,
+        help=f"a tag of the {what} (repeatable; letters, digits, . _ : -)",
+    )
+    p.add_argument("--note", default=None, help=f"a note on the {what} (up to 4000 characters)")
+
+
 def submit_arguments(p: argparse.ArgumentParser) -> None:
     from service.cli.spec_flags import add_spec_flags
 
     add_spec_flags(p)
     p.add_argument("--idempotency-key", default=None)
     p.add_argument("--priority", type=int, default=0, help=PRIORITY_HELP)
+    add_label_flags(p, "experiment")
     add_client_flags(p)
 
 
@@ -196,6 +208,14 @@ def sweep_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", nargs="+", type=int, required=True)
     add_spec_flags(p, per_run=False)
     p.add_argument("--priority", type=int, default=0, help=f"of each run: {PRIORITY_HELP}")
+    add_label_flags(p, "sweep")
+    add_client_flags(p)
+
+
+def label_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("id", type=int)
+    p.add_argument("--sweep", action="store_true", help="ID is a sweep")
+    add_label_flags(p, "experiment or sweep")
     add_client_flags(p)
 
 
@@ -212,6 +232,7 @@ def list_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algorithm", default=None)
     p.add_argument("--sweep", type=int, default=None)
     p.add_argument("--owner", default=None, help="only this user's experiments")
+    p.add_argument("--tag", default=None, help="only the experiments with this tag")
     p.add_argument("--limit", type=int, default=50)
     p.add_argument(
         "--sort",
@@ -312,6 +333,11 @@ COMMANDS: dict[str, tuple[str, str, Callable[[argparse.ArgumentParser], None]]] 
     ),
     "submit": ("queue one experiment", "remote:cmd_submit", submit_arguments),
     "sweep": ("queue tasks x algorithms x seeds", "remote:cmd_sweep", sweep_arguments),
+    "label": (
+        "name, tag or annotate an experiment or a sweep",
+        "remote:cmd_label",
+        label_arguments,
+    ),
     "status": ("one experiment's status", "remote:cmd_status", status_arguments),
     "list": ("list experiments", "remote:cmd_list", list_arguments),
     "results": (

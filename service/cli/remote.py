@@ -1,5 +1,5 @@
-"""The commands that talk to a running service over its REST API: submit, sweep, status,
-list, results, policy, video, cancel, priority, retry. They load no torch, Meta-World or
+"""The commands that talk to a running service over its REST API: submit, sweep, label,
+status, list, results, policy, video, cancel, priority, retry. They load no torch, Meta-World or
 Ray (`submit` and `sweep` load the spec for their flags only)."""
 
 from __future__ import annotations
@@ -37,6 +37,18 @@ def client(args: argparse.Namespace) -> ApiClient:
     return ApiClient(args.url, client_token(args))
 
 
+def labels_given(args: argparse.Namespace) -> dict[str, Any]:
+    """--name, --tag (repeated) and --note, those the user gave."""
+    found = {"name": args.name, "tags": args.tag, "note": args.note}
+    return {k: v for k, v in found.items() if v is not None}
+
+
+def labels_text(e: dict[str, Any]) -> str:
+    name = f"  {e['name']!r}" if e.get("name") else ""
+    tags = "  " + " ".join(f"#{t}" for t in e["tags"]) if e.get("tags") else ""
+    return name + tags
+
+
 def print_experiment(e: dict[str, Any]) -> None:
     eta = "" if e.get("eta_seconds") is None else f"  ETA {e['eta_seconds'] / 60:.1f} min"
     priority = f"  priority {e['priority']}" if e.get("priority") else ""
@@ -44,8 +56,10 @@ def print_experiment(e: dict[str, Any]) -> None:
     print(
         f"experiment {e['id']}: {e['status']}  {e['task']} {e['algorithm']} seed {e['seed']}  "
         f"epoch {e['epochs_done']}/{e['epochs_total']}  steps {e['env_steps']:.2e}"
-        f"{eta}{priority}{owner}"
+        f"{eta}{priority}{owner}{labels_text(e)}"
     )
+    if e.get("note"):
+        print(f"  note: {e['note']}")
     if e.get("error"):
         print(f"  error: {e['error']}")
 
@@ -53,7 +67,9 @@ def print_experiment(e: dict[str, Any]) -> None:
 def cmd_submit(args: argparse.Namespace) -> int:
     from service.cli.spec_flags import spec_fields
 
-    experiment = client(args).submit(spec_fields(args), args.idempotency_key, args.priority)
+    experiment = client(args).submit(
+        spec_fields(args), args.idempotency_key, args.priority, labels_given(args)
+    )
     print_experiment(experiment)
     return 0
 
@@ -72,12 +88,33 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         "seeds": args.seeds,
         "settings": spec_fields(args),
         "priority": args.priority,
+        **labels_given(args),
     }
     sweep = client(args).sweep(body)
     print(
         f"sweep {sweep['id']}: {len(sweep['experiments'])} experiments "
         f"({', '.join(str(e['id']) for e in sweep['experiments'])})"
     )
+    return 0
+
+
+def cmd_label(args: argparse.Namespace) -> int:
+    """Name, tag or annotate an experiment (or, with --sweep, a sweep)."""
+    changes = labels_given(args)
+    if not changes:
+        raise ValueError(
+            "give --name, --tag or --note (--name '' clears a name, --tag '' the tags)"
+        )
+    if changes.get("tags") == [""]:
+        changes["tags"] = []
+    api = client(args)
+    if args.sweep:
+        sweep = api.change_sweep(args.id, changes)
+        print(f"sweep {sweep['id']}:{labels_text(sweep) or ' no name or tags'}")
+        if sweep.get("note"):
+            print(f"  note: {sweep['note']}")
+    else:
+        print_experiment(api.change(args.id, changes))
     return 0
 
 
@@ -115,10 +152,23 @@ def run_row(e: dict[str, Any]) -> list[str]:
         figure(e["best_test_success"]),
         figure(e["final_test_success"]),
         f"{e['wall_seconds'] / 60:.1f}",
+        (e["name"] or "") + "".join(f" #{t}" for t in e["tags"]),
     ]
 
 
-RUN_HEADER = ["id", "status", "task", "arm", "seed", "epochs", "steps", "best", "final", "min"]
+RUN_HEADER = [
+    "id",
+    "status",
+    "task",
+    "arm",
+    "seed",
+    "epochs",
+    "steps",
+    "best",
+    "final",
+    "min",
+    "name",
+]
 
 
 def spread_text(spread: dict[str, Any]) -> str:
@@ -138,6 +188,7 @@ def cmd_list(args: argparse.Namespace) -> int:
         "algorithm": args.algorithm,
         "sweep": args.sweep,
         "owner": args.owner,
+        "tag": args.tag,
     }
     if args.group_by:
         groups = api.groups(group_by=args.group_by, **filters)

@@ -59,6 +59,29 @@ class UTCDateTime(TypeDecorator[datetime]):
         return None if value is None else value.replace(tzinfo=UTC)
 
 
+class TagList(TypeDecorator[list[str]]):
+    """A list of tags, stored as text ",a,b," (NULL for none): a tag is found with LIKE
+    '%,a,%' on every database (`tagged`)."""
+
+    impl = Text
+    cache_ok = True
+
+    def process_bind_param(self, value: list[str] | None, dialect: object) -> str | None:
+        return "," + ",".join(value) + "," if value else None
+
+    def process_result_value(self, value: str | None, dialect: object) -> list[str]:
+        return [tag for tag in (value or "").split(",") if tag]
+
+
+class Labelled:
+    """A person's words on an experiment or a sweep, changeable at any time; nothing that
+    computes reads them."""
+
+    name: Mapped[str | None] = mapped_column(String(200))
+    tags: Mapped[list[str]] = mapped_column(TagList, default=list, nullable=True)  # NULL: none
+    note: Mapped[str | None] = mapped_column(Text)
+
+
 # Vectors of a metric row (weights, signals, task indices) as JSON lists; missing as SQL NULL.
 Vector = JSON(none_as_null=True)
 
@@ -67,7 +90,7 @@ class Base(DeclarativeBase):
     type_annotation_map: ClassVar = {datetime: UTCDateTime}
 
 
-class Sweep(Base):
+class Sweep(Labelled, Base):
     __tablename__ = "sweeps"
 
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -78,7 +101,7 @@ class Sweep(Base):
     experiments: Mapped[list[Experiment]] = relationship(back_populates="sweep")
 
 
-class Experiment(Base):
+class Experiment(Labelled, Base):
     __tablename__ = "experiments"
     __table_args__ = (
         Index("ix_experiments_status_id", "status", "id"),

@@ -1,16 +1,17 @@
-"""What a runs table reads of the experiments: their metric rows summed up per experiment
-(progress, best and final meta-test success, wall time), and pages of experiments filtered
-and sorted by any of those or by their own columns. Reads only; every write is in `store`."""
+"""What the API reads: the runs table (each experiment's metric rows summed up: progress,
+best and final meta-test success, wall time; pages filtered and sorted by any of those or by
+the experiments' own columns), metric rows, sweeps and their members, status counts and the
+audit log. Reads only; every write is in `store`."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from sqlalchemy import ColumnElement, Subquery, func, select
+from sqlalchemy import ColumnElement, Subquery, Text, func, select, type_coerce
 from sqlalchemy.orm import Session, selectinload
 
-from service.storage.models import METRIC, Experiment, MetricRow
+from service.storage.models import METRIC, AuditEntry, Experiment, MetricRow, StatusEvent, Sweep
 from service.storage.status import Status
 
 
@@ -87,6 +88,7 @@ class ExperimentFilter:
     algorithm: str | None = None
     sweep: int | None = None
     owner: str | None = None
+    tag: str | None = None
 
     def conditions(self) -> list[ColumnElement[bool]]:
         columns = {
@@ -97,7 +99,11 @@ class ExperimentFilter:
             "owner": Experiment.owner,
         }
         given = {name: getattr(self, name) for name in columns}
-        return [columns[n] == value for n, value in given.items() if value is not None]
+        found = [columns[n] == value for n, value in given.items() if value is not None]
+        if self.tag is not None:  # tags are stored ",a,b," (models.TagList)
+            tags = type_coerce(Experiment.tags, Text)
+            found.append(tags.contains(f",{self.tag},", autoescape=True))
+        return found
 
 
 def page_of_experiments(
@@ -126,3 +132,102 @@ def page_of_experiments(
         .offset(offset)
     ).all()
     return total, list(page)
+
+
+def experiments_by_id(session: Session, ids: list[int]) -> list[Experiment]:
+    return list(session.scalars(select(Experiment).where(Experiment.id.in_(ids))))
+
+
+def sweep_members(session: Session, sweep_id: int) -> list[Experiment]:
+    """A sweep's experiments, oldest first, with their histories."""
+    return list(
+        session.scalars(
+            select(Experiment)
+            .where(Experiment.sweep_id == sweep_id)
+            .options(selectinload(Experiment.events))
+            .order_by(Experiment.id)
+        )
+    )
+
+
+def page_of_sweeps(session: Session, limit: int, offset: int) -> list[Sweep]:
+    """Newest first."""
+    return list(
+        session.scalars(select(Sweep).order_by(Sweep.id.desc()).limit(limit).offset(offset))
+    )
+
+
+def sweep_status_counts(session: Session, sweep_ids: list[int]) -> dict[int, dict[str, int]]:
+    """Each sweep's experiments counted by status, in one GROUP BY (no query per sweep)."""
+    counts: dict[int, dict[str, int]] = {i: {} for i in sweep_ids}
+    for sweep_id, status, n in session.execute(
+        select(Experiment.sweep_id, Experiment.status, func.count())
+        .where(Experiment.sweep_id.in_(sweep_ids))
+        .group_by(Experiment.sweep_id, Experiment.status)
+    ):
+        counts[sweep_id][status] = n  # type: ignore[index]  # filtered to these sweeps
+    return counts
+
+
+def status_counts(session: Session) -> dict[str, int]:
+    """Every experiment counted by status."""
+    query = select(Experiment.status, func.count()).group_by(Experiment.status)
+    return {status: n for status, n in session.execute(query)}
+
+
+def metric_rows(session: Session, experiment_id: int, after: int | None = None) -> list[MetricRow]:
+    """An experiment's rows by epoch, those after epoch `after` where given."""
+    query = select(MetricRow).where(MetricRow.experiment_id == experiment_id)
+    if after is not None:
+        query = query.where(METRIC.epoch > after)
+    return list(session.scalars(query.order_by(METRIC.epoch)))
+
+
+def metric_rows_of(session: Session, ids: list[int]) -> dict[int, list[MetricRow]]:
+    """The rows of each of these experiments by epoch, in one query."""
+    rows: dict[int, list[MetricRow]] = {i: [] for i in ids}
+    query = (
+        select(MetricRow)
+        .where(MetricRow.experiment_id.in_(ids))
+        .order_by(MetricRow.experiment_id, METRIC.epoch)
+    )
+    for row in session.scalars(query):
+        rows[row.experiment_id].append(row)
+    return rows
+
+
+def sweep_rows(session: Session, sweep_id: int) -> list[tuple[Experiment, MetricRow]]:
+    """Every metric row of a sweep's experiments, with its experiment: by experiment, then
+    epoch (the sweep's long-format CSV)."""
+    query = (
+        select(Experiment, MetricRow)
+        .join(MetricRow, MetricRow.experiment_id == Experiment.id)
+        .where(Experiment.sweep_id == sweep_id)
+        .order_by(Experiment.id, METRIC.epoch)
+    )
+    return [(e, m) for e, m in session.execute(query)]
+
+
+def version_of(session: Session, experiment_id: int) -> tuple[int, int | None, int]:
+    """(rows, the newest row's id, events) of an experiment: what changes when it does."""
+    rows, last_row = session.execute(
+        select(func.count(), func.max(MetricRow.id)).where(MetricRow.experiment_id == experiment_id)
+    ).one()
+    events = session.scalar(select(func.count()).where(StatusEvent.experiment_id == experiment_id))
+    return rows, last_row, events or 0
+
+
+def page_of_audit(
+    session: Session, actor: str | None, limit: int, offset: int
+) -> tuple[int, list[AuditEntry]]:
+    """(how many, one page newest first) of the audit log, one actor's where given."""
+    conditions = [] if actor is None else [AuditEntry.actor == actor]
+    total = session.scalar(select(func.count()).select_from(AuditEntry).where(*conditions)) or 0
+    entries = session.scalars(
+        select(AuditEntry)
+        .where(*conditions)
+        .order_by(AuditEntry.id.desc())
+        .limit(limit)
+        .offset(offset)
+    )
+    return total, list(entries)

@@ -84,9 +84,11 @@ def new_experiment(
     idempotency_key: str | None = None,
     priority: int = 0,
     owner: str | None = None,
+    labels: dict[str, Any] | None = None,
 ) -> Experiment:
-    """Add a queued experiment (flushed, not committed)."""
+    """Add a queued experiment (flushed, not committed); `labels`: its name, tags, note."""
     experiment = Experiment(
+        **(labels or {}),
         owner=owner,
         priority=priority,
         task=spec.task,
@@ -152,6 +154,7 @@ def submit(
     idempotency_key: str | None,
     priority: int = 0,
     owner: str | None = None,
+    labels: dict[str, Any] | None = None,
 ) -> tuple[Experiment, bool]:
     """Store one experiment under the caller's key. The caller asks `replayed` first (before
     its quota checks); a concurrent request with the same key that wins the race meanwhile
@@ -159,7 +162,7 @@ def submit(
     stored_key = None if idempotency_key is None else scoped_key(owner, idempotency_key)
     try:
         experiment = new_experiment(
-            session, spec, idempotency_key=stored_key, priority=priority, owner=owner
+            session, spec, idempotency_key=stored_key, priority=priority, owner=owner, labels=labels
         )
         session.commit()
     except IntegrityError:  # a concurrent request with the same key won the race
@@ -187,9 +190,11 @@ def new_sweep(
     specs: list[ExperimentSpec],
     priority: int = 0,
     owner: str | None = None,
+    labels: dict[str, Any] | None = None,
 ) -> Sweep:
-    """A sweep and all its queued experiments, in one transaction."""
-    sweep = Sweep(request=request, owner=owner)
+    """A sweep (with its name, tags and note) and all its queued experiments, in one
+    transaction."""
+    sweep = Sweep(**(labels or {}), request=request, owner=owner)
     session.add(sweep)
     session.flush()
     for spec in specs:
@@ -382,6 +387,13 @@ def set_priority(session: Session, experiment: Experiment, priority: int) -> Non
     if experiment.priority != priority:
         experiment.priority = priority
         add_event(session, experiment.id, experiment.status, f"priority set to {priority}")
+    session.commit()
+
+
+def relabel(session: Session, labelled: Experiment | Sweep, labels: dict[str, Any]) -> None:
+    """Set the name, tags or note given; nothing else of the experiment or sweep moves."""
+    for name, value in labels.items():
+        setattr(labelled, name, value)
     session.commit()
 
 

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Query
-from sqlalchemy import func, select
 
 from service.api.deps import Admin, SessionDep
 from service.api.schemas import AuditEntryOut, AuditPage, error_responses
-from service.storage.models import AuditEntry
+from service.storage.results import page_of_audit
 
 router = APIRouter(prefix="/audit", tags=["audit"], responses=error_responses(400, 401, 403))
 
@@ -22,14 +21,6 @@ def read_audit_log(
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=2**62)] = 0,
 ) -> AuditPage:
-    conditions: list[Any] = [] if actor is None else [AuditEntry.actor == actor]
-    total = session.scalar(select(func.count()).select_from(AuditEntry).where(*conditions)) or 0
-    entries = session.scalars(
-        select(AuditEntry)
-        .where(*conditions)
-        .order_by(AuditEntry.id.desc())
-        .limit(limit)
-        .offset(offset)
-    ).all()
+    total, entries = page_of_audit(session, actor, limit, offset)
     items = [AuditEntryOut.model_validate(e) for e in entries]
     return AuditPage(items=items, total=total, limit=limit, offset=offset)

@@ -7,7 +7,6 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response, status
 from fastapi.exceptions import RequestValidationError
-from sqlalchemy import func, select
 
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
@@ -29,16 +28,27 @@ from service.api.presenters import (
 )
 from service.api.schemas import (
     GROUP_FIELDS,
+    NAME_HELP,
+    NOTE_HELP,
+    TAGS_HELP,
     ExperimentGroup,
     ExperimentOut,
     ExperimentPage,
     ExperimentPatch,
     GroupField,
+    Labels,
+    Tag,
     error_responses,
 )
 from service.storage import store
-from service.storage.models import METRIC, Experiment, MetricRow, StatusEvent
-from service.storage.results import ExperimentFilter, SortKey, page_of_experiments
+from service.storage.models import Experiment
+from service.storage.results import (
+    ExperimentFilter,
+    SortKey,
+    metric_rows,
+    page_of_experiments,
+    version_of,
+)
 from service.storage.status import PRIORITY_HELP, PRIORITY_RANGE, Status
 
 router = APIRouter(
@@ -68,8 +78,15 @@ def submit_experiment(
     priority: Annotated[
         int, Query(ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=PRIORITY_HELP)
     ] = 0,
+    name: Annotated[str | None, Query(max_length=200, description=NAME_HELP)] = None,
+    tag: Annotated[
+        list[Tag] | None, Query(max_length=20, description=f"repeatable: {TAGS_HELP}")
+    ] = None,
+    note: Annotated[str | None, Query(max_length=4000, description=NOTE_HELP)] = None,
 ) -> ExperimentOut:
+    """Queue one experiment (the body is its spec), with a name, tags and a note if given."""
     allowed_priority(caller, settings, priority)
+    labels = Labels(name=name, tags=tag, note=note).given()
     key_ttl = timedelta(hours=settings.idempotency_key_hours)
     replay = store.replayed(session, spec, idempotency_key, key_ttl, caller.owner)
     if replay is not None:  # the stored answer, before any limit: a replay adds nothing
@@ -77,7 +94,9 @@ def submit_experiment(
         return present_experiments(session, [replay])[0]
     store.ensure_queue_room(session, settings.max_queued, 1)
     store.ensure_user_room(session, caller.owner, settings.user_quota, 1)
-    experiment, created = store.submit(session, spec, idempotency_key, priority, caller.owner)
+    experiment, created = store.submit(
+        session, spec, idempotency_key, priority, caller.owner, labels
+    )
     if not created:
         response.status_code = status.HTTP_200_OK
     return present_experiments(session, [experiment])[0]
@@ -89,8 +108,9 @@ def experiment_filter(
     algorithm: Annotated[str | None, Query(max_length=32)] = None,
     sweep: Annotated[int | None, Query(ge=1, le=2**62)] = None,
     owner: Annotated[str | None, Query(max_length=64, description="the submitter")] = None,
+    tag: Annotated[str | None, Query(max_length=64, description="only those with this tag")] = None,
 ) -> ExperimentFilter:
-    return ExperimentFilter(status_, task, algorithm, sweep, owner)
+    return ExperimentFilter(status_, task, algorithm, sweep, owner, tag)
 
 
 Matching = Annotated[ExperimentFilter, Depends(experiment_filter)]
@@ -150,10 +170,7 @@ def group_experiments_by(
 
 def version_tag(session: SessionDep, experiment: Experiment, what: str) -> str:
     """A weak ETag that changes whenever the resource can: status, rows, events, cancel flag."""
-    rows, last_row = session.execute(
-        select(func.count(), func.max(MetricRow.id)).where(MetricRow.experiment_id == experiment.id)
-    ).one()
-    events = session.scalar(select(func.count()).where(StatusEvent.experiment_id == experiment.id))
+    rows, last_row, events = version_of(session, experiment.id)
     flags = f"{experiment.status}-{int(experiment.cancel_requested)}-{experiment.attempts}"
     return f'W/"{what}-{experiment.id}-{flags}-{rows}-{last_row}-{events}"'
 
@@ -181,13 +198,6 @@ def read_experiment(
     return present_experiments(session, [experiment])[0]
 
 
-def metric_rows(session: SessionDep, experiment: Experiment, after: int | None) -> list[MetricRow]:
-    query = select(MetricRow).where(MetricRow.experiment_id == experiment.id)
-    if after is not None:
-        query = query.where(METRIC.epoch > after)
-    return list(session.scalars(query.order_by(METRIC.epoch)).all())
-
-
 After = Annotated[int | None, Query(ge=-1, le=10**9, description="only epochs after this one")]
 
 
@@ -203,7 +213,7 @@ def read_metrics(
     if (cached := unchanged(request, tag)) is not None:
         return cached
     response.headers["ETag"] = tag
-    return metric_dicts(metric_rows(session, experiment, after))
+    return metric_dicts(metric_rows(session, experiment.id, after))
 
 
 @router.get(
@@ -217,7 +227,7 @@ def read_metrics_csv(
     tag = version_tag(session, experiment, f"csv-after{after}")
     if (cached := unchanged(request, tag)) is not None:
         return cached
-    rows = metric_dicts(metric_rows(session, experiment, after))
+    rows = metric_dicts(metric_rows(session, experiment.id, after))
     response = csv_response(rows, f"experiment-{experiment.id}.csv")
     response.headers["ETag"] = tag
     return response
@@ -231,9 +241,12 @@ def update_experiment(
     settings: SettingsDep,
     caller: CallerDep,
 ) -> ExperimentOut:
-    """Change the priority; a queued experiment moves in the queue at once."""
-    allowed_priority(caller, settings, changes.priority)
-    store.set_priority(session, experiment, changes.priority)
+    """Change the priority (a queued experiment moves in the queue at once), the name, the
+    tags or the note; a field left out stays as it is."""
+    if changes.priority is not None:
+        allowed_priority(caller, settings, changes.priority)
+        store.set_priority(session, experiment, changes.priority)
+    store.relabel(session, experiment, changes.given())
     session.refresh(experiment)
     return present_experiments(session, [experiment])[0]
 

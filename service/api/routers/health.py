@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Request
-from sqlalchemy import func, select
 
 from service import environment
 from service.api.deps import CallerDep, SessionDep, SettingsDep, may_read
 from service.api.schemas import Health, error_responses
-from service.storage.models import Experiment
+from service.storage.results import status_counts
 from service.storage.status import Status
 
 router = APIRouter(tags=["health"], responses=error_responses(400, 413))
@@ -20,9 +19,7 @@ def health(
 ) -> Health:
     if not may_read(caller, settings):
         return Health(status="ok")  # up, and nothing else, to a caller who may not read
-    counts = dict(
-        session.execute(select(Experiment.status, func.count()).group_by(Experiment.status)).all()
-    )
+    counts = status_counts(session)
     pool = getattr(request.app.state, "pool", None)
     lock, versions = environment.checked_at_start()
     return Health(

@@ -2,25 +2,29 @@
 
 from __future__ import annotations
 
-import os
-import threading
 from dataclasses import asdict
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, HTTPException, Path, Query, Response
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
-from sqlalchemy import select
 
 from core.envs import GOALS_PER_CLASS, MAX_HELD_OUT_CLASSES, n_tasks
 from core.policy import policy_file
 from core.report import Run, build_report, to_html, to_markdown
 from core.video import record, to_gif
-from service.api.deps import ExperimentDep, ReadAccess, SessionDep, SettingsDep, SweepDep
+from service.api.deps import (
+    ExperimentDep,
+    ReadAccess,
+    SessionDep,
+    SweepDep,
+    VideosDep,
+)
 from service.api.plots import render
-from service.api.presenters import metric_dicts, sweep_links
+from service.api.presenters import experiment_links, metric_dicts, sweep_links
 from service.api.schemas import MAX_COMPARED, error_responses
 from service.storage import store
-from service.storage.models import METRIC, Experiment, MetricRow
+from service.storage.models import Experiment
+from service.storage.results import experiments_by_id, metric_rows_of
 from service.storage.status import Status
 
 router = APIRouter(
@@ -31,14 +35,7 @@ Format = Annotated[str, Path(pattern="^(svg|png)$")]
 
 
 def load_runs(session: SessionDep, experiments: list[Experiment]) -> list[Run]:
-    rows: dict[int, list[MetricRow]] = {e.id: [] for e in experiments}
-    query = (
-        select(MetricRow)
-        .where(MetricRow.experiment_id.in_(list(rows)))
-        .order_by(MetricRow.experiment_id, METRIC.epoch)
-    )
-    for row in session.scalars(query):
-        rows[row.experiment_id].append(row)
+    rows = metric_rows_of(session, [e.id for e in experiments])
     runs = []
     for e in experiments:
         spec = e.resolved_spec
@@ -123,13 +120,17 @@ def experiment_policy(
     response_class=Response,
     responses={
         200: {"content": {"image/gif": {}}},
+        202: {
+            "description": "rendering: ask again after Retry-After seconds",
+            "content": {"application/json": {}},
+        },
         404: {"description": "no checkpoint yet, not of that epoch, or no such goal"},
     },
 )
 def experiment_video(
     experiment: ExperimentDep,
     session: SessionDep,
-    settings: SettingsDep,
+    videos: VideosDep,
     epoch: EpochQuery = None,
     goal: Annotated[
         int,
@@ -141,9 +142,10 @@ def experiment_video(
     ] = 0,
 ) -> Response:
     """The policy (latest, or of a kept `epoch`) on held-out goal `goal`: its first episode
-    before adaptation, then after, each with its success so far on the frame, as an animated
-    GIF (core/video.py). Rendered on the first request (seconds to a minute), then served
-    from data_dir/videos/."""
+    before adaptation, then after, each with its class, goal and success so far on the
+    frame, as an animated GIF (core/video.py). The first ask starts its rendering in the
+    background (seconds to a minute) and gets 202 with Retry-After; once rendered it is
+    served from data_dir/videos/ at once."""
     spec = experiment.resolved_spec
     if goal >= n_tasks(spec.task, "test"):
         # Not a malformed request: this experiment's task has no such goal.
@@ -151,17 +153,21 @@ def experiment_video(
         raise HTTPException(404, f"{spec.task} has no held-out goal {goal} (0-{last})")
     kept_epoch, theta = kept_policy(session, experiment, epoch)
     name = f"experiment-{experiment.id}-epoch-{kept_epoch}-goal-{goal}.gif"
-    path = settings.data_dir / "videos" / name
-    if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        partial = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.part")
-        partial.write_bytes(to_gif(record(spec, theta, goal)))
-        partial.replace(path)  # atomic: a reader never sees half a file
+    path = videos.ready(name, lambda: to_gif(record(spec, theta, goal)))
+    if path is None:
+        return JSONResponse(
+            {"detail": f"rendering {name}: ask again in a few seconds", "status": "rendering"},
+            status_code=202,
+            headers={"Retry-After": str(VIDEO_RETRY_SECONDS)},
+        )
     return Response(
         path.read_bytes(),
         media_type="image/gif",
         headers={"Content-Disposition": f'inline; filename="{name}"'},
     )
+
+
+VIDEO_RETRY_SECONDS = 2
 
 
 ReportFormat = Annotated[
@@ -179,14 +185,22 @@ def report_response(
     format: str | None,
     threshold: float,
     accept: str,
+    compare: str,
 ) -> Response:
+    """The report in the format asked for (or that a browser reads); as a page, it links to
+    the dashboard, the comparison of its runs (`compare`) and each run's page."""
     if format is None:  # a link opened in a browser reads as a page
         format = "html" if accept.split(",")[0].strip().startswith("text/html") else "json"
     report = build_report(runs, threshold)
     if format == "md":
         return PlainTextResponse(to_markdown(report), media_type="text/markdown")
     if format == "html":
-        return HTMLResponse(to_html(report, title, curves=curves))
+        links = [("all experiments", "/"), ("compare these runs", compare)]
+        links += [
+            (f"experiment {r.experiment_id}", experiment_links(r.experiment_id)["page"])
+            for r in runs
+        ]
+        return HTMLResponse(to_html(report, title, curves=curves, links=links))
     return JSONResponse(asdict(report))
 
 
@@ -203,8 +217,11 @@ def sweep_report(
     accept: Accept = "",
 ) -> Response:
     runs = load_runs(session, list(sweep.experiments))
-    plot = sweep_links(sweep.id)["plot"]
-    return report_response(runs, f"sweep {sweep.id}", plot, format, threshold, accept)
+    links = sweep_links(sweep.id)
+    title = f"sweep {sweep.id}"
+    return report_response(
+        runs, title, links["plot"], format, threshold, accept, compare=links["compare"]
+    )
 
 
 @router.get(
@@ -232,9 +249,10 @@ def experiments_report(
     wanted = sorted({int(i) for i in ids.split(",")})
     if len(wanted) > MAX_COMPARED:  # the comparison page's limit too
         raise HTTPException(422, f"ids: at most {MAX_COMPARED} experiments, got {len(wanted)}")
-    found = list(session.scalars(select(Experiment).where(Experiment.id.in_(wanted))))
+    found = experiments_by_id(session, wanted)
     missing = sorted(set(wanted) - {e.id for e in found})
     if missing:
         raise HTTPException(404, f"no experiments {', '.join(map(str, missing))}")
     runs = load_runs(session, found)
-    return report_response(runs, "comparison", None, format, threshold, accept)
+    compare = f"/ui/compare?ids={','.join(str(r.experiment_id) for r in runs)}"
+    return report_response(runs, "comparison", None, format, threshold, accept, compare=compare)

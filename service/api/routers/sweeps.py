@@ -8,10 +8,10 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response, status
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
-from sqlalchemy import select
 
 from core.spec import SWEEP_LISTS, ExperimentSpec
 from service.api.deps import (
+    ChangeableSweep,
     ReadAccess,
     SessionDep,
     SettingsDep,
@@ -26,9 +26,16 @@ from service.api.presenters import (
     present_sweep,
     summarise_sweeps,
 )
-from service.api.schemas import SweepIn, SweepOut, SweepSummary, error_responses
+from service.api.schemas import (
+    Labels,
+    LabelsPatch,
+    SweepIn,
+    SweepOut,
+    SweepSummary,
+    error_responses,
+)
 from service.storage import store
-from service.storage.models import METRIC, Experiment, MetricRow, Sweep
+from service.storage.results import page_of_sweeps, sweep_rows
 
 router = APIRouter(
     prefix="/sweeps",
@@ -91,9 +98,16 @@ def create_sweep(
     specs = expand(body, settings.max_sweep_size)
     store.ensure_queue_room(session, settings.max_queued, len(specs))
     store.ensure_user_room(session, caller.owner, settings.user_quota, len(specs))
-    sweep = store.new_sweep(
-        session, body.model_dump(mode="json"), specs, body.priority, caller.owner
-    )
+    request = body.model_dump(mode="json", exclude=set(Labels.model_fields))
+    sweep = store.new_sweep(session, request, specs, body.priority, caller.owner, body.given())
+    return present_sweep(session, sweep)
+
+
+@router.patch("/{sweep_id}", response_model=SweepOut)
+def update_sweep(sweep: ChangeableSweep, changes: LabelsPatch, session: SessionDep) -> SweepOut:
+    """Change the sweep's name, tags or note; a field left out stays as it is."""
+    store.relabel(session, sweep, changes.given())
+    session.refresh(sweep)
     return present_sweep(session, sweep)
 
 
@@ -103,8 +117,7 @@ def list_sweeps(
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=2**62)] = 0,
 ) -> list[SweepSummary]:
-    sweeps = session.scalars(select(Sweep).order_by(Sweep.id.desc()).limit(limit).offset(offset))
-    return summarise_sweeps(session, list(sweeps))
+    return summarise_sweeps(session, page_of_sweeps(session, limit, offset))
 
 
 @router.get("/{sweep_id}", response_model=SweepOut)
@@ -118,28 +131,15 @@ def read_sweep(sweep: SweepDep, session: SessionDep) -> SweepOut:
     responses={200: {"content": {"text/csv": {}}}},
 )
 def read_sweep_csv(sweep: SweepDep, session: SessionDep) -> Response:
-    rows = session.execute(
-        select(
-            Experiment.id,
-            Experiment.owner,
-            Experiment.task,
-            Experiment.algorithm,
-            Experiment.seed,
-            MetricRow,
-        )
-        .join(MetricRow, MetricRow.experiment_id == Experiment.id)
-        .where(Experiment.sweep_id == sweep.id)
-        .order_by(Experiment.id, METRIC.epoch)
-    ).all()
     long = [
         {
-            "experiment_id": eid,
-            "owner": owner,
-            "task": task,
-            "algorithm": algorithm,
-            "seed": seed,
+            "experiment_id": e.id,
+            "owner": e.owner,
+            "task": e.task,
+            "algorithm": e.algorithm,
+            "seed": e.seed,
             **metric_dict(m),
         }
-        for eid, owner, task, algorithm, seed, m in rows
+        for e, m in sweep_rows(session, sweep.id)
     ]
     return csv_response(long, f"sweep-{sweep.id}.csv", SWEEP_CSV_COLUMNS)

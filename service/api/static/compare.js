@@ -92,7 +92,11 @@ async function wanted() {
     const sweep = params.get("sweep");
     const response = await fetch(`/sweeps/${encodeURIComponent(sweep)}`);
     if (!response.ok) return say(`No sweep ${sweep}`);
-    return (await response.json()).experiments.map((e) => e.id);
+    const found = await response.json();
+    $("#about").hidden = false;
+    $("#about").innerHTML = `Sweep ${found.id}${found.name ? " " + esc(found.name) : ""}: ${sweepGrid(found.request)}` +
+      ` · <a href="${found.links.report}">its report</a>`;
+    return found.experiments.map((e) => e.id);
   }
   const ids = [...new Set((params.get("ids") || "").split(",").filter(Boolean))];
   if (!ids.length) return say("No experiments: give ?ids=1,2,3 or ?sweep=ID");

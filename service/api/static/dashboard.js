@@ -8,7 +8,7 @@ const PAGE = 50;
 
 function filters() {
   const params = new URLSearchParams();
-  for (const name of ["status", "task", "algorithm", "sweep", "owner"]) {
+  for (const name of ["status", "task", "algorithm", "sweep", "owner", "tag"]) {
     const value = document.querySelector(`#filters [name="${name}"]`).value.trim();
     if (value) params.set(name, value);
   }
@@ -73,6 +73,7 @@ async function refresh() {
     const ticked = chosen.has(e.id) ? " checked" : "";
     return `<tr data-id="${e.id}"><td><input type="checkbox" class="choose" data-id="${e.id}"${ticked}></td>
       <td><a href="#" class="pick" data-id="${e.id}">${e.id}</a></td>
+      <td class="labels" title="${esc(e.note ?? "")}">${esc(e.name ?? "")}${e.tags.map((t) => `<span class="tag">${esc(t)}</span>`).join("")}</td>
       <td class="owner">${esc(e.owner ?? "")}</td><td>${esc(e.task)}</td><td class="arm">${esc(e.arm)}</td><td>${e.seed}</td>
       <td class="status ${e.status}">${e.status}</td>
       <td><span class="bar"><div style="width:${pct}%"></div></span>
@@ -91,18 +92,10 @@ async function refresh() {
     select((running || page.items[0]).id);
   }
   const sweeps = await (await fetch("/sweeps")).json();
-  $("#sweeps tbody").innerHTML = sweeps.map((s) => `<tr><td>${s.id}</td>
+  $("#sweeps tbody").innerHTML = sweeps.map((s) => `<tr><td>${s.id} ${esc(s.name ?? "")}${s.tags.map((t) => `<span class="tag">${esc(t)}</span>`).join("")}</td>
     <td class="grid">${sweepGrid(s.request)}</td><td>${sweepStatus(s.counts)}</td>
     <td><a href="${s.links.csv}">csv</a> <a href="${s.links.plot}">plot</a>
     <a href="${s.links.report}">report</a> <a class="compare" href="${s.links.compare}">compare</a></td></tr>`).join("");
-}
-
-function sweepGrid(request) {
-  // "reach-v3 × maml, maml-spsa-delta × seeds 0-2; epochs 20": what the sweep is.
-  const seeds = request.seeds.length > 3 ? `${request.seeds.length} seeds` : `seeds ${request.seeds.join(", ")}`;
-  const settings = Object.entries(request.settings).map(([k, v]) => `${k} ${JSON.stringify(v)}`).join(", ");
-  return esc(`${request.tasks.join(", ")} × ${request.algorithms.join(", ")} × ${seeds}` +
-    (settings ? `; ${settings}` : ""));
 }
 
 function sweepStatus(counts) {
@@ -180,14 +173,15 @@ $("#submit").addEventListener("submit", async (event) => {
   catch (e) { $('[data-for="settings"]').textContent = "not valid JSON"; return; }
   const number = (v) => (v.trim() !== "" && !isNaN(Number(v)) ? Number(v) : v);
   const seeds = form.get("seeds").trim();
+  const name = form.get("name").trim();
   let url, body;
   if (seeds) {
     url = "/sweeps";
     body = {tasks: [form.get("task")], algorithms: [form.get("algorithm")],
             seeds: seeds.split(/[\s,]+/).map(number),
-            settings: {...settings, epochs: number(form.get("epochs"))}};
+            settings: {...settings, epochs: number(form.get("epochs"))}, ...(name ? {name} : {})};
   } else {
-    url = "/experiments";
+    url = "/experiments" + (name ? `?${new URLSearchParams({name})}` : "");
     body = {...settings, task: form.get("task"), algorithm: form.get("algorithm"),
             seed: number(form.get("seed")), epochs: number(form.get("epochs"))};
   }

@@ -100,6 +100,7 @@ async function refresh() {
     `<a href="${experiment.links.metrics}">metrics (JSON)</a> · ` +
     (rows.length ? `<a href="${experiment.links.policy}">policy (latest)</a>` : "no policy yet") +
     kept.map((e) => ` · <a class="kept" href="${experiment.links.policy}?epoch=${e}">policy after epoch ${e}</a>`).join("");
+  keptEpochs(kept);
   $("#history tbody").innerHTML = experiment.history.map((h) => `<tr><td>${esc(h.at)}</td>
     <td class="${h.status}">${h.status}</td><td>${esc(h.reason)}</td>
     <td>${h.provenance ? esc((h.provenance.commit || "no git").slice(0, 12) + (h.provenance.dirty ? "+dirty" : "")) : ""}</td></tr>`).join("");
@@ -126,24 +127,45 @@ async function showFamily(experiment) {
   }
   $("#crumbs").innerHTML = `<a href="/">all experiments</a> › <a class="sweep" href="${sweep.links.compare}">sweep ${sweep.id}</a>` +
     ` › experiment ${experiment.id}`;
-  const grid = ["tasks", "algorithms", "seeds"].map((k) => `${k} ${esc(sweep.request[k].join(", "))}`).join(" × ");
+
   const siblings = sweep.experiments.map((e) => e.id === experiment.id
     ? `<strong>${e.id}</strong>`
     : `<a class="sibling" href="${e.links.page}" title="${esc(`${e.task} ${e.arm} seed ${e.seed}`)}">${e.id}</a>`);
   $("#family").hidden = false;
-  $("#family").innerHTML = `Sweep ${sweep.id}: ${grid}; settings ${esc(JSON.stringify(sweep.request.settings))}.` +
+  $("#family").innerHTML = `Sweep ${sweep.id}: ${sweepGrid(sweep.request)}.` +
     ` Its runs: ${siblings.join(" · ")} · <a class="compare" href="${sweep.links.compare}">compare them</a>`;
 }
 let shown = null;  // the experiment last drawn, for a redraw on another x
 $("#axis").addEventListener("change", () => { if (shown) draw(shown); });
 refresh();
+function keptEpochs(kept) {
+  // The epochs whose policy was kept, as choices for a video; the choice stays as it was.
+  const select = $("#video-epoch"), chosen = select.value;
+  select.innerHTML = `<option value="">latest</option>` +
+    kept.map((e) => `<option value="${e}">${e}</option>`).join("");
+  select.value = kept.includes(Number(chosen)) ? chosen : "";
+}
+
+// Each video asked for joins the panel, side by side: one policy on several goals, or one
+// goal across kept epochs.
 $("#render").addEventListener("click", async () => {
   const experiment = await (await fetch(`/experiments/${ID}`)).json();
-  const url = `${experiment.links.video}?goal=${+$("#goal").value}`;
-  $("#video-note").textContent = "rendering ...";
-  const response = await fetch(url);
+  const goal = +$("#goal").value, epoch = $("#video-epoch").value;
+  const url = `${experiment.links.video}?goal=${goal}` + (epoch === "" ? "" : `&epoch=${epoch}`);
+  const started = Date.now();
+  let response = await fetch(url);
+  while (response.status === 202) {  // rendering in the background: ask again shortly
+    $("#video-note").textContent = `rendering ... ${Math.round((Date.now() - started) / 1000)} s`;
+    await new Promise((done) => setTimeout(done, 1000 * (+response.headers.get("retry-after") || 2)));
+    response = await fetch(url);
+  }
   if (!response.ok) { $("#video-note").textContent = (await response.json()).detail; return; }
-  $("#video").src = URL.createObjectURL(await response.blob());
-  $("#video").hidden = false;
-  $("#video-note").textContent = `goal ${+$("#goal").value}: before adaptation, then adapted`;
+  const figure = document.createElement("figure");
+  const when = epoch === "" ? "latest policy" : `policy after epoch ${epoch}`;
+  figure.innerHTML = `<img class="video" alt="the policy before and after adaptation">
+    <figcaption>${esc(when)}, goal ${goal} <button type="button" class="remove">remove</button></figcaption>`;
+  figure.querySelector("img").src = URL.createObjectURL(await response.blob());
+  figure.querySelector(".remove").addEventListener("click", () => figure.remove());
+  $("#media").append(figure);
+  $("#video-note").textContent = `goal ${goal}: before adaptation, then adapted`;
 });
