@@ -17,11 +17,10 @@ from core.report import (
     seeds_for,
     sign_flip_p,
     t_power,
-    to_html,
-    to_markdown,
     weight_trace,
 )
 from core.spec import ExperimentSpec
+from service.api.report_pages import to_html, to_markdown
 
 
 def rows(train, test, steps=100, seconds=2.0):

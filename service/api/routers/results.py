@@ -10,7 +10,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 
 from core.envs import GOALS_PER_CLASS, MAX_HELD_OUT_CLASSES, n_tasks
 from core.policy import policy_file
-from core.report import Run, build_report, to_html, to_markdown
+from core.report import Run, build_report
 from core.video import record, to_gif
 from service.api.deps import (
     ExperimentDep,
@@ -21,6 +21,7 @@ from service.api.deps import (
 )
 from service.api.plots import render
 from service.api.presenters import experiment_links, metric_dicts, sweep_links
+from service.api.report_pages import to_html, to_markdown
 from service.api.schemas import MAX_COMPARED, error_responses
 from service.storage import store
 from service.storage.models import Experiment

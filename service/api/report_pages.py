@@ -1,0 +1,201 @@
+"""The report as text: Table I, the paired evaluation, the held-out classes and the weights
+as cells, Markdown and one HTML page. The statistics are core/report.py's; this only
+writes them out (the API's report pages, and each study's report.md and report.html)."""
+
+from __future__ import annotations
+
+import html
+
+from core.envs import set_classes
+from core.report import EVALUATION_STATISTICS, PHASES, Paired, Report
+
+
+def _fmt(value: float | None, pattern: str = "{:.3f}") -> str:
+    return "-" if value is None else pattern.format(value)
+
+
+def table_rows(report: Report, phase: str) -> list[list[str]]:
+    """One phase of Table I as text cells, the header first."""
+    header = ["arm", *report.tasks, "mean", f"vs {report.baseline}", "steps to threshold"]
+    rows = [header]
+    for arm, cells in report.table[phase].items():
+        row = [arm]
+        row += [
+            f"{_fmt(cells[t].mean)} ± {_fmt(cells[t].std)} (n={cells[t].n_seeds})"
+            for t in report.tasks
+        ]
+        row += [
+            _fmt(cells["mean"].mean),
+            _fmt(report.relative_to_maml[phase][arm], "{:+.1%}"),
+            ", ".join(f"{t}: {_fmt(cells[t].steps_to_threshold, '{:.2e}')}" for t in report.tasks),
+        ]
+        rows.append(row)
+    return rows
+
+
+def class_rows(report: Report, task: str) -> list[list[str]]:
+    """A task set's held-out classes as text cells, the header first."""
+    rows = [["arm", *set_classes(task, "test")]]
+    for arm, cells in report.by_class[task].items():
+        rows.append([arm, *(f"{_fmt(m)} ± {_fmt(sd)} (n={n})" for m, sd, n in cells)])
+    return rows
+
+
+CLASS_CAPTION = (
+    "Success on each held-out class at the end of a run (the final meta-test), mean ± sample "
+    "sd over seeds"
+)
+
+
+def _interval(paired: Paired | None) -> str:
+    if paired is None:
+        return "-"
+    if paired.n < 2:  # one pair: a difference, not an interval
+        return f"{paired.mean:+.3f} (n=1, no interval)"
+    b = paired.bootstrap
+    return (
+        f"{paired.mean:+.3f} [{_fmt(paired.t_low, '{:+.3f}')}, {_fmt(paired.t_high, '{:+.3f}')}]"
+        f" (n={paired.n}) p={_fmt(paired.t_p, '{:.3f}')}, sign-flip p={paired.sign_flip_p:.3f};"
+        f" bootstrap [{b.low:+.3f}, {b.high:+.3f}]; detectable {_fmt(paired.detectable)}"
+    )
+
+
+def evaluation_rows(report: Report, task: str) -> list[list[str]]:
+    """Meta-test statistics of one task as text cells, the header first."""
+    header = ["arm"]
+    for label, _ in EVALUATION_STATISTICS.values():
+        header += [label, f"minus {report.baseline}: mean [95 % t CI], tests"]
+    rows = [header]
+    for arm in report.arms:
+        row = [arm]
+        for name in EVALUATION_STATISTICS:
+            e = report.evaluation[task][name][arm]
+            row += [f"{_fmt(e.mean)} ± {_fmt(e.std)} (n={e.n_seeds})", _interval(e.versus_baseline)]
+        rows.append(row)
+    return rows
+
+
+def weight_rows(report: Report) -> list[list[str]]:
+    """The weights section as text cells, the header first."""
+    header = [
+        "arm",
+        "task",
+        "seed",
+        "relative weights, min-max",
+        "mean r(p, signal)",
+        "epochs",
+        "moves per entry",
+        "r(final x, signal)",
+        "signal repeatability",
+        "r(p, optimum at estimates)",
+        "r(p, optimum in hindsight)",
+    ]
+    return [header] + [
+        [
+            t.arm,
+            t.task,
+            str(t.seed),
+            f"{t.low:.3f}-{t.high:.3f}",
+            _fmt(t.mean_corr, "{:+.2f}"),
+            str(t.epochs_with_corr),
+            _fmt(t.moves, "{:.1f}"),
+            _fmt(t.learned_corr, "{:+.2f}"),
+            _fmt(t.signal_repeatability, "{:+.2f}"),
+            _fmt(t.design_corr, "{:+.2f}"),
+            _fmt(t.hindsight_corr, "{:+.2f}"),
+        ]
+        for t in report.weights
+    ]
+
+
+WEIGHTS_CAPTION = (
+    "Relative weights p_i (mean 1) as applied in the objective, over a run's epochs; "
+    "Pearson's r between p and the per-task signal that fed the update, averaged over the "
+    "epochs where the weights vary (r > 0: tasks with a larger signal weigh more); how many "
+    "epochs moved each entry of the weighting's x, on average; r over the entries between x "
+    "after the last epoch and the mean signal each was fed (designed sign: positive for "
+    "every weighting; the permuted control learns x like tilted and applies it shuffled); "
+    "r over the train tasks drawn twice or more between a task's first signal and the mean "
+    "of its later ones; the mean over epochs of r between p and the weights of the optimum "
+    "at the estimates before the epoch (1: only the design applied; docs/ALGORITHM.md), and "
+    "at each entry's mean signal over the whole run (hindsight: the weights that were right)"
+)
+
+
+def report_caption(report: Report) -> str:
+    return f"Maximum success rate, mean ± sample sd over seeds (threshold {report.threshold})"
+
+
+EVALUATION_CAPTION = (
+    "Meta-test success per run, mean ± sample sd over seeds; the mean paired difference to "
+    "the baseline with the paired t test's 95 % interval and two-sided p, the exact "
+    "sign-flip p, the percentile bootstrap interval (10,000 resamples of the seeds; too "
+    "narrow at small n) and the smallest difference these seeds find with 80 % power at "
+    "the differences' sample sd (paired t, alpha 0.05)"
+)
+
+
+def sections(report: Report) -> list[tuple[str, str, list[list[str]]]]:
+    """(heading, caption, rows) of every table of the report, in order."""
+    out = [
+        (f"Table I, {phase}", report_caption(report), table_rows(report, phase)) for phase in PHASES
+    ]
+    out += [
+        (f"Evaluation, {task}", EVALUATION_CAPTION, evaluation_rows(report, task))
+        for task in report.tasks
+    ]
+    out += [
+        (f"Held-out classes, {task}", CLASS_CAPTION, class_rows(report, task))
+        for task in report.by_class
+    ]
+    if report.weights:
+        out.append(("Weights", WEIGHTS_CAPTION, weight_rows(report)))
+    return out
+
+
+def _unfinished_note(report: Report) -> str:
+    return f"Not finished (left out): runs {report.unfinished}" if report.unfinished else ""
+
+
+def to_markdown(report: Report) -> str:
+    lines: list[str] = []
+    for heading, caption, (header, *rows) in sections(report):
+        lines += [f"### {heading}", "", caption, ""]
+        lines += ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+        lines += ["| " + " | ".join(row) + " |" for row in rows]
+        lines.append("")
+    if report.unfinished:
+        lines.append(_unfinished_note(report))
+    return "\n".join(lines)
+
+
+def to_html(
+    report: Report,
+    title: str,
+    curves: str | None = None,
+    links: list[tuple[str, str]] | None = None,
+) -> str:
+    """The report as one HTML page; `curves`: the address of its learning-curve figure;
+    `links`: (text, address) pairs shown above it, where the report is one of a service's
+    pages (the dashboard, its runs)."""
+    e = html.escape
+    parts = [
+        f"<!doctype html><meta charset='utf-8'><title>{e(title)} report</title>",
+        "<style>body{font:14px system-ui}td,th{padding:3px 8px;text-align:left;"
+        "border-bottom:1px solid #ddd}table{border-collapse:collapse}</style>",
+    ]
+    if links:
+        anchors = " · ".join(f"<a href='{e(href)}'>{e(text)}</a>" for text, href in links)
+        parts.append(f"<nav class='links'>{anchors}</nav>")
+    parts.append(f"<h1>{e(title)}</h1>")
+    for heading, caption, (header, *rows) in sections(report):
+        parts.append(f"<h2>{e(heading)}</h2><p>{e(caption)}</p><table><tr>")
+        parts += [f"<th>{e(h)}</th>" for h in header]
+        parts.append("</tr>")
+        parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in rows]
+        parts.append("</table>")
+    if report.unfinished:
+        parts.append(f"<p>{e(_unfinished_note(report))}</p>")
+    if curves is not None:
+        parts.append(f"<h2>Curves</h2><img src='{e(curves)}' alt='learning curves'>")
+    return "".join(parts)
