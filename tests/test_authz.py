@@ -28,7 +28,7 @@ ACCESS = {
     ("GET", "/redoc"): PUBLIC,
     ("GET", "/ui/vendor/{name}"): PUBLIC,
     ("GET", "/experiments"): READ,
-    ("GET", "/experiments/groups"): READ,
+    ("GET", "/experiment-groups"): READ,
     ("GET", "/experiments/{experiment_id}"): READ,
     ("GET", "/experiments/{experiment_id}/metrics"): READ,
     ("GET", "/experiments/{experiment_id}/metrics.csv"): READ,
@@ -97,7 +97,7 @@ def test_every_route_admits_exactly_the_callers_its_access_class_allows(tmp_path
         queries = {
             "/reports": f"?ids={experiment['id']}",
             "/ui/compare": f"?ids={experiment['id']}",
-            "/experiments/groups": "?group_by=task",
+            "/experiment-groups": "?group_by=task",
         }
 
         answers = {}

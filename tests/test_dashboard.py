@@ -667,13 +667,13 @@ def test_the_api_docs_render_from_the_services_own_files(server, browser):
     operations = "return document.querySelectorAll('.opblock').length"
     wait_for(lambda: script(operations) > 10, timeout=60, what="Swagger UI's operations")
     assert fetched_elsewhere() == []
-    assert "/experiments/groups" in script("return document.body.textContent")
+    assert "/experiment-groups" in script("return document.body.textContent")
     ARTIFACTS.mkdir(exist_ok=True)
     browser.save_screenshot(str(ARTIFACTS / "docs.png"))
 
     browser.get(server.url + "/redoc")
     rendered = "return !!document.querySelector('redoc h1') && document.body.textContent"
     text = wait_for(lambda: script(rendered), timeout=60, what="ReDoc's page")
-    assert "metarl" in text and "/experiments/groups" in text
+    assert "metarl" in text and "/experiment-groups" in text
     assert fetched_elsewhere() == []
     browser.save_screenshot(str(ARTIFACTS / "redoc.png"))

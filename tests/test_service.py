@@ -218,7 +218,7 @@ def test_the_command_line_client(server, tmp_path):
     as_json = metarl("results", experiment_id, *url)
     assert [row["epoch"] for row in json.loads(as_json.stdout)] == [0, 1]
     listing = metarl("list", "--status", "succeeded", *url)
-    assert f"experiment {experiment_id}:" in listing.stdout
+    assert any(line.split()[0] == experiment_id for line in listing.stdout.splitlines()[1:-1])
 
     scores = tmp_path / "scores.json"
     rounds = ["--rounds", "1", "--envs", "5", "--evaluation-episodes", "1"]

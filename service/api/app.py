@@ -229,6 +229,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(AuditLog)  # outermost: refusals by the size limit are logged too
     for module in (experiments, sweeps, results, audit, health, dashboard, docs):
         app.include_router(module.router)
+    app.include_router(experiments.groups_router)
     publish_optional_token(app)
     return app
 

@@ -159,9 +159,11 @@ class LabelsPatch(Labels):
 class ExperimentPatch(LabelsPatch):
     """The fields of an experiment that may change after it is submitted."""
 
-    priority: Int | None = Field(
-        None, ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=PRIORITY_HELP
-    )
+    # The bounds before Int's validator, or the union's schema carries pydantic's "ge"/"le"
+    # instead of minimum/maximum (as core.spec.MetaTestEpisodes).
+    priority: (
+        Annotated[int, Field(ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1]), *Int.__metadata__] | None
+    ) = Field(None, description=PRIORITY_HELP)
 
 
 def _settings_schema(schema: dict[str, Any]) -> None:

@@ -92,9 +92,7 @@ class ApiClient:
     def groups(self, group_by: list[str], **filters: Any) -> list[dict[str, Any]]:
         """The runs grouped by these fields, each with the spread of its results."""
         params = {"group_by": group_by, **{k: v for k, v in filters.items() if v is not None}}
-        groups: list[dict[str, Any]] = self._call(
-            "GET", "/experiments/groups", params=params
-        ).json()
+        groups: list[dict[str, Any]] = self._call("GET", "/experiment-groups", params=params).json()
         return groups
 
     def all_experiments(self, **filters: Any) -> list[dict[str, Any]]:

@@ -74,15 +74,17 @@ def submit_experiment(
     settings: SettingsDep,
     caller: Submitter,
     response: Response,
+    # Plain strings and a list, without a null branch: a query parameter is absent, not null.
+    tag: Annotated[
+        list[Tag],
+        Query(default_factory=list, max_length=20, description=f"repeatable: {TAGS_HELP}"),
+    ],
     idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
     priority: Annotated[
         int, Query(ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=PRIORITY_HELP)
     ] = 0,
-    name: Annotated[str | None, Query(max_length=200, description=NAME_HELP)] = None,
-    tag: Annotated[
-        list[Tag] | None, Query(max_length=20, description=f"repeatable: {TAGS_HELP}")
-    ] = None,
-    note: Annotated[str | None, Query(max_length=4000, description=NOTE_HELP)] = None,
+    name: Annotated[str, Query(max_length=200, description=NAME_HELP)] = "",
+    note: Annotated[str, Query(max_length=4000, description=NOTE_HELP)] = "",
 ) -> ExperimentOut:
     """Queue one experiment (the body is its spec), with a name, tags and a note if given."""
     allowed_priority(caller, settings, priority)
@@ -135,7 +137,16 @@ def list_experiments(
     )
 
 
-@router.get("/groups", response_model=list[ExperimentGroup])
+# Beside /experiments, not below it: /experiments/{word} is an experiment's address.
+groups_router = APIRouter(
+    prefix="/experiment-groups",
+    tags=["experiments"],
+    dependencies=[ReadAccess],
+    responses=error_responses(400, 401, 403, 429),
+)
+
+
+@groups_router.get("", response_model=list[ExperimentGroup])
 def group_experiments_by(
     session: SessionDep,
     where: Matching,

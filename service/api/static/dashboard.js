@@ -37,7 +37,7 @@ async function refreshGroups() {
   if (!fields.length) return;
   const params = filters();
   fields.forEach((f) => params.append("group_by", f));
-  const response = await fetch(`/experiments/groups?${params}`);
+  const response = await fetch(`/experiment-groups?${params}`);
   if (!response.ok) {
     const detail = (await response.json()).detail;
     $("#groups thead tr").innerHTML = "<th>group by</th>";
