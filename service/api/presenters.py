@@ -17,6 +17,7 @@ from service.api.schemas import (
     GROUP_FIELDS,
     ExperimentGroup,
     ExperimentOut,
+    LabelsOut,
     StatusEventOut,
     SweepOut,
     SweepSummary,
@@ -27,6 +28,11 @@ from service.storage.results import summaries_of, sweep_members, sweep_status_co
 from service.storage.status import Status
 
 SWEEP_CSV_COLUMNS = ("experiment_id", "owner", "task", "algorithm", "seed", *CSV_COLUMNS)
+
+
+def labels_of(labelled: Experiment | Sweep) -> dict[str, Any]:
+    """Its name, tags and note: the fields of `LabelsOut`."""
+    return {name: getattr(labelled, name) for name in LabelsOut.model_fields}
 
 
 def present_experiments(session: Session, experiments: list[Experiment]) -> list[ExperimentOut]:
@@ -42,9 +48,7 @@ def present_experiments(session: Session, experiments: list[Experiment]) -> list
         out.append(
             ExperimentOut(
                 id=e.id,
-                name=e.name,
-                tags=e.tags,
-                note=e.note,
+                **labels_of(e),
                 status=e.status,
                 task=e.task,
                 algorithm=e.algorithm,
@@ -136,9 +140,7 @@ def summarise_sweeps(session: Session, sweeps: list[Sweep]) -> list[SweepSummary
     return [
         SweepSummary(
             id=s.id,
-            name=s.name,
-            tags=s.tags,
-            note=s.note,
+            **labels_of(s),
             owner=s.owner,
             created_at=s.created_at,
             counts=counts[s.id],
@@ -153,9 +155,7 @@ def present_sweep(session: Session, sweep: Sweep) -> SweepOut:
     experiments = sweep_members(session, sweep.id)
     return SweepOut(
         id=sweep.id,
-        name=sweep.name,
-        tags=sweep.tags,
-        note=sweep.note,
+        **labels_of(sweep),
         owner=sweep.owner,
         created_at=sweep.created_at,
         counts=dict(Counter(e.status for e in experiments)),

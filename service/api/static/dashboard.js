@@ -25,6 +25,9 @@ const figure = (v) => (v == null ? "-" : v.toFixed(3));
 const spread = (s) => (s.n === 0 ? "- (0)"
   : `${s.mean.toFixed(3)}${s.sd == null ? "" : " ± " + s.sd.toFixed(3)} (${s.n})`);
 
+// An experiment's or a sweep's name and its tags, as chips.
+const labels = (x) => esc(x.name ?? "") + x.tags.map((t) => `<span class="tag">${esc(t)}</span>`).join("");
+
 function sortWords() {
   if (sort === "id") return order === "desc" ? "newest first" : "oldest first";
   const name = document.querySelector(`th[data-sort="${sort}"]`).textContent;
@@ -73,7 +76,7 @@ async function refresh() {
     const ticked = chosen.has(e.id) ? " checked" : "";
     return `<tr data-id="${e.id}"><td><input type="checkbox" class="choose" data-id="${e.id}"${ticked}></td>
       <td><a href="#" class="pick" data-id="${e.id}">${e.id}</a></td>
-      <td class="labels" title="${esc(e.note ?? "")}">${esc(e.name ?? "")}${e.tags.map((t) => `<span class="tag">${esc(t)}</span>`).join("")}</td>
+      <td class="labels" title="${esc(e.note ?? "")}">${labels(e)}</td>
       <td class="owner">${esc(e.owner ?? "")}</td><td>${esc(e.task)}</td><td class="arm">${esc(e.arm)}</td><td>${e.seed}</td>
       <td class="status ${e.status}">${e.status}</td>
       <td><span class="bar"><div style="width:${pct}%"></div></span>
@@ -92,7 +95,7 @@ async function refresh() {
     select((running || page.items[0]).id);
   }
   const sweeps = await (await fetch("/sweeps")).json();
-  $("#sweeps tbody").innerHTML = sweeps.map((s) => `<tr><td>${s.id} ${esc(s.name ?? "")}${s.tags.map((t) => `<span class="tag">${esc(t)}</span>`).join("")}</td>
+  $("#sweeps tbody").innerHTML = sweeps.map((s) => `<tr><td>${s.id} ${labels(s)}</td>
     <td class="grid">${sweepGrid(s.request)}</td><td>${sweepStatus(s.counts)}</td>
     <td><a href="${s.links.csv}">csv</a> <a href="${s.links.plot}">plot</a>
     <a href="${s.links.report}">report</a> <a class="compare" href="${s.links.compare}">compare</a></td></tr>`).join("");
