@@ -32,7 +32,7 @@ import torch
 
 from core import weighting
 from core.envs import TASK_SETS, set_classes
-from core.paired import Paired, compare_paired, mean_or_none, sd_or_none
+from core.paired import Paired, compare_paired, mean_or_none, sd_or_none, spread
 from core.weighting import WeightingConfig, correlation
 
 PHASES = {"train": "train_success_post", "test": "test_success"}
@@ -288,10 +288,9 @@ def class_cells(
 ) -> list[tuple[float | None, float | None, int]]:
     runs = [r for r in finished if r.task == task and r.arm == arm]
     per_run = [v for r in runs if (v := held_out_by_class(r)) is not None]
-    columns = [[v for v in c if v is not None] for c in zip(*per_run, strict=True)]
-    return [(mean_or_none(c), sd_or_none(c), len(c)) for c in columns] or [(None, None, 0)] * len(
-        set_classes(task, "test")
-    )
+    # As tuples, not Spread: the report's JSON gives each cell as [mean, sd, n].
+    cells = [(s.mean, s.sd, s.n) for s in map(spread, zip(*per_run, strict=True))]
+    return cells or [(None, None, 0)] * len(set_classes(task, "test"))
 
 
 def evaluate(
