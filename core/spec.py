@@ -42,14 +42,13 @@ from core.presets import (
     TASK_SET_META_BATCH,
     TASK_SET_STEPS_PER_CLASS,
 )
-from core.spec_rules import TaskName, canonical_task_name, cross_field_rules
+from core.spec_rules import Algorithm, TaskName, canonical_task_name, cross_field_rules
 from core.trpo import Curvature, TrpoConfig
 from core.weighting import WeightingConfig
 from core.weighting_spec import FLAT_FIELDS, PaperWeighting, Weighting, nest_flat_fields
 
 ALGORITHMS: tuple[str, ...] = ("maml", "maml-spsa-delta", "maml-spsa-track")
 
-Algorithm = Literal["maml", "maml-spsa-delta", "maml-spsa-track"]
 # The fields each run of a sweep takes from the sweep's own lists (and `metarl submit` from
 # flags of their own), with the name of that list; every other field is a shared setting.
 SWEEP_LISTS: dict[str, str] = {"task": "tasks", "algorithm": "algorithms", "seed": "seeds"}

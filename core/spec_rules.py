@@ -4,7 +4,8 @@ enforce, stated in the OpenAPI document so that a body the schema accepts is acc
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+import itertools
+from typing import Annotated, Any, Literal, get_args
 
 from metaworld.env_dict import ALL_V3_ENVIRONMENTS
 from pydantic import WithJsonSchema
@@ -18,6 +19,8 @@ TASK_NAMES: tuple[str, ...] = (
     ML1_TASKS + tuple(t[: -len("-v3")] + "-v2" for t in ML1_TASKS) + tuple(TASK_SETS)
 )
 TaskName = Annotated[str, WithJsonSchema({"type": "string", "enum": list(TASK_NAMES)})]
+Algorithm = Literal["maml", "maml-spsa-delta", "maml-spsa-track"]
+MAX_PAIRS = 100  # of a sequential sweep: as many as a sweep's seeds
 
 
 def canonical_task_name(name: str) -> str:
@@ -95,4 +98,40 @@ def cross_field_rules(sweep: bool = False) -> list[dict[str, Any]]:
             "if": {**settings(uses_batched), "required": ["settings"]},
             "then": {"properties": {"tasks": {"items": {"enum": batched}}}},
         },
+        {
+            "if": {
+                "properties": {"stopping_rule": {"type": "object"}},
+                "required": ["stopping_rule"],
+            },
+            "then": {"allOf": stopping_rule_fits()},
+        },
     ]
+
+
+def stopping_rule_fits() -> list[dict[str, Any]]:
+    """A sweep's stopping rule against its lists: one task; its arms are the sweep's two
+    algorithms; a final meta-test to score; at least max_pairs seeds (one clause a value, as
+    JSON Schema cannot compare a number with a list's length)."""
+    rule_and_lists = [
+        {"properties": {"tasks": {"maxItems": 1}, "seeds": {"minItems": 2}}},
+        {"properties": {"settings": {"properties": {"final_test_tasks": {"minimum": 1}}}}},
+        {
+            "anyOf": [
+                {
+                    "properties": {
+                        "algorithms": {"items": {"enum": pair}, "minItems": 2},
+                        "stopping_rule": {"properties": {"arms": {"items": {"enum": pair}}}},
+                    }
+                }
+                for pair in (list(p) for p in itertools.combinations(get_args(Algorithm), 2))
+            ]
+        },
+    ]
+    seeds_cover_pairs = [
+        {
+            "if": {"properties": {"stopping_rule": {"properties": {"max_pairs": {"minimum": m}}}}},
+            "then": {"properties": {"seeds": {"minItems": m}}},
+        }
+        for m in range(3, MAX_PAIRS + 1)
+    ]
+    return rule_and_lists + seeds_cover_pairs

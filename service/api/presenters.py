@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 from collections import Counter
 from typing import Any
 
@@ -13,12 +14,15 @@ from sqlalchemy.orm import Session
 from core.envs import n_tasks, set_classes
 from core.metrics import CSV_COLUMNS, write_csv
 from core.paired import Spread, spread
+from core.sequential import Verdict, in_words
 from service.api.links import Links
 from service.api.schemas import (
     GROUP_FIELDS,
     ExperimentGroup,
     ExperimentOut,
     LabelsOut,
+    LookOut,
+    SequentialOut,
     StatusEventOut,
     SweepOut,
     SweepSummary,
@@ -26,6 +30,7 @@ from service.api.schemas import (
 from service.storage import queue
 from service.storage.models import Experiment, MetricRow, Sweep
 from service.storage.results import summaries_of, sweep_members, sweep_status_counts
+from service.storage.sequential import sequential_state
 from service.storage.status import Status
 
 SWEEP_CSV_COLUMNS = ("experiment_id", "owner", "task", "algorithm", "seed", *CSV_COLUMNS)
@@ -123,6 +128,38 @@ def group_experiments(experiments: list[ExperimentOut], fields: list[str]) -> li
     ]
 
 
+def finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def present_sequential(session: Session, sweep: Sweep) -> SequentialOut | None:
+    state = sequential_state(session, sweep)
+    if state is None:
+        return None
+    return SequentialOut(
+        rule=state.rule,
+        state="running" if state.verdict == Verdict.GO_ON else "stopped",
+        verdict=state.verdict,
+        summary=in_words(state.rule, state.design, state.looks),
+        planned_looks=list(state.design.looks),
+        bounds=[finite(b) for b in state.design.bounds],
+        looks=[
+            LookOut(
+                pairs=k.pairs,
+                mean=k.mean,
+                sd=k.sd,
+                low=finite(k.low),
+                high=finite(k.high),
+                bound=finite(k.bound),
+                verdict=k.verdict,
+            )
+            for k in state.looks
+        ],
+        differences=state.differences,
+        waiting_for=state.waiting_for,
+    )
+
+
 def summarise_sweeps(session: Session, links: Links, sweeps: list[Sweep]) -> list[SweepSummary]:
     """Sweeps with their status counts, in one GROUP BY (no query per sweep)."""
     counts = sweep_status_counts(session, [s.id for s in sweeps])
@@ -135,6 +172,7 @@ def summarise_sweeps(session: Session, links: Links, sweeps: list[Sweep]) -> lis
             counts=counts[s.id],
             links=links.sweep(s.id),
             request=s.request,
+            sequential=present_sequential(session, s),
         )
         for s in sweeps
     ]
@@ -150,6 +188,7 @@ def present_sweep(session: Session, links: Links, sweep: Sweep) -> SweepOut:
         counts=dict(Counter(e.status for e in experiments)),
         links=links.sweep(sweep.id),
         request=sweep.request,
+        sequential=present_sequential(session, sweep),
         experiments=present_experiments(session, links, experiments),
     )
 

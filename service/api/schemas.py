@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
@@ -16,8 +16,9 @@ from pydantic import (
 
 from core.numbers import Int
 from core.paired import Spread
-from core.spec import SWEEP_LISTS, Algorithm, ExperimentSpec, Seed
-from core.spec_rules import TaskName, cross_field_rules
+from core.sequential import StoppingRule, Verdict
+from core.spec import SWEEP_LISTS, ExperimentSpec, Seed
+from core.spec_rules import MAX_PAIRS, Algorithm, TaskName, cross_field_rules
 from core.weighting_spec import KINDS
 from service.storage.status import PRIORITY_HELP, PRIORITY_RANGE, Status
 
@@ -213,7 +214,7 @@ class SweepIn(Labels):
 
     tasks: list[TaskName] = Field(min_length=1, max_length=50, json_schema_extra=DISTINCT)
     algorithms: list[Algorithm] = Field(min_length=1, max_length=3, json_schema_extra=DISTINCT)
-    seeds: list[Seed] = Field(min_length=1, max_length=100, json_schema_extra=DISTINCT)
+    seeds: list[Seed] = Field(min_length=1, max_length=MAX_PAIRS, json_schema_extra=DISTINCT)
     settings: dict[str, Any] = Field(
         default_factory=dict,
         description="any spec field but task, algorithm and seed",
@@ -221,6 +222,13 @@ class SweepIn(Labels):
     )
     priority: Int = Field(
         0, ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1], description=f"of each run: {PRIORITY_HELP}"
+    )
+    stopping_rule: StoppingRule | None = Field(
+        None,
+        description="a sequential paired comparison of the sweep's two algorithms on its one "
+        "task: pairs run seed by seed in the order of `seeds`, and after each look the sweep "
+        "stops once the answer is known (docs/ALGORITHM.md, Sequential sweeps). Fixed when "
+        "the sweep is created",
     )
 
     @field_validator("tasks", "algorithms", "seeds")
@@ -231,6 +239,32 @@ class SweepIn(Labels):
         return values
 
 
+class LookOut(BaseModel):
+    """One look of a sequential sweep: its repeated confidence interval for A - B."""
+
+    pairs: int
+    mean: float
+    sd: float
+    low: float | None = Field(description="null: unbounded (a look that cannot stop)")
+    high: float | None
+    bound: float | None = Field(description="c_k on |t|; null: this look cannot stop")
+    verdict: Verdict
+
+
+class SequentialOut(BaseModel):
+    """Where a sweep with a stopping rule stands."""
+
+    rule: StoppingRule
+    state: Literal["running", "stopped"]
+    verdict: Verdict = Field(description="go on while running; else the answer that stopped it")
+    summary: str = Field(description="the answer so far, in words")
+    planned_looks: list[int] = Field(description="the numbers of pairs it looks at")
+    bounds: list[float | None] = Field(description="each planned look's c_k; null: cannot stop")
+    looks: list[LookOut] = Field(description="the looks made, up to the one that stopped it")
+    differences: list[float] = Field(description="A - B of each complete pair, in seed order")
+    waiting_for: str | None = Field(description="the run the next pair needs, while running")
+
+
 class SweepSummary(LabelsOut):
     id: int
     owner: str | None
@@ -239,7 +273,10 @@ class SweepSummary(LabelsOut):
     links: dict[str, str]
     request: dict[str, Any] = Field(
         description="what was asked: its tasks, algorithms and seeds, the settings every run "
-        "shares, the priority"
+        "shares, the priority, and a sequential sweep's stopping rule"
+    )
+    sequential: SequentialOut | None = Field(
+        None, description="a sweep with a stopping rule: its looks and answer; else null"
     )
 
 

@@ -98,6 +98,12 @@ class Sweep(Labelled, Base):
     request: Mapped[dict[str, Any]] = mapped_column(JSON)
     # The user who submitted it; None where no user existed (authentication off).
     owner: Mapped[str | None] = mapped_column(String(64), index=True)
+    # A sequential sweep's design (`core.sequential.Design`: looks and bounds, computed once
+    # when it was created), and the answer that stopped it: None while it goes on.
+    design: Mapped[dict[str, Any] | None] = mapped_column(JSON(none_as_null=True))
+    verdict: Mapped[str | None] = mapped_column(String(16))
+    verdict_pairs: Mapped[int | None] = mapped_column(Integer)
+    decided_at: Mapped[datetime | None] = mapped_column()
     experiments: Mapped[list[Experiment]] = relationship(back_populates="sweep")
 
 

@@ -28,6 +28,7 @@ from service.storage.models import (
     Sweep,
     utcnow,
 )
+from service.storage.sequential import stop_if_answered
 from service.storage.status import MOVES, Status
 
 
@@ -179,18 +180,19 @@ def _leave_running(
     worker_id: str,
     values: dict[str, Any],
     reason: str,
-) -> None:
-    done = changed(
-        session,
+) -> int | None:
+    """Move the experiment out of running (not yet committed); its sweep's id."""
+    sweep_id = session.execute(
         update(Experiment)
         .where(*_owned(experiment_id, worker_id), moving(move, values["status"]))
-        .values(lease_expires_at=None, **values),
-    )
-    if done.rowcount == 0:
+        .values(lease_expires_at=None, **values)
+        .returning(Experiment.sweep_id)
+    ).first()
+    if sweep_id is None:
         session.rollback()
         raise LeaseLostError(experiment_id)
     add_event(session, experiment_id, values["status"], reason, worker_id)
-    session.commit()
+    return sweep_id[0]
 
 
 def finish(
@@ -201,9 +203,13 @@ def finish(
     reason: str,
     error: str | None = None,
 ) -> None:
-    """running -> succeeded | failed | cancelled."""
+    """running -> succeeded | failed | cancelled; a success may answer its sweep's
+    stopping rule, in the same transaction."""
     values = {"status": status, "finished_at": utcnow(), "error": error}
-    _leave_running(session, "finish", experiment_id, worker_id, values, reason)
+    sweep_id = _leave_running(session, "finish", experiment_id, worker_id, values, reason)
+    if status == Status.SUCCEEDED and sweep_id is not None:
+        stop_if_answered(session, sweep_id)
+    session.commit()
 
 
 def release(session: Session, experiment_id: int, worker_id: str, reason: str) -> None:
@@ -211,6 +217,7 @@ def release(session: Session, experiment_id: int, worker_id: str, reason: str) -
     experiment): that claim does not count as an attempt."""
     values = {"status": Status.QUEUED, "worker_id": None, "attempts": Experiment.attempts - 1}
     _leave_running(session, "release", experiment_id, worker_id, values, reason)
+    session.commit()
 
 
 def release_worker(session: Session, worker_id: str, reason: str) -> list[int]:

@@ -168,10 +168,11 @@ def new_sweep(
     priority: int = 0,
     owner: str | None = None,
     labels: dict[str, Any] | None = None,
+    design: dict[str, Any] | None = None,
 ) -> Sweep:
-    """A sweep (with its name, tags and note) and all its queued experiments, in one
-    transaction."""
-    sweep = Sweep(**(labels or {}), request=request, owner=owner)
+    """A sweep (with its name, tags and note, and a sequential one's design) and all its
+    queued experiments, in one transaction."""
+    sweep = Sweep(**(labels or {}), request=request, owner=owner, design=design)
     session.add(sweep)
     session.flush()
     for spec in specs:

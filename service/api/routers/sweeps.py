@@ -37,6 +37,7 @@ from service.api.schemas import (
 )
 from service.storage import queue, submissions
 from service.storage.results import page_of_sweeps, sweep_rows
+from service.storage.sequential import stored_design
 
 router = APIRouter(
     prefix="/sweeps",
@@ -46,35 +47,76 @@ router = APIRouter(
 )
 
 
+Problem = tuple[tuple[str | int, ...], str, object]  # where in the body, why, what was given
+
+
+def refused(*problems: Problem, kind: str = "value_error") -> RequestValidationError:
+    """A 422 naming each problem's field."""
+    return RequestValidationError(
+        [
+            {"loc": ("body", *loc), "type": kind, "msg": msg, "input": given}
+            for loc, msg, given in problems
+        ]
+    )
+
+
+def runs_of(sweep: SweepIn) -> list[tuple[str, str, int]]:
+    """(task, algorithm, seed) of every run. A sequential sweep's seed by seed, both arms of
+    a seed before the next, up to its largest number of pairs: the queue's order."""
+    rule = sweep.stopping_rule
+    if rule is None:
+        return list(itertools.product(sweep.tasks, sweep.algorithms, sweep.seeds))
+    pairs = rule.max_pairs or len(sweep.seeds)
+    return [(sweep.tasks[0], arm, seed) for seed in sweep.seeds[:pairs] for arm in rule.arms]
+
+
+def refuse_unfit_rule(sweep: SweepIn) -> None:
+    """The stopping rule against the sweep's lists (what spec_rules.stopping_rule_fits states
+    in the schema): one task, its arms the sweep's two algorithms, a final meta-test, and
+    at least max_pairs seeds."""
+    rule = sweep.stopping_rule
+    if rule is None:
+        return
+    problems: list[Problem] = []
+    if len(sweep.tasks) != 1:
+        problems.append((("tasks",), "a sweep with a stopping rule runs one task", sweep.tasks))
+    unknown = [arm for arm in rule.arms if arm not in sweep.algorithms]
+    if unknown:
+        msg = f"arm {unknown[0]!r} is not one of the sweep's algorithms {sweep.algorithms}"
+        problems.append((("stopping_rule", "arms"), msg, list(rule.arms)))
+    elif len(sweep.algorithms) != 2:
+        msg = "a sweep with a stopping rule runs its two arms and nothing else"
+        problems.append((("algorithms",), msg, sweep.algorithms))
+    if len(sweep.seeds) < 2:
+        problems.append((("seeds",), "a stopping rule needs at least 2 seeds", sweep.seeds))
+    if rule.max_pairs is not None and rule.max_pairs > len(sweep.seeds):
+        msg = f"{rule.max_pairs} pairs need as many seeds; the sweep lists {len(sweep.seeds)}"
+        problems.append((("stopping_rule", "max_pairs"), msg, rule.max_pairs))
+    if sweep.settings.get("final_test_tasks") == 0:
+        msg = "the stopping rule scores each run by its final meta-test: at least 1 task"
+        problems.append((("settings", "final_test_tasks"), msg, 0))
+    if problems:
+        raise refused(*problems)
+
+
 def expand(sweep: SweepIn, max_size: int) -> list[ExperimentSpec]:
-    """Every combination as a validated spec; errors point at the request's fields."""
-    size = len(sweep.tasks) * len(sweep.algorithms) * len(sweep.seeds)
-    if size > max_size:
-        raise RequestValidationError(
-            [
-                {
-                    "loc": ("body", "tasks"),
-                    "type": "too_large",
-                    "msg": f"the sweep has {size} experiments; at most {max_size} are allowed",
-                    "input": size,
-                }
-            ]
-        )
+    """Every run as a validated spec; errors point at the request's fields."""
+    refuse_unfit_rule(sweep)
+    runs = runs_of(sweep)
+    if (size := len(runs)) > max_size:
+        msg = f"the sweep has {size} experiments; at most {max_size} are allowed"
+        raise refused((("tasks",), msg, size), kind="too_large")
     clashes = [k for k in SWEEP_LISTS if k in sweep.settings]
     if clashes:
-        raise RequestValidationError(
-            [
-                {
-                    "loc": ("body", "settings", k),
-                    "type": "extra_forbidden",
-                    "msg": f"{k!r} is set per run by the sweep's lists",
-                    "input": sweep.settings[k],
-                }
+        raise refused(
+            *(
+                (("settings", k), f"{k!r} is set per run by the sweep's lists", sweep.settings[k])
                 for k in clashes
-            ]
+            ),
+            kind="extra_forbidden",
         )
     specs = []
-    for task, algorithm, seed in itertools.product(sweep.tasks, sweep.algorithms, sweep.seeds):
+    for task, algorithm, seed in runs:
         try:
             specs.append(
                 ExperimentSpec(**sweep.settings, task=task, algorithm=algorithm, seed=seed)
@@ -98,9 +140,12 @@ def create_sweep(
     allowed_priority(caller, settings, body.priority)
     specs = expand(body, settings.max_sweep_size)
     submissions.admit(session, settings, caller.owner, len(specs))
-    request = body.model_dump(mode="json", exclude=set(Labels.model_fields))
+    unsaid = set(Labels.model_fields) | ({"stopping_rule"} if body.stopping_rule is None else set())
+    request = body.model_dump(mode="json", exclude=unsaid)
+    rule = body.stopping_rule
+    design = None if rule is None else stored_design(rule.design(len(body.seeds)))
     sweep = submissions.new_sweep(
-        session, request, specs, body.priority, caller.owner, body.given()
+        session, request, specs, body.priority, caller.owner, body.given(), design
     )
     return present_sweep(session, links, sweep)
 
