@@ -15,7 +15,6 @@ saved and said, not a new finding.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -26,7 +25,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from study import STUDIES, load_runs  # noqa: E402
 
 from core.report import final_score  # noqa: E402
-from core.sequential import Look, Spending, StoppingRule, decide, in_words  # noqa: E402
+from core.sequential import Design, Spending, decide, in_words  # noqa: E402
+from service.api.report_pages import look_rows, markdown_table  # noqa: E402
 
 RESULTS = ROOT / "results"
 
@@ -36,51 +36,26 @@ DESIGNS: tuple[tuple[Spending, int], ...] = (
     ("pocock", 1),
     ("obrien-fleming", 4),
 )
-MARGIN = 0.05
-
-
-def interval(look: Look) -> str:
-    if not math.isfinite(look.high - look.low):
-        return "unbounded"
-    return f"[{look.low:+.3f}, {look.high:+.3f}]"
+ALPHA, MARGIN = 0.05, 0.05
 
 
 def replay(study: str) -> list[str]:
     runs = {(r.arm, r.seed): r for r in load_runs(STUDIES[study], RESULTS / study) if r.finished}
     seeds = sorted({seed for _, seed in runs})
     lines = [f"# {study} replayed through the sequential design", "", __doc__.split("\n\n")[1], ""]
-    lines += ["Command: `python benchmarks/sequential_replay.py --study " + study + "`", ""]
+    lines += [f"Command: `python benchmarks/sequential_replay.py --study {study}`", ""]
     for a, b in COMPARISONS[study]:
         d = [final_score(runs[(a, s)]) - final_score(runs[(b, s)]) for s in seeds]  # type: ignore[operator]
-        lines += [
-            f"## {a} - {b} (final meta-test, {len(d)} seeds in order {seeds[0]}..{seeds[-1]})",
-            "",
-        ]
+        lines += [f"## {a} - {b} (final meta-test, seeds {seeds[0]}..{seeds[-1]} in order)", ""]
         lines += ["Per-seed differences: " + ", ".join(f"{x:+.3f}" for x in d), ""]
         for spending, every in DESIGNS:
-            # Arms are labels here, not algorithms: the rule is built for its design only.
-            rule = StoppingRule(
-                arms=("maml-spsa-delta", "maml"), margin=MARGIN, spending=spending, look_every=every
-            )
-            design = rule.design(len(d))
+            design = Design.planned(ALPHA, MARGIN, len(d), every, spending)
             looks = decide(design, d)
-            words = in_words(rule, design, looks).replace("maml-spsa-delta - maml", f"{a} - {b}")
-            words = words.replace("maml-spsa-delta", a).replace("maml scores", f"{b} scores")
             lines += [f"### {spending}, a look every {every} pair{'s' if every > 1 else ''}", ""]
-            lines += [
-                "| pairs | mean | sd | bound c_k | repeated interval | decision |",
-                "|---|---|---|---|---|---|",
-            ]
-            lines += [
-                f"| {k.pairs} | {k.mean:+.3f} | {k.sd:.3f} | {k.bound:.2f} | {interval(k)} "
-                f"| {k.verdict} |"
-                for k in looks
-            ]
-            lines += [
-                "",
-                f"**{words[0].upper() + words[1:]}** (pairs used: {looks[-1].pairs} of {len(d)}).",
-                "",
-            ]
+            header, *rows = look_rows(looks)
+            lines += markdown_table(header, rows)
+            used = f"{looks[-1].pairs} of {len(d)} pairs used"
+            lines += ["", f"**{in_words((a, b), design, looks)}** ({used}).", ""]
     return lines
 
 

@@ -70,6 +70,9 @@ class Study:
     pre_registered: bool = False  # runs only from the commit of its PLAN.md
     arm_seeds: dict[str, tuple[int, ...]] = field(default_factory=dict)  # an arm on fewer seeds
     plan: str = ""  # the folder under results/ whose PLAN.md registers it; "": its own
+    # A sequential study: one sweep of its two arms (algorithms, nothing else) with this
+    # stopping rule, run by the service seed by seed until answered (`run_sequential`).
+    stopping_rule: dict[str, Any] | None = None
 
     def runs(self) -> list[tuple[str, int]]:
         """(arm, seed) of every run of the study, seed-major: paired sets complete first."""
@@ -245,7 +248,18 @@ STUDIES = {
         pre_registered=True,
         plan="ml10-peer",
     ),
-    # Seconds long: checks the script itself (tests/test_study.py).
+    # Seconds long: checks the script itself (tests/test_study.py), and its sequential mode.
+    "smoke-sequential": Study(
+        name="smoke-sequential",
+        common=dict(
+            task="reach-v3",
+            **{**TINY_FIELDS, "final_test_tasks": 3},
+            weighting={"warmup_epochs": 1},
+        ),
+        arms={"maml": {"algorithm": "maml"}, "delta": {"algorithm": "maml-spsa-delta"}},
+        seeds=(0, 1),
+        stopping_rule={"arms": ["maml-spsa-delta", "maml"], "margin": 0.5, "spending": "pocock"},
+    ),
     "smoke": Study(
         name="smoke",
         common=dict(
@@ -466,7 +480,7 @@ def write_outputs(study: Study, out: Path) -> None:
     (out / "curves.svg").write_bytes(render(runs, "svg", f"study {study.name}"))
 
     done = {(r.arm, r.seed) for r in runs if r.finished}
-    missing = [run_name(a, s) for a, s in study.runs() if (a, s) not in done]
+    missing = [run_name(a, s) for a, s in expected_runs(study, out) if (a, s) not in done]
     installed = bit_deciding_versions()
     python, cpu = installed.pop("python"), installed.pop("cpu")
     versions = ", ".join(f"{p} {v}" for p, v in installed.items())
@@ -518,7 +532,32 @@ def write_outputs(study: Study, out: Path) -> None:
         seeds = [s for a, s in study.runs() if a == arm and (a, s) in done]
         lines.append(f"| {arm} | `{json.dumps(fields)}` | {seeds} |")
     lines += ["", f"Missing: {', '.join(missing) or 'none'}", ""]
+    if (state := sequential_answer(study, out)) is not None:
+        lines += [
+            f"Stopping rule `{json.dumps(study.stopping_rule)}`, {state['state']}: "
+            f"{state['summary']}. Runs of later seeds were cancelled by the rule and are not "
+            "missing (SEQUENTIAL.md, looks.svg)",
+            "",
+        ]
     (out / "STUDY.md").write_text("\n".join(lines))
+
+
+def sequential_answer(study: Study, out: Path) -> dict[str, Any] | None:
+    """A sequential study's sweep state as last written (sequential.json), if any."""
+    path = out / "sequential.json"
+    if study.stopping_rule is None or not path.exists():
+        return None
+    state: dict[str, Any] = json.loads(path.read_text())
+    return state
+
+
+def expected_runs(study: Study, out: Path) -> list[tuple[str, int]]:
+    """The runs the study needs: a stopped sequential study's up to the pair that answered."""
+    state = sequential_answer(study, out)
+    if state is None or state["state"] != "stopped":
+        return study.runs()
+    used = study.seeds[: state["looks"][-1]["pairs"]]
+    return [(arm, seed) for arm, seed in study.runs() if seed in used]
 
 
 # The run most worth continuing: done, then under way, then one to retry from its checkpoint.
@@ -596,37 +635,125 @@ def run_study(
         )
     while pending:
         for experiment_id, (study, arm, seed) in list(pending.items()):
-            name = f"{study.name}/{run_name(arm, seed)}"
             e = api.experiment(experiment_id)
             if e["status"] in ("queued", "running"):
                 continue
-            if e["status"] != "succeeded":
-                if retried.get(experiment_id, 0) < retries:  # resumes from its checkpoint
-                    retried[experiment_id] = retried.get(experiment_id, 0) + 1
-                    api.retry(experiment_id)
-                    print(f"{name}: {e['status']} ({e['error']}); retried")
-                    continue
+            if e["status"] == "succeeded" or not retried_again(api, e, retried, retries):
                 del pending[experiment_id]
-                print(f"{name}: {e['status']} ({e['error']}); not recorded")
+                if e["status"] == "succeeded":
+                    record_run(study, arm, seed, e, api, results, commit)
+        time.sleep(poll)
+
+
+def retried_again(
+    api: ApiClient, experiment: dict[str, Any], retried: dict[int, int], retries: int
+) -> bool:
+    """A failed or cancelled run retried (it resumes from its checkpoint), `retries` times
+    at most in this invocation; False once they are spent."""
+    name = f"experiment {experiment['id']} (seed {experiment['seed']})"
+    if retried.get(experiment["id"], 0) < retries:
+        retried[experiment["id"]] = retried.get(experiment["id"], 0) + 1
+        api.retry(experiment["id"])
+        print(f"{name}: {experiment['status']} ({experiment['error']}); retried", flush=True)
+        return True
+    print(f"{name}: {experiment['status']} ({experiment['error']}); not recorded", flush=True)
+    return False
+
+
+def record_run(
+    study: Study,
+    arm: str,
+    seed: int,
+    e: dict[str, Any],
+    api: ApiClient,
+    results: Path,
+    commit: bool,
+) -> None:
+    """A finished run into results/<study>/runs/ (its metrics CSV, its experiment with every
+    claim's provenance, its trained policy), then the study's outputs rebuilt."""
+    name = f"{study.name}/{run_name(arm, seed)}"
+    out = results / study.name
+    text = api.metrics_csv(e["id"])
+    assert len(list(csv.DictReader(io.StringIO(text)))) == e["epochs_total"]
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    # Each claim's provenance is in e["history"]; "code" sums it up per claim.
+    meta = {"experiment": e, "code": [code_of(c) for c in claims_of(e)]}
+    (out / "runs" / f"{run_name(arm, seed)}.json").write_text(json.dumps(meta, indent=1))
+    (out / "runs" / f"{run_name(arm, seed)}.csv").write_text(text)
+    # The trained policy (torch.load-able), to evaluate it again from the files alone.
+    (out / "runs" / f"{run_name(arm, seed)}.pt").write_bytes(api.policy(e["id"]))
+    print(f"recorded {name} (experiment {e['id']})", flush=True)
+    try:
+        write_outputs(study, out)
+    except Exception as error:  # the run is on disk; --report-only rebuilds the rest
+        print(f"the report was not rebuilt ({error!r}); run --report-only", flush=True)
+    if commit:
+        commit_recorded(out, f"study {study.name}: {run_name(arm, seed)} recorded")
+
+
+def sequential_sweep(study: Study, api: ApiClient) -> dict[str, Any]:
+    """The study's sweep: the one named after it (a study spans sessions), else a new one.
+    One of that name asking for something else is refused: the study changed."""
+    assert study.stopping_rule is not None
+    settings = {k: v for k, v in study.common.items() if k != "task"}
+    body = {
+        "name": study.name,
+        "tasks": [study.common["task"]],
+        "algorithms": [fields["algorithm"] for fields in study.arms.values()],
+        "seeds": list(study.seeds),
+        "settings": settings,
+        "stopping_rule": study.stopping_rule,
+    }
+    for sweep in api.sweeps():
+        if sweep["name"] == study.name:
+            asked = {k: sweep["request"][k] for k in ("tasks", "algorithms", "seeds", "settings")}
+            if asked != {k: body[k] for k in asked}:
+                sys.exit(f"sweep {sweep['id']} named {study.name} asks for something else")
+            print(f"{study.name}: sweep {sweep['id']}", flush=True)
+            return api.sweep_status(sweep["id"])
+    made = api.sweep(body)
+    print(f"{study.name}: sweep {made['id']} created", flush=True)
+    return made
+
+
+def run_sequential(
+    study: Study, results: Path, api: ApiClient, poll: float, retries: int, commit: bool
+) -> None:
+    """A sequential study: its sweep runs pair by pair until its rule answers; each run is
+    recorded as it succeeds, a failed one retried; the sweep's looks and answer are written
+    to sequential.json, SEQUENTIAL.md (the sweep's report) and looks.svg after each."""
+    out = results / study.name
+    arm_of = {fields["algorithm"]: arm for arm, fields in study.arms.items()}
+    sweep_id = sequential_sweep(study, api)["id"]
+    retried: dict[int, int] = {}
+    given_up: set[int] = set()
+    written = None
+    while True:
+        sweep = api.sweep_status(sweep_id)
+        stopped = sweep["sequential"]["state"] == "stopped"
+        for e in sweep["experiments"]:
+            arm = arm_of[e["algorithm"]]
+            if (out / "runs" / f"{run_name(arm, e['seed'])}.csv").exists():
                 continue
-            del pending[experiment_id]
-            out = results / study.name
-            text = api.metrics_csv(experiment_id)
-            assert len(list(csv.DictReader(io.StringIO(text)))) == e["epochs_total"]
-            (out / "runs").mkdir(parents=True, exist_ok=True)
-            # Each claim's provenance is in e["history"]; "code" sums it up per claim.
-            meta = {"experiment": e, "code": [code_of(c) for c in claims_of(e)]}
-            (out / "runs" / f"{run_name(arm, seed)}.json").write_text(json.dumps(meta, indent=1))
-            (out / "runs" / f"{run_name(arm, seed)}.csv").write_text(text)
-            # The trained policy (torch.load-able), to evaluate it again from the files alone.
-            (out / "runs" / f"{run_name(arm, seed)}.pt").write_bytes(api.policy(experiment_id))
-            print(f"recorded {name} (experiment {experiment_id})", flush=True)
-            try:
-                write_outputs(study, out)
-            except Exception as error:  # the run is on disk; --report-only rebuilds the rest
-                print(f"the report was not rebuilt ({error!r}); run --report-only", flush=True)
+            if e["status"] == "succeeded":
+                record_run(study, arm, e["seed"], e, api, results, commit)
+                continue
+            unfinished = e["status"] == "failed" or (e["status"] == "cancelled" and not stopped)
+            if not unfinished or e["id"] in given_up:
+                continue
+            if not retried_again(api, e, retried, retries):
+                given_up.add(e["id"])
+        if sweep["sequential"] != written:
+            written = sweep["sequential"]
+            (out / "sequential.json").write_text(json.dumps(written, indent=1) + "\n")
+            (out / "SEQUENTIAL.md").write_text(api.sweep_report(sweep_id))
+            (out / "looks.svg").write_bytes(api.sweep_looks(sweep_id))
+            print(f"{study.name}: {written['summary']}", flush=True)
             if commit:
-                commit_recorded(out, f"study {study.name}: {run_name(arm, seed)} recorded")
+                commit_recorded(out, f"study {study.name}: {written['summary']}")
+        active = [e for e in sweep["experiments"] if e["status"] in ("queued", "running")]
+        if not active and (stopped or given_up):
+            return
         time.sleep(poll)
 
 
@@ -721,7 +848,12 @@ def main() -> None:
         url = server.url
         print(f"service at {url} (data in {data})", flush=True)
     try:
-        run_study(queue, args.results, ApiClient(url), args.poll, args.retries, args.commit)
+        if studies[0].stopping_rule is not None:
+            run_sequential(
+                studies[0], args.results, ApiClient(url), args.poll, args.retries, args.commit
+            )
+        else:
+            run_study(queue, args.results, ApiClient(url), args.poll, args.retries, args.commit)
     finally:
         if server is not None:
             server.stop(timeout=600)  # graceful: the running epoch is checkpointed first

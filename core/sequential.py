@@ -236,17 +236,17 @@ def simulate(design: Design, differences: np.ndarray) -> tuple[np.ndarray, np.nd
     return verdict, used
 
 
-def in_words(rule: StoppingRule, design: Design, looks: list[Look]) -> str:
-    """The design's answer so far, as a sentence."""
-    a, b = rule.arms
+def in_words(arms: tuple[str, str], design: Design, looks: list[Look]) -> str:
+    """The design's answer so far about arms (A, B), as a sentence."""
+    a, b = arms
     level = f"{1 - design.alpha:.0%}"
     if not looks:
-        return f"no look yet: the first is after {design.looks[0]} pairs"
+        return f"No look yet: the first is after {design.looks[0]} pairs"
     last = looks[-1]
     where = (
         f"after {last.pairs} pairs, {a} - {b} = {last.mean:+.3f}, {level} repeated interval "
         + (
-            f"[{last.low:+.3f}, {last.high:+.3f}]"
+            f"[{last.low:+.4f}, {last.high:+.4f}]"
             if math.isfinite(last.high - last.low)
             else "unbounded"
         )
@@ -254,12 +254,12 @@ def in_words(rule: StoppingRule, design: Design, looks: list[Look]) -> str:
     if last.verdict == Verdict.DIFFERENCE:
         better = a if last.mean > 0 else b
         inside = " (inside the margin)" if max(-last.low, last.high) < design.margin else ""
-        return f"stopped {where}: it excludes 0, {better} scores higher{inside}"
+        return f"Stopped {where}: it excludes 0, {better} scores higher{inside}"
     if last.verdict == Verdict.EQUIVALENT:
-        return f"stopped {where}: inside ±{design.margin:g}, equivalent within the margin"
+        return f"Stopped {where}: inside ±{design.margin:g}, equivalent within the margin"
     if last.verdict == Verdict.NO_VERDICT:
         return (
-            f"stopped at the largest number of pairs, {where}: it holds 0 and reaches beyond "
+            f"Stopped {where}, the largest number of pairs: it holds 0 and reaches beyond "
             f"±{design.margin:g}, no verdict"
         )
-    return f"goes on {where} (look {len(looks)} of {len(design.looks)})"
+    return f"Goes on {where} (look {len(looks)} of {len(design.looks)})"

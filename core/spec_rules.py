@@ -112,7 +112,7 @@ def stopping_rule_fits() -> list[dict[str, Any]]:
     """A sweep's stopping rule against its lists: one task; its arms are the sweep's two
     algorithms; a final meta-test to score; at least max_pairs seeds (one clause a value, as
     JSON Schema cannot compare a number with a list's length)."""
-    rule_and_lists = [
+    rule_and_lists: list[dict[str, Any]] = [
         {"properties": {"tasks": {"maxItems": 1}, "seeds": {"minItems": 2}}},
         {"properties": {"settings": {"properties": {"final_test_tasks": {"minimum": 1}}}}},
         {
@@ -127,7 +127,7 @@ def stopping_rule_fits() -> list[dict[str, Any]]:
             ]
         },
     ]
-    seeds_cover_pairs = [
+    seeds_cover_pairs: list[dict[str, Any]] = [
         {
             "if": {"properties": {"stopping_rule": {"properties": {"max_pairs": {"minimum": m}}}}},
             "then": {"properties": {"seeds": {"minItems": m}}},

@@ -68,11 +68,14 @@ class Client:
         name: str | None = None,
         tags: list[str] | None = None,
         note: str | None = None,
+        stopping_rule: dict[str, Any] | None = None,
     ) -> list[int]:
         """Queue tasks x algorithms x seeds (with `settings` for every run), the sweep named,
-        tagged and annotated where given; their ids."""
+        tagged and annotated where given, stopped by its `stopping_rule` where given (a
+        sequential sweep, docs/API.md); their ids."""
         body = dict(tasks=tasks, algorithms=algorithms, seeds=seeds, priority=priority)
-        body |= {k: v for k, v in dict(name=name, tags=tags, note=note).items() if v is not None}
+        given = dict(name=name, tags=tags, note=note, stopping_rule=stopping_rule)
+        body |= {k: v for k, v in given.items() if v is not None}
         made = self.api.sweep({**body, "settings": settings or {}})
         return [int(e["id"]) for e in made["experiments"]]
 

@@ -158,3 +158,15 @@ def test_a_sweep_stops_itself_when_answered_and_cancels_what_is_left(tmp_path, d
         }
         cancelled = api.get(f"/experiments/{runs[-1]['id']}").json()
         assert "answered after" in cancelled["history"][-1]["reason"]
+        report = api.get(after["links"]["report"].replace("format=html", "format=md")).text
+        assert report.startswith("### Stopping rule") and "equivalent within the margin" in report
+        assert (
+            api.get(after["links"]["report"].replace("format=html", "format=json")).json()[
+                "sequential"
+            ]["verdict"]
+            == "equivalent"
+        )
+        page = api.get(after["links"]["report"]).text
+        assert f"<img src='{after['links']['looks']}'" in page
+        figure = api.get(after["links"]["looks"])
+        assert figure.headers["content-type"] == "image/svg+xml" and b"<svg" in figure.content

@@ -253,3 +253,26 @@ def test_a_resume_point_keeps_rows_and_checkpoints_but_not_the_kept_policies(tmp
     assert count(fresh / "metarl.sqlite", "metrics") == 3
     restore_resume_point(data, point)  # a surviving database is not replaced
     assert count(data / "metarl.sqlite", "policy_snapshots") == 3
+
+
+def test_a_sequential_study_runs_its_sweep_until_the_rule_answers_and_records_it(tmp_path):
+    """Two tiny pairs through the service's sequential sweep: both pairs recorded, the
+    answer (whatever it is) in sequential.json, SEQUENTIAL.md and looks.svg, and STUDY.md
+    finished; a rerun adopts the sweep and runs nothing again."""
+    command = [sys.executable, "benchmarks/study.py", "--study", "smoke-sequential"]
+    command += ["--poll", "0.5", "--results", str(tmp_path / "results")]
+    command += ["--data", str(tmp_path / "data")]
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    out = tmp_path / "results" / "smoke-sequential"
+    state = json.loads((out / "sequential.json").read_text())
+    assert state["state"] == "stopped" and state["looks"][-1]["pairs"] == 2, state
+    recorded = sorted(p.name for p in (out / "runs").glob("*.csv"))
+    assert recorded == ["delta-s0.csv", "delta-s1.csv", "maml-s0.csv", "maml-s1.csv"]
+    assert (out / "SEQUENTIAL.md").read_text().startswith("### Stopping rule")
+    assert (out / "looks.svg").read_text().lstrip().startswith("<?xml")
+    summary = (out / "STUDY.md").read_text()
+    assert "UNFINISHED" not in summary and state["summary"] in summary
+    again = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert "sweep 1\n" in again.stdout and "recorded" not in again.stdout, again.stdout

@@ -44,6 +44,7 @@ SWEEP_LINKS = {
     "self": sweep_link("read_sweep"),
     "csv": sweep_link("read_sweep_csv"),
     "plot": sweep_link("sweep_plot", fmt="svg"),
+    "looks": sweep_link("sweep_looks_plot", fmt="svg"),
     "report": Link("sweep_report", {"sweep_id": ID}, "format=html"),
     "compare": Link("compare_page", query=f"sweep={ID}"),
 }

@@ -11,6 +11,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from core.report import PHASES, Run, ema
+from core.sequential import Design, Look
 
 COLOURS = {"maml": "tab:blue", "maml-spsa-delta": "tab:orange", "maml-spsa-track": "tab:green"}
 OTHER_COLOURS = ("tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
@@ -89,6 +90,52 @@ def render(
         else:
             ax.text(0.5, 0.5, "no metrics yet", ha="center", va="center", transform=ax.transAxes)
     fig.suptitle(title)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=fmt, metadata=METADATA[fmt])
+    return buffer.getvalue()
+
+
+def render_looks(
+    arms: tuple[str, str], design: Design, looks: list[Look], fmt: str, title: str
+) -> bytes:
+    """A sequential sweep's looks: the repeated interval of A - B at each (bars, clipped
+    where unbounded), the margin, and where the mean would have had to be to stop: beyond
+    the dashed lines for a difference, inside the dotted ones for equivalence."""
+    fig = Figure(figsize=(6, 3.6))
+    ax = fig.subplots()
+    m = design.margin
+    half = np.array([k.high - k.mean for k in looks], dtype=float)
+    # The scale of the narrower intervals: the early, very wide ones are clipped.
+    narrow = [abs(v) for k in looks if k.high - k.mean <= 4 * m for v in (k.low, k.high)]
+    limit = min(1.0, max([3 * m, *narrow]) * 1.2)
+    ax.axhline(0, color="black", linewidth=0.8)
+    for sign in (1, -1):
+        ax.axhline(sign * m, color="grey", linestyle=":", linewidth=1)
+    if looks:
+        pairs = [k.pairs for k in looks]
+        means = np.array([k.mean for k in looks])
+        low, high = np.clip(means - half, -limit, limit), np.clip(means + half, -limit, limit)
+        ax.vlines(pairs, low, high, color=colour(arms[0]), linewidth=2, label="repeated interval")
+        ax.plot(pairs, means, "o", color=colour(arms[0]), label=f"{arms[0]} - {arms[1]}")
+        stop = np.clip(half, 0, limit)
+        ax.plot(pairs, stop, "--", color="tab:red", linewidth=1, label="difference beyond")
+        ax.plot(pairs, -stop, "--", color="tab:red", linewidth=1)
+        equivalent = np.where(half < m, m - half, np.nan)
+        ax.plot(pairs, equivalent, ":_", color="tab:green", label="equivalent inside")
+        ax.plot(pairs, -equivalent, ":_", color="tab:green")
+    else:
+        ax.text(0.5, 0.5, "no look yet", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlim(0, design.looks[-1] + 1)
+    ax.set_xticks(list(design.looks))
+    ax.tick_params(axis="x", labelsize=7)
+    ax.set_ylim(-limit, limit)
+    ax.set_xlabel("pairs (planned looks ticked)")
+    ax.set_ylabel(f"difference, ±{m:g} margin dotted")
+    ax.grid(alpha=0.3)
+    if looks:
+        ax.legend(fontsize=7, loc="upper right")
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format=fmt, metadata=METADATA[fmt])

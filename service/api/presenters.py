@@ -30,7 +30,7 @@ from service.api.schemas import (
 from service.storage import queue
 from service.storage.models import Experiment, MetricRow, Sweep
 from service.storage.results import summaries_of, sweep_members, sweep_status_counts
-from service.storage.sequential import sequential_state
+from service.storage.sequential import SequentialState, sequential_state
 from service.storage.status import Status
 
 SWEEP_CSV_COLUMNS = ("experiment_id", "owner", "task", "algorithm", "seed", *CSV_COLUMNS)
@@ -134,13 +134,15 @@ def finite(value: float) -> float | None:
 
 def present_sequential(session: Session, sweep: Sweep) -> SequentialOut | None:
     state = sequential_state(session, sweep)
-    if state is None:
-        return None
+    return None if state is None else sequential_out(state)
+
+
+def sequential_out(state: SequentialState) -> SequentialOut:
     return SequentialOut(
         rule=state.rule,
         state="running" if state.verdict == Verdict.GO_ON else "stopped",
         verdict=state.verdict,
-        summary=in_words(state.rule, state.design, state.looks),
+        summary=in_words(state.rule.arms, state.design, state.looks),
         planned_looks=list(state.design.looks),
         bounds=[finite(b) for b in state.design.bounds],
         looks=[

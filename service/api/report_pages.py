@@ -5,10 +5,12 @@ writes them out (the API's report pages, and each study's report.md and report.h
 from __future__ import annotations
 
 import html
+import math
 
 from core.envs import set_classes
 from core.paired import Interval, Paired, Spread
 from core.report import EVALUATION_STATISTICS, PHASES, Report
+from core.sequential import Design, Look, StoppingRule, in_words
 
 
 def fmt(value: float | None, pattern: str = "{:.3f}") -> str:
@@ -234,6 +236,36 @@ def sections(report: Report) -> list[tuple[str, str, list[list[str]]]]:
     return out
 
 
+Section = tuple[str, str, list[list[str]]]  # heading, caption, rows (the header first)
+
+
+def interval_cell(look: Look) -> str:
+    if not math.isfinite(look.high - look.low):
+        return "unbounded (this look cannot stop)"
+    return f"[{look.low:+.4f}, {look.high:+.4f}]"
+
+
+def look_rows(looks: list[Look]) -> list[list[str]]:
+    """A sequential design's looks as text cells, the header first."""
+    rows = [["pairs", "mean A - B", "sd", "bound c_k", "repeated interval", "decision"]]
+    for k in looks:
+        bound = fmt(k.bound, "{:.2f}") if math.isfinite(k.bound) else "-"
+        rows.append([str(k.pairs), f"{k.mean:+.3f}", fmt(k.sd), bound, interval_cell(k), k.verdict])
+    return rows
+
+
+def sequential_section(rule: StoppingRule, design: Design, looks: list[Look]) -> Section:
+    """A sweep's stopping rule, its looks so far and its answer in words."""
+    a, b = rule.arms
+    caption = (
+        f"{in_words(rule.arms, design, looks)}. "
+        f"Rule: {a} - {b} of {rule.statistic}, paired by seed; alpha {design.alpha:g}, "
+        f"margin ±{design.margin:g}, {rule.spending} spending, looks after "
+        f"{', '.join(map(str, design.looks))} pairs (docs/ALGORITHM.md, Sequential sweeps)"
+    )
+    return ("Stopping rule", caption, look_rows(looks))
+
+
 def _unfinished_note(report: Report) -> str:
     return f"Not finished (left out): runs {report.unfinished}" if report.unfinished else ""
 
@@ -244,9 +276,10 @@ def markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
     return lines + ["| " + " | ".join(row) + " |" for row in rows]
 
 
-def to_markdown(report: Report) -> str:
+def to_markdown(report: Report, first: Section | None = None) -> str:
+    """The report's sections, after `first` where given (a sequential sweep's)."""
     lines: list[str] = []
-    for heading, caption, (header, *rows) in sections(report):
+    for heading, caption, (header, *rows) in [*([first] if first else []), *sections(report)]:
         lines += [f"### {heading}", "", caption, ""]
         lines += markdown_table(header, rows)
         lines.append("")
@@ -260,10 +293,12 @@ def to_html(
     title: str,
     curves: str | None = None,
     links: list[tuple[str, str]] | None = None,
+    first: tuple[Section, str] | None = None,
 ) -> str:
     """The report as one HTML page; `curves`: the address of its learning-curve figure;
     `links`: (text, address) pairs shown above it, where the report is one of a service's
-    pages (the dashboard, its runs)."""
+    pages (the dashboard, its runs); `first`: a section before the rest, with the address of
+    its figure (a sequential sweep's looks)."""
     e = html.escape
     parts = [
         f"<!doctype html><meta charset='utf-8'><title>{e(title)} report</title>",
@@ -274,8 +309,12 @@ def to_html(
         anchors = " · ".join(f"<a href='{e(href)}'>{e(text)}</a>" for text, href in links)
         parts.append(f"<nav class='links'>{anchors}</nav>")
     parts.append(f"<h1>{e(title)}</h1>")
-    for heading, caption, (header, *rows) in sections(report):
-        parts.append(f"<h2>{e(heading)}</h2><p>{e(caption)}</p><table><tr>")
+    figures = {} if first is None else {first[0][0]: first[1]}
+    for heading, caption, (header, *rows) in [*([first[0]] if first else []), *sections(report)]:
+        parts.append(f"<h2>{e(heading)}</h2><p>{e(caption)}</p>")
+        if heading in figures:
+            parts.append(f"<img src='{e(figures[heading])}' alt='{e(heading)}'>")
+        parts.append("<table><tr>")
         parts += [f"<th>{e(h)}</th>" for h in header]
         parts.append("</tr>")
         parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in rows]

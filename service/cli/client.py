@@ -124,6 +124,20 @@ class ApiClient:
     def sweep_csv(self, sweep_id: int) -> str:
         return self._call("GET", self._link(self.sweep_status(sweep_id), "csv")).text
 
+    def sweeps(self) -> list[dict[str, Any]]:
+        """Every sweep, newest first (up to 500)."""
+        found: list[dict[str, Any]] = self._call("GET", "/sweeps", params={"limit": 500}).json()
+        return found
+
+    def sweep_report(self, sweep_id: int) -> str:
+        """The sweep's report as Markdown."""
+        link = self._link(self.sweep_status(sweep_id), "report").replace("format=html", "")
+        return self._call("GET", link, params={"format": "md"}).text
+
+    def sweep_looks(self, sweep_id: int) -> bytes:
+        """A sequential sweep's looks figure (SVG)."""
+        return self._call("GET", self._link(self.sweep_status(sweep_id), "looks")).content
+
     def policy(self, experiment_id: int, epoch: int | None = None) -> bytes:
         params = {} if epoch is None else {"epoch": epoch}
         link = self._link(self.experiment(experiment_id), "policy")

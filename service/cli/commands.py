@@ -7,6 +7,7 @@ flags, which load the spec, cost nothing to a REST command.
 from __future__ import annotations
 
 import argparse
+import json
 import re
 from collections.abc import Callable
 
@@ -153,6 +154,17 @@ def submit_arguments(p: argparse.ArgumentParser) -> None:
     add_client_flags(p)
 
 
+def json_object(text: str) -> dict:
+    """A flag's JSON object; anything else is a usage error, not a traceback."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise argparse.ArgumentTypeError(f"not JSON: {error}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError("a JSON object is needed, e.g. '{\"margin\": 0.05}'")
+    return value
+
+
 def sweep_arguments(p: argparse.ArgumentParser) -> None:
     from core.spec import ALGORITHMS
     from service.cli.spec_flags import add_spec_flags
@@ -162,6 +174,14 @@ def sweep_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", nargs="+", type=int, required=True)
     add_spec_flags(p, per_run=False)
     p.add_argument("--priority", type=int, default=0, help=f"of each run: {PRIORITY_HELP}")
+    p.add_argument(
+        "--stopping-rule",
+        type=json_object,
+        default=None,
+        metavar="JSON",
+        help='a sequential sweep: e.g. \'{"arms": ["maml-spsa-delta", "maml"], "margin": 0.05}\' '
+        "(pairs run seed by seed; it stops once answered: docs/ALGORITHM.md)",
+    )
     add_label_flags(p, "sweep")
     add_client_flags(p)
 

@@ -91,11 +91,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         "priority": args.priority,
         **labels_given(args),
     }
+    if args.stopping_rule is not None:
+        body["stopping_rule"] = args.stopping_rule
     sweep = client(args).sweep(body)
     print(
         f"sweep {sweep['id']}: {len(sweep['experiments'])} experiments "
         f"({', '.join(str(e['id']) for e in sweep['experiments'])})"
     )
+    if sweep["sequential"] is not None:
+        print(f"  stopping rule: {sweep['sequential']['summary']}")
     return 0
 
 
@@ -212,6 +216,8 @@ def cmd_list(args: argparse.Namespace) -> int:
     order = "desc" if args.desc else "asc"
     page = api.experiments(**filters, sort=args.sort, order=order, limit=args.limit)
     print_table(RUN_HEADER, [run_row(e) for e in page["items"]])
+    if args.sweep is not None and (state := api.sweep_status(args.sweep)["sequential"]):
+        print(f"sweep {args.sweep}, {state['state']}: {state['summary']}")
     print(
         f"({len(page['items'])} of {page['total']}; best: highest meta-test success, final: "
         "the last epoch's final meta-test, gain: post- minus pre-adaptation meta-train "

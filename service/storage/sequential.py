@@ -67,14 +67,14 @@ def paired_differences(
     }
     column = METRIC[rule.statistic]
     ids = [experiment_id for experiment_id, _ in members.values()]
-    scores = dict(
+    scores: dict[int, float] = dict(
         session.execute(
             select(MetricRow.experiment_id, column).where(
                 MetricRow.experiment_id.in_(ids), column.is_not(None)
             )
         ).all()
     )
-    differences = []
+    differences: list[float] = []
     for seed in sweep.request["seeds"][:pairs]:
         pair = [members[(seed, arm)] for arm in rule.arms]
         missing = [

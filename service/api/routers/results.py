@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict
+from textwrap import fill
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, HTTPException, Path, Query, Response
@@ -11,6 +12,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 from core.envs import GOALS_PER_CLASS, MAX_HELD_OUT_CLASSES, n_tasks
 from core.policy import policy_file
 from core.report import Run, build_report
+from core.sequential import Design, in_words
 from core.video import record, to_gif
 from service.api.deps import (
     ExperimentDep,
@@ -21,19 +23,21 @@ from service.api.deps import (
     VideosDep,
 )
 from service.api.links import Links
-from service.api.plots import render
-from service.api.presenters import metric_dicts
-from service.api.report_pages import to_html, to_markdown
+from service.api.plots import render, render_looks
+from service.api.presenters import metric_dicts, sequential_out
+from service.api.report_pages import sequential_section, to_html, to_markdown
 from service.api.schemas import MAX_COMPARED, error_responses
 from service.storage import checkpoints
 from service.storage.models import Experiment
 from service.storage.results import experiments_by_id, metric_rows_of
+from service.storage.sequential import SequentialState, sequential_state
 from service.storage.status import Status
 
 router = APIRouter(
     tags=["results"], dependencies=[ReadAccess], responses=error_responses(400, 401, 404, 413, 429)
 )
 MEDIA = {"svg": "image/svg+xml", "png": "image/png"}
+NO_RULE = Design(0.05, 0.05, (2,), (0.0,))  # the axes of an empty looks figure
 Format = Annotated[str, Path(pattern="^(svg|png)$")]
 
 
@@ -68,6 +72,23 @@ def experiment_plot(experiment: ExperimentDep, fmt: Format, session: SessionDep)
 def sweep_plot(sweep: SweepDep, fmt: Format, session: SessionDep) -> Response:
     runs = load_runs(session, list(sweep.experiments))
     return Response(render(runs, fmt, f"sweep {sweep.id}"), media_type=MEDIA[fmt])
+
+
+@router.get(
+    "/sweeps/{sweep_id}/looks.{fmt}",
+    response_class=Response,
+    responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}},
+)
+def sweep_looks_plot(sweep: SweepDep, fmt: Format, session: SessionDep) -> Response:
+    """A sequential sweep's repeated intervals after each look, its boundaries and margin
+    (a note on an empty figure for a sweep without a stopping rule)."""
+    state = sequential_state(session, sweep)
+    if state is None:
+        image = render_looks(("-", "-"), NO_RULE, [], fmt, f"sweep {sweep.id}: no stopping rule")
+    else:
+        title = f"sweep {sweep.id}: {in_words(state.rule.arms, state.design, state.looks)}"
+        image = render_looks(state.rule.arms, state.design, state.looks, fmt, fill(title, 75))
+    return Response(image, media_type=MEDIA[fmt])
 
 
 EpochQuery = Annotated[
@@ -190,22 +211,32 @@ def report_response(
     accept: str,
     links: Links,
     compare: str,
+    sequential: tuple[SequentialState, str] | None = None,
 ) -> Response:
     """The report in the format asked for (or that a browser reads); as a page, it links to
-    the dashboard, the comparison of its runs (`compare`) and each run's page."""
+    the dashboard, the comparison of its runs (`compare`) and each run's page. A sequential
+    sweep's report opens with its stopping rule (with the address of its looks figure)."""
     if format is None:  # a link opened in a browser reads as a page
         format = "html" if accept.split(",")[0].strip().startswith("text/html") else "json"
     report = build_report(runs, threshold)
+    first = None
+    if sequential is not None:
+        state, figure = sequential
+        first = (sequential_section(state.rule, state.design, state.looks), figure)
     if format == "md":
-        return PlainTextResponse(to_markdown(report), media_type="text/markdown")
+        text = to_markdown(report, None if first is None else first[0])
+        return PlainTextResponse(text, media_type="text/markdown")
     if format == "html":
         pages = [("all experiments", links.dashboard), ("compare these runs", compare)]
         pages += [
             (f"experiment {r.experiment_id}", links.experiment(r.experiment_id)["page"])
             for r in runs
         ]
-        return HTMLResponse(to_html(report, title, curves=curves, links=pages))
-    return JSONResponse(asdict(report))
+        return HTMLResponse(to_html(report, title, curves=curves, links=pages, first=first))
+    body = asdict(report)
+    if sequential is not None:
+        body["sequential"] = sequential_out(sequential[0]).model_dump(mode="json")
+    return JSONResponse(body)
 
 
 @router.get(
@@ -223,9 +254,18 @@ def sweep_report(
 ) -> Response:
     runs = load_runs(session, list(sweep.experiments))
     own = links.sweep(sweep.id)
-    title = f"sweep {sweep.id}"
+    title = f"sweep {sweep.id}" + (f": {sweep.name}" if sweep.name else "")
+    state = sequential_state(session, sweep)
     return report_response(
-        runs, title, own["plot"], format, threshold, accept, links, compare=own["compare"]
+        runs,
+        title,
+        own["plot"],
+        format,
+        threshold,
+        accept,
+        links,
+        compare=own["compare"],
+        sequential=None if state is None else (state, own["looks"]),
     )
 
 

@@ -98,7 +98,7 @@ async function refresh() {
   }
   const sweeps = await (await fetch("/sweeps")).json();
   $("#sweeps tbody").innerHTML = sweeps.map((s) => `<tr><td>${s.id} ${labels(s)}</td>
-    <td class="grid">${sweepGrid(s.request)}</td><td>${sweepStatus(s.counts)}</td>
+    <td class="grid">${sweepGrid(s.request)}</td><td>${sweepStatus(s.counts)}${stoppingRule(s.sequential)}</td>
     <td><a href="${s.links.csv}">csv</a> <a href="${s.links.plot}">plot</a>
     <a href="${s.links.report}">report</a> <a class="compare" href="${s.links.compare}">compare</a></td></tr>`).join("");
 }
@@ -111,6 +111,15 @@ function sweepStatus(counts) {
   const words = Object.entries(counts).map(([k, n]) => `${n} ${esc(k)}`).join(", ");
   return `<span class="bar"><div style="width:${pct}%"></div></span>
     <span class="sweep-status">${words || "empty"}</span>`;
+}
+
+// A sequential sweep's state under its status: "stopping rule: stopped, equivalent", the
+// answer in words as its title.
+function stoppingRule(state) {
+  if (!state) return "";
+  const what = state.state === "running" ? "running" : `stopped, ${state.verdict}`;
+  return `<div class="stopping-rule" title="${esc(state.summary)}">stopping rule: ${esc(what)}
+    after ${state.looks.length ? state.looks[state.looks.length - 1].pairs : 0} pairs</div>`;
 }
 
 function select(id) {
