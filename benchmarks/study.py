@@ -532,10 +532,10 @@ def write_outputs(study: Study, out: Path) -> None:
         seeds = [s for a, s in study.runs() if a == arm and (a, s) in done]
         lines.append(f"| {arm} | `{json.dumps(fields)}` | {seeds} |")
     lines += ["", f"Missing: {', '.join(missing) or 'none'}", ""]
-    if (state := sequential_answer(study, out)) is not None:
+    if (answer := sequential_answer(study, out)) is not None:
         lines += [
-            f"Stopping rule `{json.dumps(study.stopping_rule)}`, {state['state']}: "
-            f"{state['summary']}. Runs of later seeds were cancelled by the rule and are not "
+            f"Stopping rule `{json.dumps(study.stopping_rule)}`, {answer['state']}: "
+            f"{answer['summary']}. Runs of later seeds were cancelled by the rule and are not "
             "missing (SEQUENTIAL.md, looks.svg)",
             "",
         ]
