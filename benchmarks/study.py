@@ -248,6 +248,24 @@ STUDIES = {
         pre_registered=True,
         plan="ml10-peer",
     ),
+    # Pre-registered (results/reach-v3-sequential/PLAN.md): the paper's SPSA-Delta against
+    # maml, one sequential sweep that stops once its stopping rule answers (issue #52).
+    "reach-v3-sequential": Study(
+        name="reach-v3-sequential",
+        common=dict(task="reach-v3", env_backend="batched", **CHEAP_CURVATURE_FIELDS, **STUDY_2E6),
+        arms={"maml": {"algorithm": "maml"}, "paper-delta": {"algorithm": "maml-spsa-delta"}},
+        seeds=tuple(range(100, 116)),
+        pre_registered=True,
+        stopping_rule={
+            "arms": ["maml-spsa-delta", "maml"],
+            "statistic": "final_test_success",
+            "alpha": 0.05,
+            "margin": 0.05,
+            "max_pairs": 16,
+            "look_every": 1,
+            "spending": "obrien-fleming",
+        },
+    ),
     # Seconds long: checks the script itself (tests/test_study.py), and its sequential mode.
     "smoke-sequential": Study(
         name="smoke-sequential",

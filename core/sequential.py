@@ -130,7 +130,11 @@ class StoppingRule(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    arms: tuple[Algorithm, Algorithm] = Field(
+    # A list, not a tuple: JSON Schema's prefixItems is beyond what the contract test's
+    # generator reads.
+    arms: list[Algorithm] = Field(
+        min_length=2,
+        max_length=2,
         description="the two algorithms compared, [A, B]: each seed's difference is A - B",
         json_schema_extra={"uniqueItems": True},
     )
@@ -165,10 +169,15 @@ class StoppingRule(BaseModel):
 
     @field_validator("arms")
     @classmethod
-    def _two_arms(cls, value: tuple[str, str]) -> tuple[str, str]:
+    def _two_arms(cls, value: list[str]) -> list[str]:
         if value[0] == value[1]:
             raise ValueError("the two arms must differ")
         return value
+
+    @property
+    def pair(self) -> tuple[str, str]:
+        """(A, B)."""
+        return self.arms[0], self.arms[1]
 
     def design(self, seeds: int) -> Design:
         pairs = seeds if self.max_pairs is None else self.max_pairs

@@ -110,7 +110,7 @@ def cross_field_rules(sweep: bool = False) -> list[dict[str, Any]]:
 
 def stopping_rule_fits() -> list[dict[str, Any]]:
     """A sweep's stopping rule against its lists: one task; its arms are the sweep's two
-    algorithms; a final meta-test to score; at least max_pairs seeds (one clause a value, as
+    algorithms; a final meta-test to score; at least max_pairs seeds (an alternative a value:
     JSON Schema cannot compare a number with a list's length)."""
     rule_and_lists: list[dict[str, Any]] = [
         {"properties": {"tasks": {"maxItems": 1}, "seeds": {"minItems": 2}}},
@@ -127,11 +127,19 @@ def stopping_rule_fits() -> list[dict[str, Any]]:
             ]
         },
     ]
-    seeds_cover_pairs: list[dict[str, Any]] = [
-        {
-            "if": {"properties": {"stopping_rule": {"properties": {"max_pairs": {"minimum": m}}}}},
-            "then": {"properties": {"seeds": {"minItems": m}}},
-        }
-        for m in range(3, MAX_PAIRS + 1)
-    ]
-    return rule_and_lists + seeds_cover_pairs
+    # max_pairs unset (null or absent), or at most m with at least m seeds, for some m: one
+    # alternative a value, as an anyOf (nested if/then clauses multiply when canonicalised).
+    unset = {"properties": {"stopping_rule": {"properties": {"max_pairs": {"type": "null"}}}}}
+    seeds_cover_pairs: dict[str, Any] = {
+        "anyOf": [unset]
+        + [
+            {
+                "properties": {
+                    "stopping_rule": {"properties": {"max_pairs": {"maximum": m}}},
+                    "seeds": {"minItems": m},
+                }
+            }
+            for m in range(2, MAX_PAIRS + 1)
+        ]
+    }
+    return [*rule_and_lists, seeds_cover_pairs]

@@ -40,6 +40,7 @@ ACCESS = {
     ("GET", "/sweeps/{sweep_id}"): READ,
     ("GET", "/sweeps/{sweep_id}/metrics.csv"): READ,
     ("GET", "/sweeps/{sweep_id}/plot.{fmt}"): READ,
+    ("GET", "/sweeps/{sweep_id}/looks.{fmt}"): READ,
     ("GET", "/sweeps/{sweep_id}/report"): READ,
     ("GET", "/reports"): READ,
     ("POST", "/experiments"): SUBMIT,

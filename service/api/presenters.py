@@ -142,7 +142,7 @@ def sequential_out(state: SequentialState) -> SequentialOut:
         rule=state.rule,
         state="running" if state.verdict == Verdict.GO_ON else "stopped",
         verdict=state.verdict,
-        summary=in_words(state.rule.arms, state.design, state.looks),
+        summary=in_words(state.rule.pair, state.design, state.looks),
         planned_looks=list(state.design.looks),
         bounds=[finite(b) for b in state.design.bounds],
         looks=[

@@ -256,9 +256,9 @@ def look_rows(looks: list[Look]) -> list[list[str]]:
 
 def sequential_section(rule: StoppingRule, design: Design, looks: list[Look]) -> Section:
     """A sweep's stopping rule, its looks so far and its answer in words."""
-    a, b = rule.arms
+    a, b = rule.pair
     caption = (
-        f"{in_words(rule.arms, design, looks)}. "
+        f"{in_words(rule.pair, design, looks)}. "
         f"Rule: {a} - {b} of {rule.statistic}, paired by seed; alpha {design.alpha:g}, "
         f"margin ±{design.margin:g}, {rule.spending} spending, looks after "
         f"{', '.join(map(str, design.looks))} pairs (docs/ALGORITHM.md, Sequential sweeps)"

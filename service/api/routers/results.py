@@ -86,8 +86,8 @@ def sweep_looks_plot(sweep: SweepDep, fmt: Format, session: SessionDep) -> Respo
     if state is None:
         image = render_looks(("-", "-"), NO_RULE, [], fmt, f"sweep {sweep.id}: no stopping rule")
     else:
-        title = f"sweep {sweep.id}: {in_words(state.rule.arms, state.design, state.looks)}"
-        image = render_looks(state.rule.arms, state.design, state.looks, fmt, fill(title, 75))
+        title = f"sweep {sweep.id}: {in_words(state.rule.pair, state.design, state.looks)}"
+        image = render_looks(state.rule.pair, state.design, state.looks, fmt, fill(title, 75))
     return Response(image, media_type=MEDIA[fmt])
 
 

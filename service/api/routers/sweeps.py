@@ -83,7 +83,7 @@ def refuse_unfit_rule(sweep: SweepIn) -> None:
     unknown = [arm for arm in rule.arms if arm not in sweep.algorithms]
     if unknown:
         msg = f"arm {unknown[0]!r} is not one of the sweep's algorithms {sweep.algorithms}"
-        problems.append((("stopping_rule", "arms"), msg, list(rule.arms)))
+        problems.append((("stopping_rule", "arms"), msg, rule.arms))
     elif len(sweep.algorithms) != 2:
         msg = "a sweep with a stopping rule runs its two arms and nothing else"
         problems.append((("algorithms",), msg, sweep.algorithms))
