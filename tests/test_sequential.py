@@ -58,7 +58,7 @@ def test_decide_stops_at_the_first_look_that_answers():
     looks = decide(design, same)
     assert looks[-1].verdict == Verdict.EQUIVALENT and looks[-1].pairs < 8
     assert all(k.verdict == Verdict.GO_ON for k in looks[:-1])
-    assert -0.05 < looks[-1].low and looks[-1].high < 0.05
+    assert looks[-1].low > -0.05 and looks[-1].high < 0.05
     better = [0.30, 0.32, 0.29, 0.31, 0.30, 0.33]
     assert decide(design, better)[-1].verdict == Verdict.DIFFERENCE
     noisy = [0.2, -0.2, 0.25, -0.15, 0.1, -0.3, 0.2, -0.1]
