@@ -702,7 +702,8 @@ def record_run(
     (out / "runs" / f"{run_name(arm, seed)}.pt").write_bytes(api.policy(e["id"]))
     print(f"recorded {name} (experiment {e['id']})", flush=True)
     try:
-        write_outputs(study, out)
+        if study.stopping_rule is None:  # a sequential study's, once it has stopped
+            write_outputs(study, out)
     except Exception as error:  # the run is on disk; --report-only rebuilds the rest
         print(f"the report was not rebuilt ({error!r}); run --report-only", flush=True)
     if commit:
@@ -738,14 +739,16 @@ def run_sequential(
     study: Study, results: Path, api: ApiClient, poll: float, retries: int, commit: bool
 ) -> None:
     """A sequential study: its sweep runs pair by pair until its rule answers; each run is
-    recorded as it succeeds, a failed one retried; the sweep's looks and answer are written
-    to sequential.json, SEQUENTIAL.md (the sweep's report) and looks.svg after each."""
+    recorded as it succeeds, a failed one retried. Only the service reads the looks while
+    the sweep runs: this prints how many pairs are complete, never an interval, and writes
+    the looks and the answer (sequential.json, SEQUENTIAL.md: the sweep's report, looks.svg)
+    once the sweep has stopped."""
     out = results / study.name
     arm_of = {fields["algorithm"]: arm for arm, fields in study.arms.items()}
     sweep_id = sequential_sweep(study, api)["id"]
     retried: dict[int, int] = {}
     given_up: set[int] = set()
-    written = None
+    pairs_done = -1
     while True:
         sweep = api.sweep_status(sweep_id)
         stopped = sweep["sequential"]["state"] == "stopped"
@@ -761,16 +764,21 @@ def run_sequential(
                 continue
             if not retried_again(api, e, retried, retries):
                 given_up.add(e["id"])
-        if sweep["sequential"] != written:
-            written = sweep["sequential"]
-            (out / "sequential.json").write_text(json.dumps(written, indent=1) + "\n")
+        if len(sweep["sequential"]["differences"]) != pairs_done:
+            pairs_done = len(sweep["sequential"]["differences"])
+            print(f"{study.name}: {pairs_done} pairs complete", flush=True)
+        active = [e for e in sweep["experiments"] if e["status"] in ("queued", "running")]
+        if stopped and not active:
+            state = sweep["sequential"]
+            (out / "sequential.json").write_text(json.dumps(state, indent=1) + "\n")
             (out / "SEQUENTIAL.md").write_text(api.sweep_report(sweep_id))
             (out / "looks.svg").write_bytes(api.sweep_looks(sweep_id))
-            print(f"{study.name}: {written['summary']}", flush=True)
+            write_outputs(study, out)
+            print(f"{study.name}: {state['summary']}", flush=True)
             if commit:
-                commit_recorded(out, f"study {study.name}: {written['summary']}")
-        active = [e for e in sweep["experiments"] if e["status"] in ("queued", "running")]
-        if not active and (stopped or given_up):
+                commit_recorded(out, f"study {study.name}: stopped, {state['verdict']}")
+            return
+        if not active and given_up:
             return
         time.sleep(poll)
 
@@ -878,10 +886,12 @@ def main() -> None:
             if args.resume_point is not None:
                 save_resume_point(server.data_dir, args.resume_point)
                 if args.commit:
-                    commit_recorded(args.resume_point.parent, "study: the resume point (#51)")
+                    name = args.suite or studies[0].name
+                    commit_recorded(args.resume_point.parent, f"study: the resume point of {name}")
     for study in studies:
-        write_outputs(study, args.results / study.name)
-        print(f"wrote {args.results / study.name}")
+        if study.stopping_rule is None or sequential_answer(study, args.results / study.name):
+            write_outputs(study, args.results / study.name)  # a sequential one's once stopped
+            print(f"wrote {args.results / study.name}")
 
 
 def save_resume_point(data: Path, target: Path) -> None:
