@@ -139,6 +139,14 @@ def test_newest_experiments_come_first_and_older_ones_page_in_with_filters(serve
         },
     ).json()
     ids = sorted(e["id"] for e in sweep["experiments"])
+    sequential = {  # a sweep with a stopping rule: its state under its status
+        "tasks": ["reach-v3"],
+        "algorithms": ["maml", "maml-spsa-delta"],
+        "seeds": [0, 1],
+        "settings": {**TINY_FIELDS, "epochs": 1},
+        "stopping_rule": {"arms": ["maml-spsa-delta", "maml"], "margin": 0.1},
+    }
+    assert api.post("/sweeps", json=sequential).status_code == 201
     browser.get(server.url + "/")
 
     def shown(experiment_id: int) -> bool:
@@ -161,6 +169,12 @@ def test_newest_experiments_come_first_and_older_ones_page_in_with_filters(serve
     )
     assert all("{" not in w and w.split()[0].isdigit() for w in words), words
     assert any(w.endswith(("queued", "running", "succeeded")) for w in words), words
+    rules = browser.execute_script(
+        "return [...document.querySelectorAll('#sweeps .stopping-rule')]"
+        ".map(e => [e.textContent.replace(/\\s+/g, ' ').trim(), e.title])"
+    )
+    first_look = "No look yet: the first is after 2 pairs"
+    assert rules == [["stopping rule: running, 0 pairs complete", first_look]], rules
     wait_for(
         lambda: "plot.svg" in browser.execute_script("return document.getElementById('curve').src"),
         what="a curve with nothing picked",

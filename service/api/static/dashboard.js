@@ -113,13 +113,14 @@ function sweepStatus(counts) {
     <span class="sweep-status">${words || "empty"}</span>`;
 }
 
-// A sequential sweep's state under its status: "stopping rule: stopped, equivalent", the
-// answer in words as its title.
+// A sequential sweep's state under its status ("stopping rule: stopped after 13 pairs,
+// equivalent"), the answer in words as its title.
 function stoppingRule(state) {
   if (!state) return "";
-  const what = state.state === "running" ? "running" : `stopped, ${state.verdict}`;
-  return `<div class="stopping-rule" title="${esc(state.summary)}">stopping rule: ${esc(what)}
-    after ${state.looks.length ? state.looks[state.looks.length - 1].pairs : 0} pairs</div>`;
+  const what = state.state === "running"
+    ? `running, ${state.differences.length} pairs complete`
+    : `stopped after ${state.looks[state.looks.length - 1].pairs} pairs, ${state.verdict}`;
+  return `<div class="stopping-rule" title="${esc(state.summary)}">stopping rule: ${esc(what)}</div>`;
 }
 
 function select(id) {
