@@ -107,7 +107,7 @@ def test_every_link_is_a_route_the_app_serves_with_the_method_it_takes(api):
     body = {"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [1], "settings": {}}
     sweep = api.post("/sweeps", json=body).json()
     links = [*experiment["links"].items(), *sweep["links"].items()]
-    assert len(links) == 15
+    assert len(links) == 16
     for rel, link in links:
         path, _, query = link.partition("?")
         method = "POST" if rel in ("cancel", "retry") else "GET"

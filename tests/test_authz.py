@@ -49,6 +49,7 @@ ACCESS = {
     ("PATCH", "/sweeps/{sweep_id}"): OWN,
     ("POST", "/experiments/{experiment_id}/cancel"): OWN,
     ("POST", "/experiments/{experiment_id}/retry"): OWN,
+    ("POST", "/sweeps/{sweep_id}/cancel"): OWN,
     ("GET", "/audit"): ADMIN,
 }
 CALLERS = ("anonymous", "revoked", "reader", "owner", "other", "admin")

@@ -170,3 +170,59 @@ def test_a_sweep_stops_itself_when_answered_and_cancels_what_is_left(tmp_path, d
         assert f"<img src='{after['links']['looks']}'" in page
         figure = api.get(after["links"]["looks"])
         assert figure.headers["content-type"] == "image/svg+xml" and b"<svg" in figure.content
+
+
+def test_a_whole_sweep_is_cancelled_at_once_and_its_finished_runs_stay(tmp_path):
+    """POST /sweeps/{id}/cancel: queued runs cancelled with the reason, a running one asked
+    to stop, a finished one kept; once every run has finished, a 409."""
+    from service.storage import queue
+    from service.storage.db import make_engine, make_sessionmaker
+    from service.storage.status import Status
+
+    body = {"tasks": ["reach-v3"], "algorithms": ["maml"], "seeds": [0, 1, 2, 3]}
+    with client_for(tmp_path) as api:
+        sweep = api.post("/sweeps", json={**body, "settings": TINY_FIELDS}).json()
+        first, second, *_ = sorted(e["id"] for e in sweep["experiments"])
+        sessions = make_sessionmaker(make_engine(f"sqlite:///{tmp_path / 'metarl.sqlite'}"))
+        with sessions() as session:
+            finish_with_score(session, first, 0.5)
+            assert queue.claim_next(session, "w", 60).id == second
+        cancelled = api.post(f"/sweeps/{sweep['id']}/cancel")
+        assert cancelled.status_code == 200, cancelled.text
+        assert cancelled.json()["counts"] == {"succeeded": 1, "running": 1, "cancelled": 2}
+        running = api.get(f"/experiments/{second}").json()
+        assert running["cancel_requested"]
+        last = api.get(f"/experiments/{sweep['experiments'][-1]['id']}").json()
+        assert last["history"][-1]["reason"] == f"sweep {sweep['id']} cancelled on request"
+        with sessions() as session:
+            queue.finish(session, second, "w", Status.CANCELLED, "cancelled on request")
+        again = api.post(f"/sweeps/{sweep['id']}/cancel")
+        assert again.status_code == 409 and "has finished" in again.json()["detail"]
+
+
+@pytest.mark.subprocess
+def test_the_cli_queues_a_sequential_sweep_says_its_state_and_cancels_it(tmp_path):
+    from tests.conftest import Server, metarl
+
+    server = Server(tmp_path, {"METARL_RUN_WORKERS": "false"}).start()
+    try:
+        url = ["--url", server.url]
+        flags = ["--tasks", "reach-v3", "--algorithms", "maml", "maml-spsa-delta"]
+        flags += ["--seeds", "0", "1", "2", "--epochs", "1"]
+        rule = '{"arms": ["maml-spsa-delta", "maml"], "margin": 0.05}'
+        made = metarl("sweep", *flags, "--stopping-rule", rule, *url)
+        assert made.returncode == 0, made.stderr
+        assert "6 experiments" in made.stdout
+        assert "stopping rule: No look yet: the first is after 2 pairs" in made.stdout
+        listed = metarl("list", "--sweep", "1", *url)
+        assert "sweep 1, running: No look yet" in listed.stdout, listed.stdout
+        cancelled = metarl("cancel", "1", "--sweep", *url)
+        assert cancelled.returncode == 0 and "sweep 1: 6 cancelled" in cancelled.stdout
+        bad = metarl("sweep", *flags, "--stopping-rule", "[1]", *url)
+        assert bad.returncode == 2 and "a JSON object is needed" in bad.stderr
+        assert "Traceback" not in bad.stderr
+        unfit = metarl("sweep", *flags, "--stopping-rule", '{"arms": ["maml"], "margin": 0}', *url)
+        assert unfit.returncode != 0 and "margin" in unfit.stderr + unfit.stdout
+        assert "Traceback" not in unfit.stderr
+    finally:
+        server.stop()

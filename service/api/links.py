@@ -45,6 +45,7 @@ SWEEP_LINKS = {
     "csv": sweep_link("read_sweep_csv"),
     "plot": sweep_link("sweep_plot", fmt="svg"),
     "looks": sweep_link("sweep_looks_plot", fmt="svg"),
+    "cancel": sweep_link("cancel_sweep"),
     "report": Link("sweep_report", {"sweep_id": ID}, "format=html"),
     "compare": Link("compare_page", query=f"sweep={ID}"),
 }

@@ -163,6 +163,11 @@ class ApiClient:
         cancelled: dict[str, Any] = self._call("POST", link).json()
         return cancelled
 
+    def cancel_sweep(self, sweep_id: int) -> dict[str, Any]:
+        link = self._link(self.sweep_status(sweep_id), "cancel")
+        cancelled: dict[str, Any] = self._call("POST", link).json()
+        return cancelled
+
     def retry(self, experiment_id: int) -> dict[str, Any]:
         link = self._link(self.experiment(experiment_id), "retry")
         retried: dict[str, Any] = self._call("POST", link).json()

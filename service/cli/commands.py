@@ -165,6 +165,11 @@ def json_object(text: str) -> dict:
     return value
 
 
+def cancel_arguments(p: argparse.ArgumentParser) -> None:
+    id_arguments(p)
+    p.add_argument("--sweep", action="store_true", help="ID is a sweep: cancel all its runs")
+
+
 def sweep_arguments(p: argparse.ArgumentParser) -> None:
     from core.spec import ALGORITHMS
     from service.cli.spec_flags import add_spec_flags
@@ -336,7 +341,11 @@ COMMANDS: dict[str, tuple[str, str, Callable[[argparse.ArgumentParser], None]]] 
         "run:cmd_evaluate",
         evaluate_arguments,
     ),
-    "cancel": ("cancel a queued or running experiment", "remote:cmd_cancel", id_arguments),
+    "cancel": (
+        "cancel a queued or running experiment, or every run of a sweep",
+        "remote:cmd_cancel",
+        cancel_arguments,
+    ),
     "priority": ("move an experiment in the queue", "remote:cmd_priority", priority_arguments),
     "retry": ("queue a failed or cancelled experiment again", "remote:cmd_retry", id_arguments),
 }

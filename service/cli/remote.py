@@ -255,6 +255,11 @@ def cmd_video(args: argparse.Namespace) -> int:
 
 
 def cmd_cancel(args: argparse.Namespace) -> int:
+    if args.sweep:
+        sweep = client(args).cancel_sweep(args.id)
+        counts = ", ".join(f"{n} {status}" for status, n in sorted(sweep["counts"].items()))
+        print(f"sweep {sweep['id']}: {counts} (running ones stop after their epoch)")
+        return 0
     print_experiment(client(args).cancel(args.id))
     return 0
 

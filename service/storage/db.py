@@ -5,11 +5,11 @@ from __future__ import annotations
 import os
 import stat
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import CursorResult, Engine, Executable, create_engine, event
 from sqlalchemy.orm import Session, sessionmaker
 
 from service.files import open_private, private_folder
@@ -109,3 +109,8 @@ def backup_sqlite(url: str, target: Path) -> None:
     finally:
         copy.close()
         source.close()
+
+
+def changed(session: Session, statement: Executable) -> CursorResult[Any]:
+    """Run an UPDATE; its result says how many rows it changed (`rowcount`)."""
+    return cast(CursorResult[Any], session.execute(statement))

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import contextlib
 from datetime import timedelta
-from typing import Any, cast
+from typing import Any
 
-from sqlalchemy import ColumnElement, CursorResult, Executable, func, select, update
+from sqlalchemy import ColumnElement, func, select, update
 from sqlalchemy.orm import Session
 
 from core.metrics import EpochMetrics
 from service.storage.checkpoints import encode_state, keeps_policy
+from service.storage.db import changed
 from service.storage.models import (
     Checkpoint,
     Experiment,
@@ -38,11 +39,6 @@ def moving(move: str, to: Status) -> ColumnElement[bool]:
     sources, targets = MOVES[move]
     assert to in targets, (move, to)
     return Experiment.status.in_(sorted(sources))
-
-
-def changed(session: Session, statement: Executable) -> CursorResult[Any]:
-    """Run an UPDATE; its result says how many rows it changed (`rowcount`)."""
-    return cast(CursorResult[Any], session.execute(statement))
 
 
 class LeaseLostError(Exception):

@@ -14,6 +14,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from core.sequential import Design, Look, StoppingRule, Verdict, decide
+from service.storage.db import changed
 from service.storage.models import METRIC, Experiment, MetricRow, StatusEvent, Sweep, utcnow
 from service.storage.status import Status
 
@@ -116,9 +117,16 @@ def stop_if_answered(session: Session, sweep_id: int) -> None:
     sweep.verdict, sweep.verdict_pairs = state.verdict, state.looks[-1].pairs
     sweep.decided_at = utcnow()
     reason = f"sweep {sweep.id} answered after {sweep.verdict_pairs} pairs: {state.verdict}"
+    cancel_members(session, sweep.id, reason)
+
+
+def cancel_members(session: Session, sweep_id: int, reason: str) -> int:
+    """The sweep's queued runs cancelled at once (with `reason` in their history), its
+    running ones asked to stop after their epoch; finished ones stay. Not committed. How
+    many were queued or running."""
     queued = session.scalars(
         update(Experiment)
-        .where(Experiment.sweep_id == sweep.id, Experiment.status == Status.QUEUED)
+        .where(Experiment.sweep_id == sweep_id, Experiment.status == Status.QUEUED)
         .values(status=Status.CANCELLED, finished_at=utcnow())
         .returning(Experiment.id)
     ).all()
@@ -126,8 +134,10 @@ def stop_if_answered(session: Session, sweep_id: int) -> None:
         session.add(
             StatusEvent(experiment_id=experiment_id, status=Status.CANCELLED, reason=reason)
         )
-    session.execute(
+    running = changed(
+        session,
         update(Experiment)
-        .where(Experiment.sweep_id == sweep.id, Experiment.status == Status.RUNNING)
-        .values(cancel_requested=True)
+        .where(Experiment.sweep_id == sweep_id, Experiment.status == Status.RUNNING)
+        .values(cancel_requested=True),
     )
+    return len(queued) + running.rowcount

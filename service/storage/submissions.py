@@ -19,8 +19,9 @@ from sqlalchemy.orm import Session
 
 from core.spec import ExperimentSpec
 from service.settings import Settings
+from service.storage.db import changed
 from service.storage.models import AdmissionLock, Experiment, Sweep, utcnow
-from service.storage.queue import add_event, changed, count_queued
+from service.storage.queue import add_event, count_queued
 from service.storage.status import Status
 from service.storage.users import ensure_user_room
 

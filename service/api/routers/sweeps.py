@@ -1,11 +1,12 @@
-"""/sweeps: tasks x algorithms x seeds in one transaction, and their long-format CSV."""
+"""/sweeps: tasks x algorithms x seeds in one transaction (or a sequential comparison),
+their long-format CSV, and cancelling a whole sweep."""
 
 from __future__ import annotations
 
 import itertools
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Response, status
+from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 
@@ -37,7 +38,7 @@ from service.api.schemas import (
 )
 from service.storage import queue, submissions
 from service.storage.results import page_of_sweeps, sweep_rows
-from service.storage.sequential import stored_design
+from service.storage.sequential import cancel_members, stored_design
 
 router = APIRouter(
     prefix="/sweeps",
@@ -156,6 +157,22 @@ def update_sweep(
 ) -> SweepOut:
     """Change the sweep's name, tags or note; a field left out stays as it is."""
     queue.relabel(session, sweep, changes.given())
+    session.refresh(sweep)
+    return present_sweep(session, links, sweep)
+
+
+@router.post(
+    "/{sweep_id}/cancel",
+    response_model=SweepOut,
+    responses={409: {"description": "every run of the sweep has finished"}},
+)
+def cancel_sweep(sweep: ChangeableSweep, session: SessionDep, links: LinksDep) -> SweepOut:
+    """Cancel every queued run of the sweep at once and ask its running ones to stop after
+    their epoch; its finished runs stay (each can be retried)."""
+    if not cancel_members(session, sweep.id, f"sweep {sweep.id} cancelled on request"):
+        session.rollback()
+        raise HTTPException(status.HTTP_409_CONFLICT, f"every run of sweep {sweep.id} has finished")
+    session.commit()
     session.refresh(sweep)
     return present_sweep(session, links, sweep)
 
