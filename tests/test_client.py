@@ -129,3 +129,22 @@ def test_runs_are_named_tagged_and_annotated_from_the_cli_and_found_by_tag(clien
     assert refused.returncode == 1 and "tags" in refused.stderr
     nothing = metarl("label", str(first), "--url", url)
     assert nothing.returncode == 2 and "give --name" in nothing.stderr
+
+
+def test_the_notebook_example_of_the_api_docs_runs_as_written(client):
+    """docs/API.md's example, taken from the page and run against this service (after the
+    first test's runs): its per-arm table counts the finished reach-v3 runs. What it
+    queues is cancelled afterwards (a whole sweep at once)."""
+    from tests.conftest import ROOT
+
+    page = (ROOT / "docs" / "API.md").read_text()
+    start = page.index("```python\nfrom service.client import Client")
+    code = page[start + len("```python\n") : page.index("```", start + 3)]
+    code = code.replace('Client("http://127.0.0.1:8000")', f"Client({client.api.url!r})")
+    assert code.count(client.api.url) == 1
+    names: dict = {}
+    exec(compile(code, "docs/API.md", "exec"), names)
+    table = names["by_arm"]["final_test_success"].agg(["mean", "std", "count"])
+    assert table.loc["maml", "count"] == 2
+    client.api.cancel_sweep(client.api.experiment(names["ids"][0])["sweep_id"])
+    client.api.cancel(names["one"])
