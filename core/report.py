@@ -7,12 +7,13 @@ env steps and wall time at which a run first reaches a success threshold.
 
 The maximum over noisy evaluations grows with their number, so it is biased upwards. The
 evaluation section adds, per run, the mean of the last 3 meta-tests and the final meta-test
-on all held-out tasks, and for each of the three statistics, across seeds, each arm's paired
-difference to the baseline (seeds paired: the same seed gives both arms the same initial
-policy and task draws): its mean, the two-sided paired t test's 95 % interval and p, the
-exact sign-flip p (every assignment of signs to the per-seed differences), the percentile
-bootstrap interval beside them (at small n it is too narrow), and the smallest effect this
-many seeds find with 80 % power at the differences' sd. Every sd is the sample sd (n - 1).
+(on the spec's `final_test_tasks` held-out tasks, all 50 of ML1's by default), and for each
+of the three statistics, across seeds, each arm's paired difference to the baseline (seeds
+paired: the same seed gives both arms the same initial policy and task draws): its mean, the
+two-sided paired t test's 95 % interval and p, the exact sign-flip p (every assignment of
+signs to the per-seed differences), the percentile bootstrap interval beside them (at small
+n it is too narrow), and the smallest effect this many seeds find with 80 % power at the
+differences' sd. Every sd is the sample sd (n - 1).
 
 The weights section shows, per run of a weighting arm, how far the relative weights moved
 and whether they followed the per-task signal that fed them.
@@ -83,14 +84,14 @@ def last_mean(run: Run, k: int = 3) -> float | None:
 
 
 def final_score(run: Run) -> float | None:
-    """The final meta-test on all held-out tasks (the last epoch's row)."""
+    """The final meta-test on `final_test_tasks` held-out tasks (the last epoch's row)."""
     return run.rows[-1].get("final_test_success") if run.rows else None
 
 
 EVALUATION_STATISTICS: dict[str, tuple[str, Callable[[Run], float | None]]] = {
     "max": ("max over meta-tests (the paper's)", lambda run: max_success(run, "test")),
     "last3": ("mean of the last 3 meta-tests", last_mean),
-    "final": ("final meta-test, all held-out tasks", final_score),
+    "final": ("final meta-test (final_test_tasks held-out tasks)", final_score),
 }
 
 

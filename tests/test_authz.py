@@ -28,6 +28,7 @@ ACCESS = {
     ("GET", "/docs"): PUBLIC,
     ("GET", "/redoc"): PUBLIC,
     ("GET", "/ui/vendor/{name}"): PUBLIC,
+    ("GET", "/favicon.ico"): PUBLIC,
     ("GET", "/experiments"): READ,
     ("GET", "/experiment-groups"): READ,
     ("GET", "/experiments/{experiment_id}"): READ,

@@ -50,6 +50,7 @@ def browser():
     ):
         options.add_argument(flag)
     options.binary_location = shutil.which("chromium") or "/usr/bin/chromium"
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})  # the console, read back
     driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
     yield driver
     driver.quit()
@@ -691,3 +692,18 @@ def test_the_api_docs_render_from_the_services_own_files(server, browser):
     assert "metarl" in text and "/experiment-groups" in text
     assert fetched_elsewhere() == []
     browser.save_screenshot(str(ARTIFACTS / "redoc.png"))
+
+
+def test_no_page_logs_an_error_in_the_console(server, browser):
+    """Every page of the service, opened in Chromium: nothing refused by the CSP, no
+    missing file (the icon included), no script error."""
+    api = httpx.Client(base_url=server.url, timeout=30)
+    created = api.post("/experiments", json={"task": "reach-v3", **TINY_FIELDS}).json()
+    pages = ["/", created["links"]["page"], f"/ui/compare?ids={created['id']}", "/docs", "/redoc"]
+    browser.get_log("browser")  # what earlier tests left
+    for page in pages:
+        browser.get(server.url + page)
+        time.sleep(3)  # the page's scripts run and fetch
+        errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
+        assert errors == [], (page, errors)
+    assert api.get("/favicon.ico").headers["content-type"] == "image/png"

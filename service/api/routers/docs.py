@@ -34,6 +34,13 @@ def redoc() -> str:
     return REDOC_PAGE
 
 
+@router.get("/favicon.ico")
+def favicon() -> FileResponse:
+    """What a browser asks every site for: the pages' icon (theirs name it; this is for the
+    ones that do not, and for the browser's own first request)."""
+    return vendor_file("favicon.png")
+
+
 @router.get("/ui/vendor/{name}")
 def vendor_file(name: str) -> FileResponse:
     """A library's file, by name from a fixed list; browsers may keep it a day."""

@@ -27,6 +27,13 @@ function lineTraces(lines) {
 // Draw (or redraw in place) a chart of `lines` into `element`. options: xTitle, yTitle,
 // yRange ([low, high], else automatic), note (a line of text under the title), logToggle.
 function lineChart(element, lines, options) {
+  if (!lines.some((line) => line.y.some((v) => v != null))) {
+    // Nothing to draw yet: plotly would draw empty traces as NaN paths (a console error).
+    Plotly.purge(element);
+    element.innerHTML = `<p class="no-values">${options.yTitle}: no values yet</p>`;
+    return;
+  }
+  if (element.querySelector(".no-values")) element.innerHTML = "";
   const layout = {
     margin: {l: 64, r: 16, t: options.note ? 44 : 24, b: 96},
     height: options.height || 320,
