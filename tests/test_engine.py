@@ -142,6 +142,10 @@ def test_metarl_run_end_to_end(tmp_path, algorithm):
     assert result.stdout.count("epoch ") == 2
     rows = list(csv.DictReader((out / "metrics.csv").open()))
     assert [int(r["epoch"]) for r in rows] == [0, 1]
+    # The lines number the epochs as the CSV does, and the last gives the final meta-test.
+    assert "epoch    0 of 0-1" in result.stdout and "epoch    1 of 0-1" in result.stdout
+    final = float(rows[-1]["final_test_success"])
+    assert f"final meta-test: success {final:.3f} (sampled actions)" in result.stdout
     assert tuple(rows[0]) == CSV_COLUMNS
     assert [int(r["env_steps"]) for r in rows] == [200, 400]
     for r in rows:

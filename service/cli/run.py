@@ -19,15 +19,22 @@ from service.files import PRIVATE_FILE, open_private, write_private
 
 
 def format_progress(m: EpochMetrics, epochs: int, seconds_so_far: float, epochs_done: int) -> str:
-    """One line per epoch: a progress bar, success before/after adaptation and at meta-test."""
+    """One line per epoch, numbered from 0 as metrics.csv numbers it: a progress bar, success
+    before/after adaptation and at meta-test; after the last, the final meta-test's score."""
     eta = seconds_so_far / max(epochs_done, 1) * (epochs - m.epoch - 1)
     filled = round(20 * (m.epoch + 1) / epochs)
     test = "  -  " if m.test_success is None else f"{m.test_success:.2f}"
+    final = ""
+    if m.final_test_success is not None:
+        mean = m.final_test_success_mean_action
+        final = f"\nfinal meta-test: success {m.final_test_success:.3f} (sampled actions)" + (
+            "" if mean is None else f", {mean:.3f} (mean action)"
+        )
     return (
-        f"[{'#' * filled}{'.' * (20 - filled)}] epoch {m.epoch + 1:>4}/{epochs}  "
+        f"[{'#' * filled}{'.' * (20 - filled)}] epoch {m.epoch:>4} of 0-{epochs - 1}  "
         f"steps {m.env_steps:.2e}  success pre {m.train_success_pre:.2f} "
         f"post {m.train_success_post:.2f} test {test}  kl {m.mean_kl:.4f} ls {m.ls_step:>2}  "
-        f"{m.epoch_seconds:6.1f} s  ETA {int(eta // 60)}m{int(eta % 60):02d}s"
+        f"{m.epoch_seconds:6.1f} s  ETA {int(eta // 60)}m{int(eta % 60):02d}s{final}"
     )
 
 
