@@ -218,8 +218,14 @@ def test_the_command_line_client(server, tmp_path):
     out = tmp_path / "results.csv"
     results = metarl("results", experiment_id, "--csv", "--out", str(out), *url)
     assert results.returncode == 0 and len(out.read_text().strip().splitlines()) == 3
-    as_json = metarl("results", experiment_id, *url)
-    assert [row["epoch"] for row in json.loads(as_json.stdout)] == [0, 1]
+    as_json = metarl("results", experiment_id, "--json", *url)
+    rows = json.loads(as_json.stdout)
+    assert [row["epoch"] for row in rows] == [0, 1]
+    table = metarl("results", experiment_id, *url).stdout.splitlines()
+    assert table[0].split()[:3] == ["epoch", "env_steps", "train_success_pre"]
+    assert [line.split()[0] for line in table[1:3]] == ["0", "1"]
+    final = rows[-1]["final_test_success"]
+    assert f"{final:.3f}" in table[2] and f"final {final:.3f}" in watched.stdout
     listing = metarl("list", "--status", "succeeded", *url)
     assert any(line.split()[0] == experiment_id for line in listing.stdout.splitlines()[1:-1])
 

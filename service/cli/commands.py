@@ -233,7 +233,9 @@ def list_arguments(p: argparse.ArgumentParser) -> None:
 
 def results_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("id", type=int)
-    p.add_argument("--csv", action="store_true", help="CSV instead of JSON")
+    shape = p.add_mutually_exclusive_group()
+    shape.add_argument("--csv", action="store_true", help="every column, as CSV")
+    shape.add_argument("--json", action="store_true", help="every column, as JSON")
     p.add_argument("--sweep", action="store_true", help="ID is a sweep: long-format CSV")
     p.add_argument("--out", default=None, help="write to this file")
     add_client_flags(p)

@@ -54,10 +54,15 @@ def print_experiment(e: dict[str, Any]) -> None:
     eta = "" if e.get("eta_seconds") is None else f"  ETA {e['eta_seconds'] / 60:.1f} min"
     priority = f"  priority {e['priority']}" if e.get("priority") else ""
     owner = f"  ({e['owner']})" if e.get("owner") else ""
+    scores = "".join(
+        f"  {what} {e[key]:.3f}"
+        for what, key in (("best", "best_test_success"), ("final", "final_test_success"))
+        if e.get(key) is not None
+    )
     print(
         f"experiment {e['id']}: {e['status']}  {e['task']} {e['algorithm']} seed {e['seed']}  "
         f"epoch {e['epochs_done']}/{e['epochs_total']}  steps {e['env_steps']:.2e}"
-        f"{eta}{priority}{owner}{labels_text(e)}"
+        f"{scores}{eta}{priority}{owner}{labels_text(e)}"
     )
     if e.get("note"):
         print(f"  note: {e['note']}")
@@ -136,6 +141,26 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 def figure(value: float | None, pattern: str = "{:.3f}") -> str:
     return "-" if value is None else pattern.format(value)
+
+
+# What `metarl results ID` prints by default: an epoch's progress, success and optimisation.
+RESULT_COLUMNS = (
+    "epoch",
+    "env_steps",
+    "train_success_pre",
+    "train_success_post",
+    "test_success",
+    "final_test_success",
+    "mean_kl",
+    "ls_step",
+    "epoch_seconds",
+)
+
+
+def fmt_cell(value: Any) -> str:
+    if value is None:
+        return "-"
+    return f"{value:.3f}" if isinstance(value, float) else str(value)
 
 
 def print_table(header: list[str], rows: list[list[str]]) -> None:
@@ -232,8 +257,13 @@ def cmd_results(args: argparse.Namespace) -> int:
         text = api.sweep_csv(args.id)
     elif args.csv:
         text = api.metrics_csv(args.id)
-    else:
+    elif args.json:
         text = json.dumps(api.metrics(args.id), indent=2)
+    else:
+        rows = [[fmt_cell(r.get(c)) for c in RESULT_COLUMNS] for r in api.metrics(args.id)]
+        print_table(list(RESULT_COLUMNS), rows)
+        print("(every column: --csv or --json)")
+        return 0
     if args.out:
         write_private(Path(args.out), text)
         print(f"wrote {args.out}")
