@@ -215,6 +215,10 @@ def test_the_command_line_client(server, tmp_path):
     experiment_id = submitted.stdout.split()[1].rstrip(":")
     watched = metarl("status", experiment_id, "--watch", "--interval", "0.5", *url)
     assert watched.returncode == 0 and "succeeded" in watched.stdout.splitlines()[-1]
+    log = server.log.read_text()  # the server says when it is ready, when a run starts and ends
+    assert "ready: worker pool" in log
+    assert f"experiment {experiment_id} starts: reach-v3 maml seed" in log
+    assert f"experiment {experiment_id} succeeded: " in log
     out = tmp_path / "results.csv"
     results = metarl("results", experiment_id, "--csv", "--out", str(out), *url)
     assert results.returncode == 0 and len(out.read_text().strip().splitlines()) == 3

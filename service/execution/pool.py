@@ -70,7 +70,8 @@ class WorkerPool:
         ]
         for thread in self._threads:
             thread.start()
-        log.info("worker pool %s started with %d slots", self.worker_id, slots)
+        # The line to wait for: the API answers before the pool is up (Ray takes seconds).
+        log.info("ready: worker pool %s started with %d slots", self.worker_id, slots)
 
     def slot_count(self) -> int:
         """`max_running`, or for `auto` as many experiments as the cluster's CPUs hold at
@@ -164,8 +165,18 @@ class WorkerPool:
                 if state is not None:
                     runner.restore(state, next_epoch)
                     log.info("experiment %d resumes at epoch %d", experiment_id, next_epoch)
+                else:
+                    log.info(
+                        "experiment %d starts: %s %s seed %d, %d epochs",
+                        experiment_id,
+                        spec.task,
+                        spec.arm,
+                        spec.seed,
+                        spec.epochs,
+                    )
                 status, reason = self._train(experiment_id, spec, runner)
             self._leave(experiment_id, status, reason)
+            log.info("experiment %d %s: %s", experiment_id, status, reason)
         except queue.LeaseLostError:
             log.warning("experiment %d: lease lost; another pool owns it now", experiment_id)
         except Exception as error:
