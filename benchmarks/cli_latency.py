@@ -4,9 +4,9 @@
 
 Starts `metarl serve --no-workers` on a fresh data directory, queues one experiment, then
 runs each command `--rounds` times as a new process (the installed console script's code,
-`python -m service.cli`) and prints the median, min and max seconds of each. The REST
-commands and `--version` load no torch, Meta-World or Ray; `submit --help` does (its flags
-come from the spec) and is timed for comparison.
+`python -m service.cli`) and prints the median, min and max seconds of each. No REST
+command loads torch, Meta-World or Ray: `submit` and `sweep` take their spec flags from
+service/cli/spec_flags.json (tests/test_service.py checks the import log).
 """
 
 from __future__ import annotations
@@ -25,13 +25,14 @@ sys.path.insert(0, str(ROOT))
 from service.cli.local import LocalService  # noqa: E402
 
 
-def seconds(args: list[str]) -> float:
+def seconds(args: list[str], refused: bool = False) -> float:
+    """Wall seconds of one command; it must succeed (or, `refused`, exit 1 with a message)."""
     started = time.perf_counter()
     done = subprocess.run(
         [sys.executable, "-m", "service.cli", *args], capture_output=True, text=True, cwd=ROOT
     )
     elapsed = time.perf_counter() - started
-    if done.returncode != 0:
+    if done.returncode != (1 if refused else 0):
         raise RuntimeError(f"metarl {' '.join(args)} failed: {done.stderr[-2000:]}")
     return elapsed
 
@@ -51,11 +52,13 @@ def main() -> None:
                 "list --group-by task arm": ["list", "--group-by", "task", "arm", *url],
                 "status 1": ["status", "1", *url],
                 "results 1 --csv": ["results", "1", "--csv", *url],
-                "submit --help (loads the spec)": ["submit", "--help"],
+                "submit --help": ["submit", "--help"],
+                "submit (a refused spec)": ["submit", "--task", "nope-v3", *url],
+                "sweep --help": ["sweep", "--help"],
             }
             print(f"metarl commands, wall seconds over {rounds} rounds (median, min, max)")
             for name, args in commands.items():
-                times = [seconds(args) for _ in range(rounds)]
+                times = [seconds(args, refused="refused" in name) for _ in range(rounds)]
                 print(
                     f"  {name:32s} {statistics.median(times):6.2f}  "
                     f"{min(times):6.2f}  {max(times):6.2f}"

@@ -1,25 +1,30 @@
-"""docs/SPEC.md and docs/METRICS.md, written from their one declaration each: the spec's
-fields (core/spec.py) and the metric row's columns (core/metrics.py).
+"""docs/SPEC.md, docs/METRICS.md and the CLI's spec flags (service/cli/spec_flags.json),
+written from their one declaration each: the spec's fields (core/spec.py) and the metric
+row's columns (core/metrics.py).
 
-    python -m service.reference           # write both
-    python -m service.reference --check   # exit 1 if either differs from what it would write
+    python -m service.reference           # write them
+    python -m service.reference --check   # exit 1 if any differs from what it would write
 
 `tests/test_docs.py` runs the check in CI, so the tables cannot drift from the code.
 """
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args, get_origin
 
 from pydantic.fields import FieldInfo
 
 from core.metrics import COLUMN_MEANINGS, CSV_COLUMNS, column_type
-from core.spec import ExperimentSpec
+from core.spec import SWEEP_LISTS, ExperimentSpec
+from core.spec_rules import Algorithm
 from core.weighting_spec import KINDS, SharedWeighting
+from service.cli.spec_flags import SPEC_FLAGS
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
 GENERATED = (
     "<!-- Written by `python -m service.reference`; edit the declaration, not this file. -->"
 )
@@ -139,12 +144,69 @@ def metrics_page() -> str:
     return "\n".join(lines) + "\n"
 
 
-PAGES = {"SPEC.md": spec_page, "METRICS.md": metrics_page}
+def flag_type(annotation: Any) -> tuple[str | None, list[str] | None]:
+    """(the flag's type name, its choices) for a spec field's annotation: a Literal's values
+    are choices; int, float and str, bare, Annotated or optional, are types."""
+    if get_origin(annotation) is Literal:
+        return None, [str(v) for v in get_args(annotation)]
+    while get_origin(annotation) is not None and get_origin(annotation) is not Literal:
+        inner = [a for a in get_args(annotation) if a is not type(None)]
+        annotation = inner[0]
+    if get_origin(annotation) is Literal:
+        return None, [str(v) for v in get_args(annotation)]
+    return {int: "int", float: "float", str: "str"}[annotation], None
+
+
+def spec_flags_file() -> str:
+    """service/cli/spec_flags.json: what the CLI's spec flags need of the spec, so that
+    building them imports neither the spec nor torch."""
+    fields = ExperimentSpec.model_fields
+    flags = {}
+    for name in (*SWEEP_LISTS, *SPEC_FLAGS):
+        kind, choices = flag_type(fields[name].annotation)
+        flags[name] = {
+            "type": kind,
+            "choices": choices,
+            "required": fields[name].is_required(),
+            "help": fields[name].description,
+        }
+    declared = {
+        "generated": GENERATED,
+        "per_run": list(SWEEP_LISTS),
+        "algorithms": list(get_args(Algorithm)),
+        "flags": flags,
+        "help": spec_field_help(),
+    }
+    return json.dumps(declared, indent=1) + "\n"
+
+
+def spec_field_help() -> str:
+    """Every spec field with its default and description, for --help."""
+    lines = ["spec fields (--set KEY=VALUE; defaults of the standard preset):"]
+    for name, field in ExperimentSpec.model_fields.items():
+        default = "required" if field.is_required() else f"default {field.get_default()!r}"
+        if field.default_factory is not None:
+            default = "below"
+        lines.append(f"  {name} ({default}): {field.description}")
+    lines.append("the weighting (--set weighting.KEY=VALUE; the kinds that take each):")
+    for name, (kinds, field, _) in weighting_fields().items():
+        lines.append(
+            f"  weighting.{name} ({kinds}, default {field.default!r}): {field.description}"
+        )
+    return "\n".join(lines)
+
+
+# Each generated file, by its path in the repository, and what writes it.
+PAGES = {
+    "docs/SPEC.md": spec_page,
+    "docs/METRICS.md": metrics_page,
+    "service/cli/spec_flags.json": spec_flags_file,
+}
 
 
 def stale() -> list[str]:
-    """The pages that differ from what they would be written as."""
-    return [name for name, page in PAGES.items() if (DOCS / name).read_text() != page()]
+    """The generated files that differ from what they would be written as."""
+    return [name for name, page in PAGES.items() if (ROOT / name).read_text() != page()]
 
 
 def main(argv: list[str]) -> int:
@@ -157,7 +219,7 @@ def main(argv: list[str]) -> int:
         print(__doc__)
         return 2
     for name, page in PAGES.items():
-        (DOCS / name).write_text(page())
+        (ROOT / name).write_text(page())
     return 0
 
 

@@ -11,4 +11,4 @@ def test_the_spec_and_metric_pages_are_what_their_declarations_write():
     assert all(f"| `{name}` |" in spec for name in ExperimentSpec.model_fields)
     assert all(f"| `{name}` |" in metrics for name in CSV_COLUMNS)
     assert set(COLUMN_MEANINGS) == set(CSV_COLUMNS) and all(COLUMN_MEANINGS.values())
-    assert set(PAGES) == {"SPEC.md", "METRICS.md"}
+    assert set(PAGES) == {"docs/SPEC.md", "docs/METRICS.md", "service/cli/spec_flags.json"}

@@ -5,6 +5,7 @@ import io
 import json
 import sqlite3
 import subprocess
+import sys
 from concurrent.futures import ThreadPoolExecutor
 from xml.etree import ElementTree
 
@@ -247,3 +248,39 @@ def test_the_command_line_client(server, tmp_path):
     assert "task: Value error, unknown task" in rejected.stderr and "epochs:" in rejected.stderr
     unreachable = metarl("list", "--url", "http://127.0.0.1:9")
     assert unreachable.returncode == 1 and "cannot reach the service" in unreachable.stderr
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["submit", "--help"],
+        ["sweep", "--help"],
+        ["submit", "--task", "reach-v3", "--epochs", "2", "--url", "http://127.0.0.1:9"],
+        [
+            "sweep",
+            "--tasks",
+            "reach-v3",
+            "--algorithms",
+            "maml",
+            "--seeds",
+            "0",
+            "--url",
+            "http://127.0.0.1:9",
+        ],
+    ],
+)
+def test_a_rest_command_imports_no_torch_meta_world_or_ray(command):
+    """`submit` and `sweep` build their spec flags from service/cli/spec_flags.json, not from
+    the spec: the interpreter's import log names none of the three, however the command ends
+    (its help, or a service that cannot be reached)."""
+    done = subprocess.run(
+        [sys.executable, "-X", "importtime", "-m", "service.cli", *command],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
+    imported = {line.rsplit("|", 1)[-1].strip() for line in done.stderr.splitlines() if "|" in line}
+    assert imported, done.stderr[-2000:]  # the log was read
+    assert not imported & {"torch", "metaworld", "ray", "mujoco"}, command
+    assert done.returncode in (0, 1) and "Traceback" not in done.stderr

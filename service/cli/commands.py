@@ -171,11 +171,10 @@ def cancel_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def sweep_arguments(p: argparse.ArgumentParser) -> None:
-    from core.spec import ALGORITHMS
-    from service.cli.spec_flags import add_spec_flags
+    from service.cli.spec_flags import add_spec_flags, declared
 
     p.add_argument("--tasks", nargs="+", required=True)
-    p.add_argument("--algorithms", nargs="+", required=True, choices=ALGORITHMS)
+    p.add_argument("--algorithms", nargs="+", required=True, choices=declared()["algorithms"])
     p.add_argument("--seeds", nargs="+", type=int, required=True)
     add_spec_flags(p, per_run=False)
     p.add_argument("--priority", type=int, default=0, help=f"of each run: {PRIORITY_HELP}")

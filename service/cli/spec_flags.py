@@ -1,18 +1,20 @@
 """The spec's fields as command-line flags (`metarl run`, `submit`, `sweep`): a flag of its
-own for the common ones, typed and described by `ExperimentSpec`, `--set KEY=VALUE` for the
-rest. Importing this loads the spec, and with it torch and Meta-World."""
+own for the common ones, typed and described as `ExperimentSpec` declares them, `--set
+KEY=VALUE` for the rest. They are read from spec_flags.json, which `python -m
+service.reference` writes from the spec (tests/test_docs.py checks it is current), so that
+building them loads neither torch nor Meta-World: `submit` and `sweep` answer at once."""
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 from collections.abc import Callable
-from typing import Any, cast
+from pathlib import Path
+from typing import Any
 
-from core.spec import SWEEP_LISTS, ExperimentSpec
-
-# Spec fields with a flag of their own besides the per-run ones (SWEEP_LISTS); every other
-# field goes through --set. A sweep takes the per-run ones from its own lists.
+# Spec fields with a flag of their own besides the per-run ones (task, algorithm, seed);
+# every other field goes through --set. A sweep takes the per-run ones from its own lists.
 SPEC_FLAGS: tuple[str, ...] = (
     "preset",
     "epochs",
@@ -21,11 +23,21 @@ SPEC_FLAGS: tuple[str, ...] = (
     "max_episode_steps",
     "eval_every",
 )
+DECLARED = Path(__file__).with_name("spec_flags.json")
+TYPES: dict[str, Callable[[str], Any]] = {"int": int, "float": float, "str": str}
+
+
+@functools.cache
+def declared() -> dict[str, Any]:
+    """What spec_flags.json holds: `per_run` (the per-run fields), `flags` (each flag's type,
+    choices, whether required, help), `algorithms`, and the fields' `help` for --help."""
+    found: dict[str, Any] = json.loads(DECLARED.read_text())
+    return found
 
 
 def spec_fields(args: argparse.Namespace) -> dict[str, Any]:
     fields: dict[str, Any] = parse_overrides(args.set or [])
-    for name in (*SWEEP_LISTS, *SPEC_FLAGS):
+    for name in (*declared()["per_run"], *SPEC_FLAGS):
         value = getattr(args, name, None)
         if value is not None:
             fields[name] = value
@@ -34,23 +46,19 @@ def spec_fields(args: argparse.Namespace) -> dict[str, Any]:
 
 def add_spec_flag(p: argparse.ArgumentParser, name: str) -> None:
     """`--meta-batch-size` for meta_batch_size: its type, choices and help from the spec."""
-    from typing import Literal, get_args, get_origin
-
-    field = ExperimentSpec.model_fields[name]
-    literal = get_origin(field.annotation) is Literal
-    parse = None if literal else cast(Callable[[str], Any], field.annotation)
+    flag = declared()["flags"][name]
     p.add_argument(
         "--" + name.replace("_", "-"),
-        type=parse,  # type: ignore[arg-type]  # None: argparse keeps the string
-        choices=get_args(field.annotation) if literal else None,
-        required=field.is_required(),
-        help=field.description,
+        type=TYPES[flag["type"] or "str"],  # choices are strings
+        choices=flag["choices"],
+        required=flag["required"],
+        help=flag["help"],
     )
 
 
 def add_spec_flags(p: argparse.ArgumentParser, per_run: bool = True) -> None:
     """Spec flags; a sweep sets task, algorithm and seed from its own lists instead."""
-    for name in (*(SWEEP_LISTS if per_run else ()), *SPEC_FLAGS):
+    for name in (*(declared()["per_run"] if per_run else ()), *SPEC_FLAGS):
         add_spec_flag(p, name)
     p.add_argument(
         "--set",
@@ -59,26 +67,8 @@ def add_spec_flags(p: argparse.ArgumentParser, per_run: bool = True) -> None:
         help="any other spec field, e.g. --set inner_lr=0.05 or --set weighting.kind=tilted "
         "(repeatable); the fields below",
     )
-    p.epilog = spec_field_help()
+    p.epilog = declared()["help"]
     p.formatter_class = argparse.RawDescriptionHelpFormatter
-
-
-def spec_field_help() -> str:
-    """Every spec field with its default and description, for --help."""
-    from service.reference import weighting_fields
-
-    lines = ["spec fields (--set KEY=VALUE; defaults of the standard preset):"]
-    for name, field in ExperimentSpec.model_fields.items():
-        default = "required" if field.is_required() else f"default {field.get_default()!r}"
-        if field.default_factory is not None:
-            default = "below"
-        lines.append(f"  {name} ({default}): {field.description}")
-    lines.append("the weighting (--set weighting.KEY=VALUE; the kinds that take each):")
-    for name, (kinds, field, _) in weighting_fields().items():
-        lines.append(
-            f"  weighting.{name} ({kinds}, default {field.default!r}): {field.description}"
-        )
-    return "\n".join(lines)
 
 
 def parse_overrides(pairs: list[str]) -> dict[str, Any]:
