@@ -698,7 +698,9 @@ def test_no_page_logs_an_error_in_the_console(server, browser):
     """Every page of the service, opened in Chromium: nothing refused by the CSP, no
     missing file (the icon included), no script error."""
     api = httpx.Client(base_url=server.url, timeout=30)
-    created = api.post("/experiments", json={"task": "reach-v3", **TINY_FIELDS}).json()
+    weighted = {"algorithm": "maml-spsa-delta", "weighting": {"kind": "tilted", "by": "task"}}
+    spec = {"task": "reach-v3", **TINY_FIELDS, **weighted}
+    created = api.post("/experiments", json=spec).json()
     pages = ["/", created["links"]["page"], f"/ui/compare?ids={created['id']}", "/docs", "/redoc"]
     browser.get_log("browser")  # what earlier tests left
     for page in pages:
@@ -706,4 +708,9 @@ def test_no_page_logs_an_error_in_the_console(server, browser):
         time.sleep(3)  # the page's scripts run and fetch
         errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
         assert errors == [], (page, errors)
+        if page == created["links"]["page"]:  # the weighting's long JSON wraps in its cell
+            wide, seen = browser.execute_script(
+                "return [document.documentElement.scrollWidth, window.innerWidth]"
+            )
+            assert wide <= seen, (wide, seen)
     assert api.get("/favicon.ico").headers["content-type"] == "image/png"

@@ -5,11 +5,12 @@ CDN: a lab machine without internet gets them too."""
 
 from __future__ import annotations
 
+import functools
 from importlib.resources import files
 from pathlib import Path
 
 from fastapi import APIRouter, HTTPException
-from fastapi.responses import FileResponse, HTMLResponse
+from fastapi.responses import FileResponse, HTMLResponse, Response
 
 router = APIRouter(include_in_schema=False)
 STATIC = Path(__file__).resolve().parents[1] / "static"
@@ -35,20 +36,31 @@ def redoc() -> str:
 
 
 @router.get("/favicon.ico")
-def favicon() -> FileResponse:
+def favicon() -> Response:
     """What a browser asks every site for: the pages' icon (theirs name it; this is for the
     ones that do not, and for the browser's own first request)."""
     return vendor_file("favicon.png")
 
 
 @router.get("/ui/vendor/{name}")
-def vendor_file(name: str) -> FileResponse:
-    """A library's file, by name from a fixed list; browsers may keep it a day."""
+def vendor_file(name: str) -> Response:
+    """A library's file, by name from a fixed list; browsers may keep it a day. ReDoc's
+    names its sidebar logo on a CDN, which the pages' CSP refuses (a console error on a
+    machine online, a failed fetch offline): it is served with the service's icon there."""
     if name not in VENDOR_FILES:
         raise HTTPException(404, f"no file {name}")
     folder, media_type = VENDOR_FILES[name]
-    return FileResponse(
-        Path(str(folder / name)),
-        media_type=media_type,
-        headers={"Cache-Control": "public, max-age=86400"},
-    )
+    cache = {"Cache-Control": "public, max-age=86400"}
+    if name == "redoc.standalone.js":
+        return Response(redoc_script(), media_type=media_type, headers=cache)
+    return FileResponse(Path(str(folder / name)), media_type=media_type, headers=cache)
+
+
+@functools.cache
+def redoc_script() -> bytes:
+    folder, _ = VENDOR_FILES["redoc.standalone.js"]
+    script = Path(str(folder / "redoc.standalone.js")).read_bytes()
+    return script.replace(REDOC_CDN_LOGO, b"/ui/vendor/favicon.png")
+
+
+REDOC_CDN_LOGO = b"https://cdn.redoc.ly/redoc/logo-mini.svg"
