@@ -714,3 +714,59 @@ def test_no_page_logs_an_error_in_the_console(server, browser):
             )
             assert wide <= seen, (wide, seen)
     assert api.get("/favicon.ico").headers["content-type"] == "image/png"
+
+
+def test_the_experiment_page_shows_its_scores_and_edits_its_labels(server, browser):
+    """A finished run's page: best and final success in the header; a name, tags and a note
+    typed into the page are saved (PATCH) and are there after a reload; a bad tag is
+    refused beside the form and changes nothing."""
+    api = httpx.Client(base_url=server.url, timeout=30)
+    created = api.post("/experiments", json={"task": "reach-v3", **TINY_FIELDS}).json()
+    done = wait_for(
+        lambda: (
+            (e := api.get(f"/experiments/{created['id']}").json())["status"] == "succeeded" and e
+        ),
+        what="the run",
+    )
+    browser.get(server.url + created["links"]["page"])
+    scores = wait_for(
+        lambda: browser.execute_script("return document.getElementById('scores').textContent"),
+        what="the scores",
+    )
+    assert f"final {done['final_test_success']:.3f}" in scores, scores
+
+    def fill(field: str, text: str) -> None:
+        browser.execute_script(
+            "const e = document.getElementById(arguments[0]); e.focus(); e.value = arguments[1];",
+            field,
+            text,
+        )
+
+    def saved() -> str:
+        browser.execute_script("document.querySelector('#labels button').click()")
+        return wait_for(
+            lambda: browser.execute_script(
+                "return document.getElementById('label-result').textContent"
+            ),
+            what="the answer to save",
+        )
+
+    fill("label-name", "from the page")
+    fill("label-tags", "page, edited")
+    fill("label-note", "a note typed into the page")
+    assert saved() == "saved"
+    stored = api.get(f"/experiments/{created['id']}").json()
+    assert (stored["name"], stored["tags"], stored["note"]) == (
+        "from the page",
+        ["page", "edited"],
+        "a note typed into the page",
+    )
+    browser.refresh()
+    note = wait_for(
+        lambda: browser.execute_script("return document.getElementById('label-note').value"),
+        what="the note after a reload",
+    )
+    assert note == "a note typed into the page"
+    fill("label-tags", "no spaces allowed")
+    assert saved().startswith("refused (422)")
+    assert api.get(f"/experiments/{created['id']}").json()["tags"] == ["page", "edited"]

@@ -92,6 +92,9 @@ async function refresh() {
   if (rows.length) lastEpoch = rows[rows.length - 1].epoch;
   $("#status").textContent = experiment.status;
   $("#status").className = experiment.status;
+  $("#scores").textContent = [["best", experiment.best_test_success], ["final", experiment.final_test_success]]
+    .filter(([, v]) => v != null).map(([what, v]) => `${what} ${fmt(v)}`).join(" · ");
+  showLabels(experiment);
   const eta = experiment.eta_seconds == null ? "" : `, about ${(experiment.eta_seconds / 60).toFixed(1)} min to go`;
   $("#summary").textContent = `${experiment.task}, ${experiment.spec.algorithm}, seed ${experiment.seed}: ` +
     `${experiment.epochs_done} of ${experiment.epochs_total} epochs done (numbered from 0), ${experiment.env_steps} env steps${eta}` +
@@ -113,6 +116,33 @@ async function refresh() {
   await showFamily(experiment);
   if (!FINAL.has(experiment.status)) setTimeout(refresh, 2000);  // live while it runs
 }
+
+// The name, tags and note as stored, in a form that PATCHes them (the owner's or an
+// admin's key; a refusal is shown beside it). A field being edited is left alone while the
+// page refreshes.
+let labelsShownFor = null;
+function showLabels(experiment) {
+  const form = $("#labels");
+  if (form.contains(document.activeElement) && labelsShownFor === experiment.id) return;
+  labelsShownFor = experiment.id;
+  $("#label-name").value = experiment.name ?? "";
+  $("#label-tags").value = experiment.tags.join(", ");
+  $("#label-note").value = experiment.note ?? "";
+}
+
+$("#labels").addEventListener("submit", async (event) => {
+  event.preventDefault();
+  const tags = $("#label-tags").value.split(",").map((t) => t.trim()).filter((t) => t);
+  const body = {name: $("#label-name").value.trim() || null, tags, note: $("#label-note").value.trim() || null};
+  const response = await fetch(`/experiments/${encodeURIComponent(ID)}`, {
+    method: "PATCH", headers: {"content-type": "application/json"}, body: JSON.stringify(body)});
+  const answer = await response.json();
+  const result = $("#label-result");
+  result.className = response.ok ? "" : "refused";
+  result.textContent = response.ok ? "saved" : `refused (${response.status}): ${
+    typeof answer.detail === "string" ? answer.detail : answer.detail.map((d) => `${d.loc.slice(1).join(".")}: ${d.msg}`).join("; ")}`;
+  if (response.ok) { document.activeElement.blur(); showLabels(answer); }
+});
 
 async function showAdaptation(experiment) {
   // The gain as the runs table has it while the run goes on; once it is finished, the
