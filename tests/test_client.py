@@ -74,6 +74,7 @@ def test_the_runs_table_sorts_and_groups_by_results_and_the_cli_prints_it(client
     assert reach["final_test_success"]["n"] == 2
     assert reach["final_test_success"]["mean"] == pytest.approx(sum(values) / 2)
     assert groups[1]["final_test_success"]["sd"] is None  # one run: no spread
+    assert reach["sweeps"] == [runs[reach["ids"][0]]["sweep_id"]] and groups[1]["sweeps"] == []
     by_spec = api.groups(group_by=["inner_lr"], task="reach-v3")
     assert [len(g["ids"]) for g in by_spec] == [2]
     # A weighting's field by its dotted path; a knob of another kind reads as missing.

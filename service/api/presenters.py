@@ -120,6 +120,7 @@ def group_experiments(experiments: list[ExperimentOut], fields: list[str]) -> li
         ExperimentGroup(
             key=group_key(members[0], fields),
             ids=[m.id for m in members],
+            sweeps=sorted({m.sweep_id for m in members if m.sweep_id is not None}),
             final_test_success=of(members, "final_test_success"),
             best_test_success=of(members, "best_test_success"),
             wall_seconds=of(members, "wall_seconds"),

@@ -127,6 +127,10 @@ class ExperimentGroup(BaseModel):
 
     key: dict[str, Any] = Field(description="the grouping fields' values")
     ids: list[int] = Field(description="its experiments, oldest first")
+    sweeps: list[int] = Field(
+        description="the sweeps its experiments belong to: more than one, and the group pools "
+        "runs of different sweeps (group by sweep_id to keep them apart)"
+    )
     final_test_success: Spread
     best_test_success: Spread
     wall_seconds: Spread

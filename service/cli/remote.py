@@ -224,19 +224,22 @@ def cmd_list(args: argparse.Namespace) -> int:
     }
     if args.group_by:
         groups = api.groups(group_by=args.group_by, **filters)
-        header = [*args.group_by, "runs", "final: mean ± sd (n)", "best: mean ± sd (n)"]
+        header = [*args.group_by, "runs", "sweeps", "final: mean ± sd (n)", "best: mean ± sd (n)"]
         print_table(
             header,
             [
                 [
                     *(str(g["key"][f]) for f in args.group_by),
                     str(len(g["ids"])),
+                    ",".join(map(str, g["sweeps"])) or "-",
                     spread_text(g["final_test_success"]),
                     spread_text(g["best_test_success"]),
                 ]
                 for g in groups
             ],
         )
+        if any(len(g["sweeps"]) > 1 for g in groups):
+            print("(a group with several sweeps pools their runs: --group-by sweep_id parts them)")
         return 0
     order = "desc" if args.desc else "asc"
     page = api.experiments(**filters, sort=args.sort, order=order, limit=args.limit)
