@@ -59,10 +59,12 @@ def annotate(frame: np.ndarray, lines: tuple[str, str], success: bool) -> np.nda
 
 
 GOAL_MARKER_SCALE = 2.5  # Meta-World's goal sites are 1-2 cm: a few pixels at 240 px
+# Green, opaque: Meta-World's red goal site vanished against the Sawyer arm's red.
+GOAL_MARKER_RGBA = (0.1, 0.85, 0.2, 1.0)
 
 
 def mark_goal(env: object) -> None:
-    """The goal's site larger and opaque on this env's model. A site is a marker: no
+    """The goal's site larger, green and opaque on this env's model. A site is a marker: no
     contact, no mass, so the episode is the same as without it."""
     model = env.unwrapped.model  # type: ignore[attr-defined]
     try:
@@ -70,7 +72,7 @@ def mark_goal(env: object) -> None:
     except KeyError:  # an env whose goal has no site of that name: left as it is
         return
     site.size[:] = site.size * GOAL_MARKER_SCALE
-    site.rgba[3] = 1.0
+    site.rgba[:] = GOAL_MARKER_RGBA
 
 
 def record(

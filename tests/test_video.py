@@ -37,6 +37,10 @@ def test_a_video_shows_the_per_goal_counts_episodes_frame_by_frame():
     )
     gif = Image.open(io.BytesIO(to_gif([before, after])))
     assert gif.n_frames == 10
+    # The goal is drawn green, which nothing else in the scene is (it was red, like the arm).
+    first = before.frames[0].astype(int)
+    green = (first[..., 1] > 150) & (first[..., 0] < 100) & (first[..., 2] < 100)
+    assert green.sum() > 0
 
 
 def test_a_frame_names_the_held_out_class_and_goal():
