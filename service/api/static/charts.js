@@ -35,7 +35,7 @@ function lineChart(element, lines, options) {
   }
   if (element.querySelector(".no-values")) element.innerHTML = "";
   const layout = {
-    margin: {l: 64, r: 16, t: options.note ? 44 : 24, b: 96},
+    margin: {l: 64, r: 40, t: options.note ? 44 : 24, b: 96},  // r: room for the mode bar
     height: options.height || 320,
     hovermode: "x unified",
     hoverlabel: {namelength: -1},  // whole names: arms differ at their ends
@@ -44,6 +44,7 @@ function lineChart(element, lines, options) {
     yaxis: {title: {text: options.yTitle}, range: options.yRange, zeroline: false,
             showline: true, ticks: "outside", exponentformat: "e", type: options.yType || "linear"},
     legend: {orientation: "h", y: -0.28, x: 0},  // below the plot: it never covers a line
+    modebar: {orientation: "v"},  // down the right edge: clear of the linear / log buttons
     annotations: options.note ? [{text: options.note, xref: "paper", yref: "paper", x: 0,
                                   y: 1.12, showarrow: false, xanchor: "left", font: {size: 11}}] : [],
     updatemenus: options.logToggle === false ? [] : [{
