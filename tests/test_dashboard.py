@@ -412,11 +412,9 @@ def test_a_comparison_page_puts_arms_side_by_side(server, browser):
         "maml (n=2)",
         "maml-spsa-delta (n=2) = maml, drawn dotted",
     ]
+    # One band for the two: the twin's own, stacked on it, would hide the mean.
     bands = "return document.getElementById('curves').data.filter(t => t.fill === 'tonexty')"
-    assert [b["name"] for b in browser.execute_script(bands)] == [
-        "maml ± sd",
-        "maml-spsa-delta ± sd",
-    ]
+    assert [b["name"] for b in browser.execute_script(bands)] == ["maml ± sd"]
     check_chart_axes_and_hover(browser, "curves", "epoch (from 0)", "meta-test success")
     # Only the fields that differ between the four runs.
     differing = browser.execute_script(

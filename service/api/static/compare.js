@@ -50,7 +50,8 @@ function drawCurves() {
     return {
       name: `${g.arm} (n=${g.n})` + (twin ? ` = ${twin.arm}, drawn dotted` : ""),
       x: g.points.map((p) => p.x), y: g.points.map((p) => p.mean), dash: twin ? "dot" : "solid",
-      band: banded ? {name: `${g.arm} ± sd`, low: g.points.map((p) => p.mean - (p.sd ?? 0)),
+      // A twin's band is its twin's: drawn again, the stacked fills would hide the mean.
+      band: banded && !twin ? {name: `${g.arm} ± sd`, low: g.points.map((p) => p.mean - (p.sd ?? 0)),
                       high: g.points.map((p) => p.mean + (p.sd ?? 0))} : null,
     };
   });
