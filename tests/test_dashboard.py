@@ -719,7 +719,10 @@ def test_the_experiment_page_shows_its_scores_and_edits_its_labels(server, brows
     typed into the page are saved (PATCH) and are there after a reload; a bad tag is
     refused beside the form and changes nothing."""
     api = httpx.Client(base_url=server.url, timeout=30)
-    created = api.post("/experiments", json={"task": "reach-v3", **TINY_FIELDS}).json()
+    # Ahead of what earlier tests left queued (a sweep of 231 runs).
+    created = api.post(
+        "/experiments", json={"task": "reach-v3", **TINY_FIELDS}, params={"priority": 100}
+    ).json()
     done = wait_for(
         lambda: (
             (e := api.get(f"/experiments/{created['id']}").json())["status"] == "succeeded" and e

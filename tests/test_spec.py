@@ -129,7 +129,11 @@ def test_the_flat_weighting_fields_of_stored_specs_resolve_to_the_knobs_they_ran
     for old in stored:
         weighting = ExperimentSpec.from_stored(old).weighting
         kinds.add(weighting.kind)
-        assert weighting.kind == old.get("weighting", "paper")
+        named = old.get("weighting", "paper")
+        if isinstance(named, dict):  # recorded since 0.4.0, nested: read back as it is
+            assert weighting.model_dump(mode="json") == named
+            continue
+        assert weighting.kind == named
         for flat, name in FLAT_FIELDS.items():
             if flat in old and name in type(weighting).model_fields:
                 assert getattr(weighting, name) == old[flat], (flat, old)
