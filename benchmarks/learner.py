@@ -129,29 +129,46 @@ def batch_parser(description: str) -> argparse.ArgumentParser:
     return p
 
 
+def learner_parser() -> argparse.ArgumentParser:
+    p = batch_parser(__doc__ or "")
+    p.add_argument(
+        "--modes",
+        nargs="+",
+        choices=list(MODES),
+        default=list(MODES),
+        help="the updates to time (the step gap needs exact among them)",
+    )
+    return p
+
+
 def main() -> None:
-    args = batch_parser(__doc__ or "").parse_args()
+    args = learner_parser().parse_args()
+    modes = {m: MODES[m] for m in args.modes}
     torch.set_num_threads(LEARNER_THREADS)
     pre, post = synthetic_batch(np.random.default_rng(0), args.tasks, args.episodes, args.steps)
-    seconds: dict[str, list[float]] = {m: [] for m in MODES}
+    seconds: dict[str, list[float]] = {m: [] for m in modes}
     steps: dict[str, torch.Tensor] = {}
     for _ in range(args.rounds):
-        for mode, fields in MODES.items():
+        for mode, fields in modes.items():
             spec = ExperimentSpec(
                 task="reach-v3", meta_batch_size=args.tasks, hidden_sizes=args.hidden, **fields
             )
             took, steps[mode] = step(spec, pre, post)
             seconds[mode].append(took)
-    exact = statistics.median(seconds["exact"])
     print(
         f"batch {args.tasks} x {args.episodes} x {args.steps}, hidden {args.hidden}, "
         f"{LEARNER_THREADS} threads"
     )
-    for mode in MODES:
+    for mode in modes:
         median = statistics.median(seconds[mode])
-        gap = float((steps[mode] - steps["exact"]).norm() / steps["exact"].norm())
-        print(f"{mode:<16} median {median:6.2f} s  x{exact / median:4.2f}  step gap {gap:.1e}")
-    for mode, fields in MODES.items():
+        against_exact = ""
+        if "exact" in modes:
+            gap = float((steps[mode] - steps["exact"]).norm() / steps["exact"].norm())
+            against_exact = (
+                f"  x{statistics.median(seconds['exact']) / median:4.2f}  step gap {gap:.1e}"
+            )
+        print(f"{mode:<16} median {median:6.2f} s{against_exact}")
+    for mode, fields in modes.items():
         spec = ExperimentSpec(
             task="reach-v3", meta_batch_size=args.tasks, hidden_sizes=args.hidden, **fields
         )

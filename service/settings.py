@@ -40,13 +40,21 @@ class Settings(BaseSettings):
         True, description="serve: run a worker process beside the API, restarted if it dies"
     )
     max_running: Literal["auto"] | Annotated[int, Field(ge=0, le=1024)] = Field(
-        1, description="experiments run at once; auto: as many as the Ray cluster can place"
+        "auto",
+        description="experiments run at once; auto: as many as the Ray cluster can place",
     )
     rollout_workers: int | None = Field(
         None,
         ge=1,
         le=1024,
-        description="rollout actors (1 CPU each) per experiment; default: all CPUs",
+        description="rollout actors per experiment; default: all CPUs",
+    )
+    experiments_per_cpu: int = Field(
+        2,
+        ge=1,
+        le=8,
+        description="experiments whose rollout actors share each CPU, so that one "
+        "experiment's meta-update runs while another samples; 1: a CPU each",
     )
     ray_address: str | None = Field(
         None, validation_alias=AliasChoices("RAY_ADDRESS", "METARL_RAY_ADDRESS")

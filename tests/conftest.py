@@ -2,6 +2,7 @@ import json
 import os
 import subprocess
 import sys
+from datetime import datetime
 from pathlib import Path
 
 import pytest
@@ -85,6 +86,16 @@ def wait_for(predicate, timeout: float = 300, interval: float = 0.3, what: str =
             return value
         time.sleep(interval)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+def most_at_once(intervals: list[tuple[datetime, datetime]]) -> int:
+    """The largest number of [start, end] intervals that overlap at one instant."""
+    edges = sorted([(start, 1) for start, _ in intervals] + [(end, -1) for _, end in intervals])
+    running = peak = 0
+    for _, step in edges:  # at a tie an end (-1) sorts first: touching is not overlapping
+        running += step
+        peak = max(peak, running)
+    return peak
 
 
 def tiny_flags(max_steps: int = 30, eval_every: int = 0) -> list[str]:

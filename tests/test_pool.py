@@ -7,13 +7,15 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 from sqlalchemy import func, select
 
+from core.experiment import run_in_process
+from core.metrics import TIMING_COLUMNS
 from core.spec import ExperimentSpec
 from service.execution.pool import WorkerPool
 from service.settings import Settings
 from service.storage import queue, submissions
 from service.storage.db import make_engine, make_sessionmaker, upgrade_to_head
 from service.storage.models import Experiment, MetricRow, StatusEvent
-from tests.conftest import ROOT, TINY_FIELDS, wait_for
+from tests.conftest import ROOT, TINY_FIELDS, most_at_once, wait_for
 
 pytestmark = [pytest.mark.ray]
 
@@ -33,6 +35,25 @@ def enqueue(sessions, n: int, **fields) -> list[int]:
         ]
         session.commit()
     return ids
+
+
+def stored_rows(sessions, experiment_id: int) -> list[MetricRow]:
+    with sessions() as session:
+        return list(
+            session.scalars(
+                select(MetricRow)
+                .where(MetricRow.experiment_id == experiment_id)
+                .order_by(MetricRow.epoch)
+            )
+        )
+
+
+def assert_the_numbers_of_a_run_alone(rows: list[MetricRow], spec: ExperimentSpec) -> None:
+    """Every column but the timings equals that of the spec run alone, in this process."""
+    for row, expected in zip(rows, run_in_process(spec), strict=True):
+        for name, value in expected.to_row().items():
+            if name not in TIMING_COLUMNS:
+                assert getattr(row, name) == value, (spec.seed, row.epoch, name)
 
 
 def test_claims_are_atomic_across_connections(database_url):
@@ -107,9 +128,6 @@ def test_a_failing_database_write_reruns_the_epoch_and_loses_nothing(
     from sqlalchemy import event
     from sqlalchemy.exc import OperationalError
 
-    from core.experiment import run_in_process
-    from core.metrics import TIMING_COLUMNS
-
     url, _ = database(database_url)
     engine = make_engine(url)
     inserts, failed = [], []
@@ -145,17 +163,43 @@ def test_a_failing_database_write_reruns_the_epoch_and_loses_nothing(
         reasons = [(e.status, e.reason) for e in experiment.events]
         assert ("queued", next(r for s, r in reasons if "database write failed" in r)) in reasons
         assert experiment.attempts == 1  # the fault did not spend an attempt
-        rows = session.scalars(
-            select(MetricRow)
-            .where(MetricRow.experiment_id == experiment_id)
-            .order_by(MetricRow.epoch)
-        ).all()
-    reference = list(run_in_process(ExperimentSpec(task="reach-v3", seed=0, **fields)))
+    rows = stored_rows(sessions, experiment_id)
     assert [r.epoch for r in rows] == [0, 1, 2]
-    for row, expected in zip(rows, reference, strict=True):
-        for name, value in expected.to_row().items():
-            if name not in TIMING_COLUMNS:
-                assert getattr(row, name) == value, name
+    assert_the_numbers_of_a_run_alone(rows, ExperimentSpec(task="reach-v3", seed=0, **fields))
+
+
+def test_two_experiments_sharing_the_cpus_run_together_and_give_the_rows_they_give_alone(
+    local_ray, tmp_path
+):
+    """The default: on 2 CPUs, 2 experiments of 2 rollout actors each hold half a CPU per
+    actor, so both run at once (one samples while the other updates), and each one's
+    metric rows are those of the same spec run alone, in one process."""
+    _, sessions = database(f"sqlite:///{tmp_path / 'shared.sqlite'}")
+    fields = {**TINY_FIELDS, "epochs": 3, "eval_every": 2, "max_episode_steps": 100}
+    ids = enqueue(sessions, 2, **fields)
+    settings = Settings(data_dir=tmp_path, poll_seconds=0.1, heartbeat_seconds=0.5)
+    assert settings.max_running == "auto" and settings.experiments_per_cpu == 2
+    pool = WorkerPool(settings, sessions, worker_id="pool-shared")
+    assert pool.slot_count() == 2
+    pool.start()
+    try:
+
+        def both_done():
+            with sessions() as session:
+                statuses = session.scalars(select(Experiment.status)).all()
+            assert "failed" not in statuses, statuses
+            return statuses == ["succeeded", "succeeded"]
+
+        wait_for(both_done, timeout=600, interval=0.5, what="both experiments to finish")
+    finally:
+        pool.stop()
+    with sessions() as session:
+        experiments = [session.get(Experiment, i) for i in ids]
+        assert most_at_once([(e.started_at, e.finished_at) for e in experiments]) == 2
+    for seed, experiment_id in enumerate(ids):
+        rows = stored_rows(sessions, experiment_id)
+        alone = ExperimentSpec(task="reach-v3", seed=seed, **fields)
+        assert_the_numbers_of_a_run_alone(rows, alone)
 
 
 def test_the_worker_process_gets_the_services_settings_whole(monkeypatch, tmp_path):

@@ -18,7 +18,16 @@ from core.metrics import TIMING_COLUMNS
 from core.sampling import Phase
 from service.cli.client import ApiClient
 from service.cli.local import free_port, kill_tree
-from tests.conftest import ROOT, TINY_FIELDS, Server, metarl, tiny_flags, tiny_spec, wait_for
+from tests.conftest import (
+    ROOT,
+    TINY_FIELDS,
+    Server,
+    metarl,
+    most_at_once,
+    tiny_flags,
+    tiny_spec,
+    wait_for,
+)
 from workers.cluster import Reservation
 from workers.runner import ExperimentRunner
 
@@ -301,24 +310,16 @@ def test_a_pool_refuses_a_cluster_whose_node_runs_another_mujoco(tmp_path):
     assert "mujoco 0.0.1 there" in message and "Traceback" not in joined.stderr
 
 
-def most_at_once(intervals: list[tuple[datetime, datetime]]) -> int:
-    """The largest number of [start, end] intervals that overlap at one instant."""
-    edges = sorted([(start, 1) for start, _ in intervals] + [(end, -1) for _, end in intervals])
-    running = peak = 0
-    for _, step in edges:  # at a tie an end (-1) sorts first: touching is not overlapping
-        running += step
-        peak = max(peak, running)
-    return peak
-
-
 def test_max_running_auto_runs_as_many_experiments_as_the_cluster_places(
     two_node_cluster, tmp_path
 ):
-    """2 nodes x 1 CPU, one rollout actor each: a sweep of 4 runs 2 at a time, never 3."""
+    """2 nodes x 1 CPU, one rollout actor each, a CPU each: a sweep of 4 runs 2 at a time,
+    never 3."""
     env = {
         **two_node_cluster,
         "METARL_MAX_RUNNING": "auto",
         "METARL_ROLLOUT_WORKERS": "1",
+        "METARL_EXPERIMENTS_PER_CPU": "1",
     }
     server = Server(tmp_path, env, own_ray=False).start()
     try:

@@ -136,16 +136,22 @@ def rollout_actor_count(asked: int | None) -> int:
 
 
 class Reservation:
-    """One CPU per rollout actor of one experiment, held as a Ray placement group.
+    """A share of one CPU per rollout actor of one experiment, held as a Ray placement group.
 
     A pool reserves before it claims, so an experiment is marked running only once its
     actors can start; what the cluster cannot place yet stays queued in the database, where
     any pool may take it. PACK keeps an experiment's actors on as few nodes as fit.
+    With `experiments_per_cpu` above 1 each actor holds that fraction of a CPU: an
+    experiment's actors sit idle while its learner updates, and another experiment's actors
+    on the same CPUs sample meanwhile. Sharing changes no number (an episode group's draws
+    depend only on its seed key; the learner's thread count is fixed).
     """
 
-    def __init__(self, n_actors: int) -> None:
+    def __init__(self, n_actors: int, experiments_per_cpu: int = 1) -> None:
         self.size = n_actors
-        self.group = placement_group([{"CPU": 1}] * n_actors, strategy="PACK")
+        self.cpus_per_actor = 1 / experiments_per_cpu
+        bundle = {"CPU": self.cpus_per_actor}
+        self.group = placement_group([bundle] * n_actors, strategy="PACK")
 
     def wait(self, timeout: float) -> bool:
         """Placed within `timeout` seconds? (A pending group stays pending; ask again.)"""
@@ -154,7 +160,7 @@ class Reservation:
     def actor_options(self, index: int) -> dict[str, Any]:
         """Ray actor options that put rollout actor `index` on its reserved CPU."""
         strategy = PlacementGroupSchedulingStrategy(self.group, placement_group_bundle_index=index)
-        return {"scheduling_strategy": strategy}
+        return {"num_cpus": self.cpus_per_actor, "scheduling_strategy": strategy}
 
     def release(self) -> None:
         """Free the CPUs (the actors in them are killed by Ray if still alive)."""
@@ -168,10 +174,17 @@ class Cluster:
     """The worker pool's one door into Ray: join (or start) the runtime, check its nodes,
     tell whether it still answers, recover it, count its CPUs, reserve an experiment's."""
 
-    def __init__(self, address: str | None, num_cpus: int | None, rollout_workers: int | None):
+    def __init__(
+        self,
+        address: str | None,
+        num_cpus: int | None,
+        rollout_workers: int | None,
+        experiments_per_cpu: int = 1,
+    ) -> None:
         self.address = address
         self.num_cpus = num_cpus
         self.rollout_workers = rollout_workers
+        self.experiments_per_cpu = experiments_per_cpu
 
     def connect(self) -> None:
         connect_ray(self.address, self.num_cpus)
@@ -184,9 +197,10 @@ class Cluster:
 
     def experiments_that_fit(self) -> int:
         """How many experiments of the configured size the cluster's CPUs hold at once."""
-        return max(1, cluster_cpus() // rollout_actor_count(self.rollout_workers))
+        cpu_sets = max(1, cluster_cpus() // rollout_actor_count(self.rollout_workers))
+        return cpu_sets * self.experiments_per_cpu
 
     def reserve(self) -> Reservation:
         """One experiment's rollout CPUs, after checking any node that joined since."""
         check_node_versions()
-        return Reservation(rollout_actor_count(self.rollout_workers))
+        return Reservation(rollout_actor_count(self.rollout_workers), self.experiments_per_cpu)

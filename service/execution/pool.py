@@ -1,9 +1,10 @@
 """The worker pool: claims queued experiments and runs them on Ray, epoch by epoch.
 
-Slot threads (`max_running` of them; `auto`: as many as the cluster's CPUs hold) each run one
-experiment at a time: when the queue has work, a slot reserves the experiment's rollout CPUs
-on the cluster, and claims only once they are placed, so experiments run as many at once as
-the cluster holds and the rest stay queued. A heartbeat thread keeps the leases alive during
+Slot threads (`max_running` of them; `auto`: as many as the cluster's CPUs hold, times
+`experiments_per_cpu`) each run one experiment at a time: when the queue has work, a slot
+reserves the experiment's rollout CPUs (or its share of them) on the cluster, and claims only
+once they are placed, so experiments run as many at once as the cluster holds and the rest
+stay queued. A heartbeat thread keeps the leases alive during
 long epochs and returns expired leases (of dead pools) to the queue. Only this module writes
 results; the Ray actors never touch the database.
 """
@@ -48,7 +49,10 @@ class WorkerPool:
         self._threads: list[threading.Thread] = []
         self.provenance = provenance.provenance()  # the code this process loaded
         self.cluster = Cluster(
-            settings.ray_address, settings.ray_num_cpus, settings.rollout_workers
+            settings.ray_address,
+            settings.ray_num_cpus,
+            settings.rollout_workers,
+            settings.experiments_per_cpu,
         )
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -75,7 +79,7 @@ class WorkerPool:
 
     def slot_count(self) -> int:
         """`max_running`, or for `auto` as many experiments as the cluster's CPUs hold at
-        their size (rollout actors of one CPU each); idle slots each poll the queue."""
+        their size, each CPU shared by `experiments_per_cpu`; idle slots each poll the queue."""
         max_running = self.settings.max_running
         if max_running != "auto":
             return max_running
