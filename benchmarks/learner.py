@@ -89,8 +89,15 @@ def matmul_flops(func: Any, shapes: list[torch.Size]) -> int:
 
 
 def replay_seconds(calls: list[tuple[Any, list[torch.Size], torch.dtype]], repeats: int) -> float:
-    """The recorded products alone, on fresh random operands: the best of `repeats` passes."""
-    operands = [[torch.randn(shape, dtype=dtype) for shape in shapes] for _, shapes, dtype in calls]
+    """The recorded products alone, on random operands, the best of `repeats` passes. One set
+    of operands per distinct shape, as the update reuses its cached activations (a fresh set
+    per call would hold every product's operands at once: tens of GB at 2 x 512)."""
+    by_shape: dict[tuple[tuple[torch.Size, ...], torch.dtype], list[torch.Tensor]] = {}
+    for _, shapes, dtype in calls:
+        key = (tuple(shapes), dtype)
+        if key not in by_shape:
+            by_shape[key] = [torch.randn(shape, dtype=dtype) for shape in shapes]
+    operands = [by_shape[(tuple(shapes), dtype)] for _, shapes, dtype in calls]
     best = float("inf")
     for _ in range(repeats):
         started = time.perf_counter()

@@ -7,15 +7,16 @@ epochs, no meta-test) on a fresh SQLite database and drains them with a real wor
 a local Ray of all cores, in two modes, the order alternating between rounds:
 
   alone     `max_running: 1`, `experiments_per_cpu: 1`: one experiment after the other,
-            its rollout actors a CPU each (the service's behaviour before CPU sharing);
-  together  the defaults (`max_running: auto`, `experiments_per_cpu: 2`): on this 2-core
-            machine two experiments at once, one sampling while the other updates.
+            its rollout actors a CPU each (the default's behaviour on one node);
+  together  `max_running: auto`, `experiments_per_cpu: 2`: on a 2-core machine two
+            experiments at once on the same CPUs, each phase taking what the other leaves.
 
 It prints each mode's wall time (the first claim to the last finish, from the database),
 their ratio, each mode's training env steps per second against P (MuJoCo alone, one process
 per core, summed: `benchmarks/throughput.py --physics`'s column, measured in the same
-round), and fails if any metric row differs between the modes in a column other than the
-timings.
+round), where each run's time went (its epochs' sampling and update seconds, summed), and
+fails if any metric row differs between the modes in a column other than the timings.
+`--modes alone` (or `together`) times one mode only.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from service.storage.models import Experiment  # noqa: E402
 
 MODES: dict[str, dict[str, Any]] = {
     "alone": {"max_running": 1, "experiments_per_cpu": 1},
-    "together": {},
+    "together": {"max_running": "auto", "experiments_per_cpu": 2},
 }
 
 
@@ -84,6 +85,19 @@ def without_timings(rows: list[list[dict[str, Any]]]) -> list[list[dict[str, Any
     return [[{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in run] for run in rows]
 
 
+def phases(rows: list[list[dict[str, Any]]]) -> str:
+    """Where each run's time went, summed over its epochs: sampling, the update, the rest."""
+
+    def total(run: list[dict[str, Any]], column: str) -> float:
+        return sum(r[column] or 0.0 for r in run)
+
+    return ", ".join(
+        f"run {i}: epochs {total(run, 'epoch_seconds'):.0f} s (sampling "
+        f"{total(run, 'sample_seconds'):.0f}, update {total(run, 'learn_seconds'):.0f})"
+        for i, run in enumerate(rows)
+    )
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--task", default="pick-place-v3")
@@ -91,6 +105,7 @@ def main() -> None:
     p.add_argument("--epochs", type=int, default=4)
     p.add_argument("--rounds", type=int, default=1)
     p.add_argument("--physics-steps", type=int, default=20_000, help="per process, per round")
+    p.add_argument("--modes", nargs="+", choices=list(MODES), default=list(MODES))
     args = p.parse_args()
     # Only now: benchmarks/throughput.py loads torch, which must come after `core`'s pins.
     from throughput import limit
@@ -103,7 +118,7 @@ def main() -> None:
     reference = None
     for round_ in range(args.rounds):
         physics = limit(args.task, args.physics_steps, cores, stepper="physics")
-        order = list(MODES) if round_ % 2 == 0 else list(reversed(MODES))
+        order = args.modes if round_ % 2 == 0 else list(reversed(args.modes))
         for mode in order:
             wall, rows = drain(specs, mode)
             steps = sum(run[-1]["env_steps"] for run in rows)
@@ -115,20 +130,22 @@ def main() -> None:
                 raise SystemExit(f"round {round_}: the metric rows of mode {mode} differ")
             print(
                 f"round {round_} {mode:8s} {wall:8.1f} s  {steps / wall:7.0f} steps/s "
-                f"= {steps / wall / physics:.3f} of P ({physics:.0f} steps/s)",
+                f"= {steps / wall / physics:.3f} of P ({physics:.0f} steps/s); {phases(rows)}",
                 flush=True,
             )
-        ratios.append(seconds["alone"][-1] / seconds["together"][-1])
+        if len(args.modes) == 2:
+            ratios.append(seconds["alone"][-1] / seconds["together"][-1])
     print(
         f"\n{args.runs} runs of {args.task}, {args.epochs} epochs, {args.rounds} round(s); "
         "every metric row identical in both modes"
     )
-    for mode in MODES:
+    for mode in args.modes:
         print(
             f"{mode:8s} median {statistics.median(seconds[mode]):8.1f} s, "
             f"{statistics.median(rates[mode]):.3f} of P"
         )
-    print(f"alone / together: median {statistics.median(ratios):.2f}x ({ratios})")
+    if ratios:
+        print(f"alone / together: median {statistics.median(ratios):.2f}x ({ratios})")
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
@@ -60,8 +61,28 @@ class UpdateStats:
     policy_std: float  # mean of sigma = exp(log_std) at the new theta
 
 
+# glibc's mallopt parameters, and the largest heap-served allocation it allows (32 MiB).
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD, MAX_HEAP_ALLOCATION = -1, -3, 32 * 2**20
+
+
+def hold_freed_memory() -> None:
+    """Serve the update's large tensors from the heap and keep what is freed there. By
+    default glibc maps each allocation over its threshold afresh and unmaps it when freed, so
+    every one of the thousands of 10 MB activation-sized tensors of a 2 x 512 update faults
+    its pages in again: 6 s of system time in a 20 s update (4 tasks; the whole process 0.84x
+    as long without it, `farm-bench` in docs/PERFORMANCE.md). Where memory comes from
+    changes no bit. A no-op off glibc."""
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    mallopt(M_MMAP_THRESHOLD, MAX_HEAP_ALLOCATION)
+    mallopt(M_TRIM_THRESHOLD, 2**31 - 1)  # the most it takes: a heap this free is returned
+
+
 class MetaLearner:
     def __init__(self, spec: ExperimentSpec) -> None:
+        hold_freed_memory()  # once per process would do; it is idempotent and cheap
         self.spec = spec
         self.policy = spec.policy_config()
         self.inner = spec.inner_step()

@@ -245,6 +245,14 @@ def simulate(design: Design, differences: np.ndarray) -> tuple[np.ndarray, np.nd
     return verdict, used
 
 
+def interval_text(look: Look) -> str | None:
+    """A look's repeated interval as `[low, high]`; None where it is unbounded (a look that
+    cannot stop)."""
+    if not math.isfinite(look.high - look.low):
+        return None
+    return f"[{look.low:+.4f}, {look.high:+.4f}]"
+
+
 def in_words(arms: tuple[str, str], design: Design, looks: list[Look]) -> str:
     """The design's answer so far about arms (A, B), as a sentence."""
     a, b = arms
@@ -254,11 +262,7 @@ def in_words(arms: tuple[str, str], design: Design, looks: list[Look]) -> str:
     last = looks[-1]
     where = (
         f"after {last.pairs} pairs, {a} - {b} = {last.mean:+.3f}, {level} repeated interval "
-        + (
-            f"[{last.low:+.4f}, {last.high:+.4f}]"
-            if math.isfinite(last.high - last.low)
-            else "unbounded"
-        )
+        + (interval_text(last) or "unbounded")
     )
     if last.verdict == Verdict.DIFFERENCE:
         better = a if last.mean > 0 else b

@@ -81,7 +81,8 @@ class Client:
 
     def runs(self, **filters: Any) -> pd.DataFrame:
         """The experiments the filters match (those of GET /experiments: status, task,
-        algorithm, sweep, owner), oldest first, one row each."""
+        algorithm, sweep, owner, tag, and `where`, a list of terms such as
+        `["inner_lr=0.05", "final_test_success>0.5"]`), oldest first, one row each."""
         rows = []
         for experiment in self.api.all_experiments(**filters):
             row = {k: v for k, v in experiment.items() if k not in ("spec", "history", "links")}

@@ -50,11 +50,12 @@ class Settings(BaseSettings):
         description="rollout actors per experiment; default: all CPUs",
     )
     experiments_per_cpu: int = Field(
-        2,
+        1,
         ge=1,
         le=8,
         description="experiments whose rollout actors share each CPU, so that one "
-        "experiment's meta-update runs while another samples; 1: a CPU each",
+        "experiment's meta-update may run while another samples; 1: a CPU each "
+        "(docs/PERFORMANCE.md: on a 2-core machine sharing was slower)",
     )
     ray_address: str | None = Field(
         None, validation_alias=AliasChoices("RAY_ADDRESS", "METARL_RAY_ADDRESS")

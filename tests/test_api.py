@@ -673,3 +673,63 @@ def test_experiments_and_sweeps_carry_a_name_tags_and_a_note_settable_at_submit_
     assert relabelled.status_code == 200 and relabelled.json()["note"] == "the grid of Table I"
     listed = {s["id"]: s for s in api.get("/sweeps").json()}
     assert listed[sweep["id"]]["name"] == "grid" and listed[sweep["id"]]["tags"] == ["g1"]
+
+
+def test_experiments_are_filtered_by_any_spec_field_and_any_result(tmp_path, database_url):
+    """`where` terms on spec fields (a weighting's nested one too) and on the runs table's
+    results, on SQLite and PostgreSQL, the same in /experiments and /experiment-groups; an
+    unknown field, a list, a word for a number, an order on text: 422s naming them."""
+    import dataclasses
+
+    from service.storage import queue
+    from service.storage.db import make_engine, make_sessionmaker
+
+    specs = [
+        {**SPEC, "inner_lr": 0.05},
+        {**SPEC, "inner_lr": 0.1, "seed": 1},
+        {**SPEC, "algorithm": "maml-spsa-delta", "weighting": {"kind": "tilted"}},
+    ]
+    with client_for(tmp_path, database_url=database_url) as api:
+        ids = [api.post("/experiments", json=spec).json()["id"] for spec in specs]
+        sessions = make_sessionmaker(make_engine(database_url))
+        with sessions() as session:  # the first two finish with final success 0.2 and 0.7
+            for final in (0.2, 0.7):
+                claimed = queue.claim_next(session, "w", 60)
+                row = dataclasses.replace(epoch_zero(), final_test_success=final)
+                queue.record_epoch(session, claimed.id, "w", row, 60, None)
+
+        def matching(*terms: str) -> list[int]:
+            page = api.get("/experiments", params={"where": list(terms)})
+            assert page.status_code == 200, page.text
+            groups = api.get(
+                "/experiment-groups", params={"where": list(terms), "group_by": "seed"}
+            ).json()
+            grouped = sorted(i for g in groups for i in g["ids"])
+            found = [e["id"] for e in page.json()["items"]]
+            assert page.json()["total"] == len(found) and grouped == found
+            return found
+
+        assert matching("inner_lr=0.05") == [ids[0]]
+        assert matching("inner_lr >= 0.05") == ids
+        assert matching("inner_lr<0.1", "seed=0") == [ids[0]]
+        assert matching("weighting.kind=tilted") == [ids[2]]
+        assert matching("algorithm!=maml") == [ids[2]]
+        assert matching("final_test_success>0.5") == [ids[1]]
+        assert matching("final_test_success<=0.7", "task=reach-v3") == ids[:2]
+        assert matching("first_order=false") == ids
+        assert matching("epochs_done=0") == [ids[2]]
+        refused = {
+            "no_such_field=1": "'no_such_field' is neither a spec field nor a result",
+            "hidden_sizes=[64]": "hidden_sizes holds a list or an object",
+            "inner_lr=fast": "inner_lr is a number",
+            "task>reach": "task is not a number",
+            "first_order=yes": "first_order is true or false",
+            "inner_lr": "is not FIELD OP VALUE",
+            "final_test_success=nan": "final_test_success is a number",
+        }
+        for term, message in refused.items():
+            for path in ("/experiments", "/experiment-groups?group_by=seed"):
+                response = api.get(path, params={"where": term})
+                assert response.status_code == 422, (term, response.text)
+                (error,) = response.json()["detail"]
+                assert error["loc"] == ["query", "where"] and message in error["msg"], error

@@ -5,6 +5,7 @@ import os
 import shutil
 import time
 from pathlib import Path
+from urllib.parse import parse_qs, urlparse
 
 import httpx
 import pytest
@@ -251,6 +252,41 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
     assert note.startswith(("largest spread (max − min) ", "no spread")), note
     ARTIFACTS.mkdir(exist_ok=True)
     browser.save_screenshot(str(ARTIFACTS / "experiment-charts.png"))
+    # Any metric, smoothed, on the wall-clock axis: the stored rows' own numbers, drawn.
+    rows = api.get(f"/experiments/{done['id']}/metrics").json()
+    for control, value in (("metric", "train_return_post"), ("axis", "wall"), ("smooth", "0.5")):
+        choose(browser, control, value)
+    assert view_of(browser) == {"metric": "train_return_post", "axis": "wall", "smooth": "0.5"}
+    drawn = browser.execute_script(
+        "const t = document.getElementById('chart-any').data[0]; return [t.x, t.y]"
+    )
+    first, second = (r["train_return_post"] for r in rows)
+    assert drawn[1] == pytest.approx([first, 0.5 * first + 0.5 * second])
+    wall = [
+        rows[0]["epoch_seconds"] / 60,
+        (rows[0]["epoch_seconds"] + rows[1]["epoch_seconds"]) / 60,
+    ]
+    assert drawn[0] == pytest.approx(wall)
+    check_chart_axes_and_hover(
+        browser,
+        "chart-any",
+        "wall-clock minutes (the epochs' seconds, summed)",
+        "train_return_post",
+    )
+    # The address is the view: opened again it draws the same; back undoes the last choice.
+    view = browser.current_url
+    browser.get(view)
+    wait_for(lambda: chart_lines(browser, "chart-any") == ["train_return_post"], what="the view")
+    assert control_values(browser, "metric", "axis", "smooth") == [
+        "train_return_post",
+        "wall",
+        "0.5",
+    ]
+    browser.back()
+    wait_for(lambda: control_values(browser, "smooth") == ["0"], what="back")
+    assert view_of(browser) == {"metric": "train_return_post", "axis": "wall"}
+    browser.get(server.url + done["links"]["page"] + "?metric=no_such_column")
+    wait_for(lambda: chart_lines(browser, "chart-any") == ["train_return_post"], what="default")
     # One kept policy per meta-tested epoch (every epoch here), each a real download.
     kept = browser.execute_script(
         "return [...document.querySelectorAll('a.kept')].map(a => a.href)"
@@ -287,6 +323,28 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
     # An id that names nothing: the shell is the same for every id, its script says so.
     browser.get(server.url + "/ui/experiments/999999")
     wait_for(lambda: title_of(browser) == "No experiment 999999", timeout=30, what="not found")
+
+
+def choose(browser, control: str, value: str) -> None:
+    """Set a control as a user would: its value, then its change event."""
+    browser.execute_script(
+        "const c = document.getElementById(arguments[0]); c.value = arguments[1];"
+        "c.dispatchEvent(new Event('change'))",
+        control,
+        value,
+    )
+
+
+def control_values(browser, *controls: str) -> list[str]:
+    return browser.execute_script(
+        "return arguments[0].map(id => document.getElementById(id).value)", list(controls)
+    )
+
+
+def view_of(browser) -> dict[str, str]:
+    """The page address's view parameters (ids and sweep left out)."""
+    query = parse_qs(urlparse(browser.current_url).query)
+    return {k: v[0] for k, v in query.items() if k not in ("ids", "sweep")}
 
 
 def title_of(browser) -> str:
@@ -436,6 +494,47 @@ def test_a_comparison_page_puts_arms_side_by_side(server, browser):
     assert "(n=2)" in browser.execute_script("return document.getElementById('report').textContent")
     ARTIFACTS.mkdir(exist_ok=True)
     browser.save_screenshot(str(ARTIFACTS / "compare.png"))
+    # Any metric on the wall-clock axis, the median and interquartile range over seeds:
+    # the band is the stored rows' quantiles, x the runs' mean minutes, the view the address.
+    for control, value in (("metric", "train_return_post"), ("axis", "wall"), ("aggregate", "iqr")):
+        choose(browser, control, value)
+    assert view_of(browser) == {"metric": "train_return_post", "axis": "wall", "aggregate": "iqr"}
+    firsts = [api.get(f"/experiments/{i}/metrics").json()[0] for i in maml]
+    low, high = sorted(r["train_return_post"] for r in firsts)
+    drawn = browser.execute_script(
+        "return document.getElementById('curves').data"
+        ".filter(t => t.legendgroup === 'line-0').map(t => [t.name, t.x[0], t.y[0]])"
+    )
+    minutes = sum(r["epoch_seconds"] for r in firsts) / 2 / 60
+    assert [d[0] for d in drawn] == [
+        "maml (n=2) high",
+        "maml interquartile range",
+        "maml (n=2)",
+    ]
+    assert [d[2] for d in drawn] == pytest.approx(
+        [low + 0.75 * (high - low), low + 0.25 * (high - low), (low + high) / 2]
+    )
+    assert all(d[1] == pytest.approx(minutes) for d in drawn)
+    check_chart_axes_and_hover(
+        browser, "curves", "wall-clock minutes (the epochs' seconds, summed)", "train_return_post"
+    )
+    view = browser.current_url
+    choose(browser, "aggregate", "ci")
+    browser.back()
+    wait_for(lambda: control_values(browser, "aggregate") == ["iqr"], what="back to the median")
+    browser.get(server.url + sweep["links"]["compare"])  # the default view again
+    wait_for(lambda: chart_lines(browser, "curves"), what="the default view")
+    browser.get(view)
+    wait_for(
+        lambda: (
+            control_values(browser, "metric", "axis", "aggregate")
+            == ["train_return_post", "wall", "iqr"]
+        ),
+        what="the view from its address",
+    )
+    wait_for(lambda: chart_lines(browser, "curves")[0] == "maml (n=2)", what="its curves")
+    band = "return document.getElementById('curves').data[1].name"
+    assert browser.execute_script(band) == "maml interquartile range"
 
     ids = ",".join(str(e["id"]) for e in rows)
     assert api.get(f"/ui/compare?ids={ids}").status_code == 200
@@ -524,6 +623,39 @@ def test_the_runs_table_sorts_and_groups_a_sweep_and_compares_the_selected(serve
     for experiment_id in (reach, push):
         script(f"document.querySelector('input.choose[data-id=\"{experiment_id}\"]').click()")
     assert script("return document.getElementById('selected-count').textContent") == "2 selected"
+    # The view is the address: filter, sort, grouping and the ticked runs, then a `where`
+    # filter on a spec field and a result; the link opens it again, back undoes the filter.
+    view = view_of(browser)
+    assert view == {
+        "sweep": str(sweep["id"]),
+        "group_by": "task arm",
+        "sort": "final_test_success",
+        "order": "desc",
+        "chosen": f"{min(reach, push)},{max(reach, push)}",
+    }
+    choose_named = (
+        "const c = document.querySelector(`#filters [name=${arguments[0]}]`);"
+        "c.value = arguments[1]; c.dispatchEvent(new Event('change'))"
+    )
+    script(choose_named, "where", "task=push-v3; final_test_success>=0")
+    wait_for(lambda: info().startswith("1-4 of 4"), timeout=30, what="the where filter")
+    groups = wait_for(lambda: len(g := script(cells)) == 2 and g, timeout=30, what="two groups")
+    assert {g[0] for g in groups} == {"push-v3"}
+    filtered = browser.current_url
+    assert parse_qs(urlparse(filtered).query)["where"] == ["task=push-v3", "final_test_success>=0"]
+    browser.back()
+    wait_for(lambda: info().startswith("1-8 of 8"), timeout=30, what="back to the unfiltered")
+    browser.forward()
+    wait_for(lambda: info().startswith("1-4 of 4"), timeout=30, what="forward to the filter")
+    browser.get(server.url + "/")
+    wait_for(lambda: info().endswith("newest first"), timeout=30, what="the default view")
+    browser.get(filtered)
+    wait_for(lambda: info() == "1-4 of 4, by final, highest first", timeout=30, what="the link")
+    assert script("return document.getElementById('selected-count').textContent") == "2 selected"
+    script(choose_named, "where", "no_such_field=1")
+    wait_for(lambda: "'no_such_field' is neither" in info(), timeout=30, what="the refusal")
+    script(choose_named, "where", "")
+    wait_for(lambda: info().startswith("1-8 of 8"), timeout=30, what="the filter cleared")
     script("document.getElementById('compare-selected').click()")
     wait_for(lambda: "/ui/compare" in browser.current_url, timeout=30, what="the compare page")
     assert browser.current_url.endswith(f"ids={min(reach, push)},{max(reach, push)}")

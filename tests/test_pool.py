@@ -171,14 +171,16 @@ def test_a_failing_database_write_reruns_the_epoch_and_loses_nothing(
 def test_two_experiments_sharing_the_cpus_run_together_and_give_the_rows_they_give_alone(
     local_ray, tmp_path
 ):
-    """The default: on 2 CPUs, 2 experiments of 2 rollout actors each hold half a CPU per
-    actor, so both run at once (one samples while the other updates), and each one's
-    metric rows are those of the same spec run alone, in one process."""
+    """`experiments_per_cpu: 2` on 2 CPUs: 2 experiments of 2 rollout actors each hold half
+    a CPU per actor, so both run at once, and each one's metric rows are those of the same
+    spec run alone, in one process."""
     _, sessions = database(f"sqlite:///{tmp_path / 'shared.sqlite'}")
     fields = {**TINY_FIELDS, "epochs": 3, "eval_every": 2, "max_episode_steps": 100}
     ids = enqueue(sessions, 2, **fields)
-    settings = Settings(data_dir=tmp_path, poll_seconds=0.1, heartbeat_seconds=0.5)
-    assert settings.max_running == "auto" and settings.experiments_per_cpu == 2
+    settings = Settings(
+        data_dir=tmp_path, poll_seconds=0.1, heartbeat_seconds=0.5, experiments_per_cpu=2
+    )
+    assert settings.max_running == "auto"
     pool = WorkerPool(settings, sessions, worker_id="pool-shared")
     assert pool.slot_count() == 2
     pool.start()

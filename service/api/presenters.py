@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 from collections import Counter
 from typing import Any
 
@@ -13,6 +12,7 @@ from sqlalchemy.orm import Session
 
 from core.envs import n_tasks, set_classes
 from core.metrics import CSV_COLUMNS, write_csv
+from core.numbers import finite_or_none
 from core.paired import Spread, spread
 from core.sequential import Verdict, in_words
 from service.api.links import Links
@@ -129,10 +129,6 @@ def group_experiments(experiments: list[ExperimentOut], fields: list[str]) -> li
     ]
 
 
-def finite(value: float) -> float | None:
-    return value if math.isfinite(value) else None
-
-
 def present_sequential(session: Session, sweep: Sweep) -> SequentialOut | None:
     state = sequential_state(session, sweep)
     return None if state is None else sequential_out(state)
@@ -145,15 +141,15 @@ def sequential_out(state: SequentialState) -> SequentialOut:
         verdict=state.verdict,
         summary=in_words(state.rule.pair, state.design, state.looks),
         planned_looks=list(state.design.looks),
-        bounds=[finite(b) for b in state.design.bounds],
+        bounds=[finite_or_none(b) for b in state.design.bounds],
         looks=[
             LookOut(
                 pairs=k.pairs,
                 mean=k.mean,
                 sd=k.sd,
-                low=finite(k.low),
-                high=finite(k.high),
-                bound=finite(k.bound),
+                low=finite_or_none(k.low),
+                high=finite_or_none(k.high),
+                bound=finite_or_none(k.bound),
                 verdict=k.verdict,
             )
             for k in state.looks

@@ -10,7 +10,7 @@ import math
 from core.envs import set_classes
 from core.paired import Interval, Paired, Spread
 from core.report import EVALUATION_STATISTICS, PHASES, Report
-from core.sequential import Design, Look, StoppingRule, in_words
+from core.sequential import Design, Look, StoppingRule, in_words, interval_text
 
 
 def fmt(value: float | None, pattern: str = "{:.3f}") -> str:
@@ -239,18 +239,13 @@ def sections(report: Report) -> list[tuple[str, str, list[list[str]]]]:
 Section = tuple[str, str, list[list[str]]]  # heading, caption, rows (the header first)
 
 
-def interval_cell(look: Look) -> str:
-    if not math.isfinite(look.high - look.low):
-        return "unbounded (this look cannot stop)"
-    return f"[{look.low:+.4f}, {look.high:+.4f}]"
-
-
 def look_rows(looks: list[Look]) -> list[list[str]]:
     """A sequential design's looks as text cells, the header first."""
     rows = [["pairs", "mean A - B", "sd", "bound c_k", "repeated interval", "decision"]]
     for k in looks:
         bound = fmt(k.bound, "{:.2f}") if math.isfinite(k.bound) else "-"
-        rows.append([str(k.pairs), f"{k.mean:+.3f}", fmt(k.sd), bound, interval_cell(k), k.verdict])
+        interval = interval_text(k) or "unbounded (this look cannot stop)"
+        rows.append([str(k.pairs), f"{k.mean:+.3f}", fmt(k.sd), bound, interval, k.verdict])
     return rows
 
 

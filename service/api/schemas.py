@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any, Literal
+from types import UnionType
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 from pydantic import (
     BaseModel,
@@ -119,6 +120,36 @@ SPEC_GROUP_FIELDS: tuple[str, ...] = (
 GroupField = Annotated[
     str, WithJsonSchema({"type": "string", "enum": [*GROUP_FIELDS, *SPEC_GROUP_FIELDS]})
 ]
+
+
+def value_kind(annotation: Any) -> Literal["number", "text", "bool"] | None:
+    """What a spec field's values are, for a `where` term to compare: None for a list or an
+    object, which it cannot."""
+    members = [a for a in get_args(annotation) if a is not type(None)]
+    if get_origin(annotation) in (Union, UnionType):
+        if len(members) != 1:
+            return None
+        annotation = members[0]
+    if get_origin(annotation) is Annotated:
+        annotation = get_args(annotation)[0]
+    if annotation is bool:
+        return "bool"
+    if annotation in (int, float):
+        return "number"
+    literal = get_origin(annotation) is Literal
+    if annotation is str or (literal and all(isinstance(a, str) for a in get_args(annotation))):
+        return "text"
+    return None
+
+
+SPEC_FIELD_KINDS: dict[str, Literal["number", "text", "bool"] | None] = {
+    **{name: value_kind(f.annotation) for name, f in ExperimentSpec.model_fields.items()},
+    **{
+        f"weighting.{name}": value_kind(f.annotation)
+        for kind in KINDS.values()
+        for name, f in kind.model_fields.items()
+    },
+}
 
 
 class ExperimentGroup(BaseModel):

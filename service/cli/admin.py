@@ -22,7 +22,15 @@ def settings_from(args: argparse.Namespace, **extra: Any) -> Settings:
     process), overridden by the flags the user gave."""
     from service.settings import settings_here
 
-    flags = ("host", "port", "data_dir", "max_running", "rollout_workers", "ray_address")
+    flags = (
+        "host",
+        "port",
+        "data_dir",
+        "max_running",
+        "rollout_workers",
+        "experiments_per_cpu",
+        "ray_address",
+    )
     given = {k: getattr(args, k) for k in flags if getattr(args, k, None) is not None}
     return settings_here(**given, **{k: v for k, v in extra.items() if v is not None})
 

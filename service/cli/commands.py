@@ -76,19 +76,26 @@ def run_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def max_running_help() -> str | None:
+def pool_arguments(p: argparse.ArgumentParser) -> None:
+    """The worker pool's flags, shared by `serve` (whose child is a pool) and `worker`."""
     from service.settings import Settings
 
-    return Settings.model_fields["max_running"].description
+    def described(field: str) -> str | None:
+        return Settings.model_fields[field].description
+
+    p.add_argument("--data-dir", default=None, help="default $METARL_DATA_DIR or ./data")
+    p.add_argument("--max-running", default=None, help=described("max_running"))
+    p.add_argument("--rollout-workers", type=int, default=None, help=described("rollout_workers"))
+    p.add_argument(
+        "--experiments-per-cpu", type=int, default=None, help=described("experiments_per_cpu")
+    )
+    p.add_argument("--ray-address", default=None, help="default $RAY_ADDRESS, else local")
 
 
 def serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default=None, help="default $METARL_HOST or 127.0.0.1")
     p.add_argument("--port", type=int, default=None, help="default $METARL_PORT or 8000")
-    p.add_argument("--data-dir", default=None, help="default $METARL_DATA_DIR or ./data")
-    p.add_argument("--max-running", default=None, help=max_running_help())
-    p.add_argument("--rollout-workers", type=int, default=None)
-    p.add_argument("--ray-address", default=None, help="default $RAY_ADDRESS, else local")
+    pool_arguments(p)
     p.add_argument(
         "--no-workers", action="store_true", help="API only; run `metarl worker` elsewhere"
     )
@@ -100,10 +107,7 @@ def serve_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def worker_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data-dir", default=None, help="default $METARL_DATA_DIR or ./data")
-    p.add_argument("--max-running", default=None, help=max_running_help())
-    p.add_argument("--rollout-workers", type=int, default=None)
-    p.add_argument("--ray-address", default=None, help="default $RAY_ADDRESS, else local")
+    pool_arguments(p)
     p.add_argument("--worker-id", default=None, help="default: a new random id")
 
 
@@ -211,6 +215,15 @@ def list_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sweep", type=int, default=None)
     p.add_argument("--owner", default=None, help="only this user's experiments")
     p.add_argument("--tag", default=None, help="only the experiments with this tag")
+    p.add_argument(
+        "--where",
+        action="append",
+        metavar="'FIELD OP VALUE'",
+        help="only those where it holds (repeat: all must): any spec field, a weighting's as "
+        "weighting.kind, or a result (final_test_success, best_test_success, adaptation_gain, "
+        "policy_std, epochs_done, env_steps, wall_seconds); OP one of = != < <= > >=, e.g. "
+        "--where 'inner_lr=0.05' --where 'final_test_success>0.5'",
+    )
     p.add_argument("--limit", type=int, default=50)
     p.add_argument(
         "--sort",

@@ -221,6 +221,7 @@ def cmd_list(args: argparse.Namespace) -> int:
         "sweep": args.sweep,
         "owner": args.owner,
         "tag": args.tag,
+        "where": args.where,
     }
     if args.group_by:
         groups = api.groups(group_by=args.group_by, **filters)

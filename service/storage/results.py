@@ -5,6 +5,8 @@ audit log. Reads only; the writes are in `queue`, `checkpoints`, `users` and `au
 
 from __future__ import annotations
 
+import operator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -102,9 +104,53 @@ SortKey = Literal[
 ]
 
 
+# The results a `Comparison` may test besides the spec: the runs table's numbers.
+RESULT_FIELDS = (
+    "epochs_done",
+    "env_steps",
+    "wall_seconds",
+    "best_test_success",
+    "final_test_success",
+    "adaptation_gain",
+    "policy_std",
+)
+COUNTED_FROM_ZERO = ("epochs_done", "env_steps", "wall_seconds")
+OPERATORS: dict[str, Callable[[Any, Any], ColumnElement[bool]]] = {
+    "=": operator.eq,
+    "!=": operator.ne,
+    "<": operator.lt,
+    "<=": operator.le,
+    ">": operator.gt,
+    ">=": operator.ge,
+}
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """`field op value`: a result of the runs table, or a spec field by its dotted path as
+    the spec was stored (`weighting.kind`); an experiment without the field never matches."""
+
+    field: str
+    op: str
+    value: str | float | bool
+
+    def condition(self, table: Subquery) -> ColumnElement[bool]:
+        compare = OPERATORS[self.op]
+        if self.field in COUNTED_FROM_ZERO:  # no rows yet: 0, as the runs table shows it
+            return compare(func.coalesce(table.c[self.field], 0), self.value)
+        if self.field in RESULT_FIELDS:  # None before there is one: never matches
+            return compare(table.c[self.field], self.value)
+        stored = Experiment.spec[tuple(self.field.split("."))]
+        if isinstance(self.value, bool):
+            return compare(stored.as_boolean(), self.value)
+        if isinstance(self.value, int | float):
+            return compare(stored.as_float(), self.value)
+        return compare(stored.as_string(), self.value)
+
+
 @dataclass(frozen=True)
 class ExperimentFilter:
-    """Which experiments a page holds: each field given must match."""
+    """Which experiments a page holds: each field given must match, and every comparison."""
 
     status: Status | None = None
     task: str | None = None
@@ -112,8 +158,10 @@ class ExperimentFilter:
     sweep: int | None = None
     owner: str | None = None
     tag: str | None = None
+    where: tuple[Comparison, ...] = ()
 
-    def conditions(self) -> list[ColumnElement[bool]]:
+    def conditions(self, table: Subquery) -> list[ColumnElement[bool]]:
+        """On `Experiment` outer-joined with `table`, the runs table's `summaries()`."""
         columns = {
             "status": Experiment.status,
             "task": Experiment.task,
@@ -126,7 +174,7 @@ class ExperimentFilter:
         if self.tag is not None:  # tags are stored ",a,b," (models.TagList)
             tags = type_coerce(Experiment.tags, Text)
             found.append(tags.contains(f",{self.tag},", autoescape=True))
-        return found
+        return found + [comparison.condition(table) for comparison in self.where]
 
 
 def page_of_experiments(
@@ -139,9 +187,10 @@ def page_of_experiments(
 ) -> tuple[int, list[Experiment]]:
     """(how many match, one page of them in the order asked, all with no limit); missing
     values sort last, ties by id."""
-    conditions = where.conditions()
-    total = session.scalar(select(func.count()).select_from(Experiment).where(*conditions)) or 0
     table = summaries()
+    conditions = where.conditions(table)
+    joined = Experiment.__table__.outerjoin(table, table.c.experiment_id == Experiment.id)
+    total = session.scalar(select(func.count()).select_from(joined).where(*conditions)) or 0
     key: Any = table.c[sort] if sort in table.c else getattr(Experiment, sort)
     ordered = key.desc() if descending else key.asc()
     tie = Experiment.id.desc() if descending else Experiment.id.asc()

@@ -13,6 +13,7 @@ from typing import Any
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
+from core.numbers import finite_or_none
 from core.sequential import Design, Look, StoppingRule, Verdict, decide
 from service.storage.db import changed
 from service.storage.models import METRIC, Experiment, MetricRow, StatusEvent, Sweep, utcnow
@@ -21,7 +22,7 @@ from service.storage.status import Status
 
 def stored_design(design: Design) -> dict[str, Any]:
     """The design as JSON (an infinite bound, a look that cannot stop, as null)."""
-    bounds = [None if math.isinf(b) else b for b in design.bounds]
+    bounds = [finite_or_none(b) for b in design.bounds]
     return {"alpha": design.alpha, "margin": design.margin, "looks": design.looks, "bounds": bounds}
 
 

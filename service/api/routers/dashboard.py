@@ -13,6 +13,7 @@ from fastapi import APIRouter
 from fastapi.responses import HTMLResponse, Response
 
 from core.envs import TASK_SETS
+from core.metrics import COLUMN_MEANINGS, SCALAR_COLUMNS
 from core.spec import ALGORITHMS
 from core.spec_rules import ML1_TASKS
 from service.api.schemas import MAX_COMPARED
@@ -26,6 +27,41 @@ PAGE, EXPERIMENT_PAGE, COMPARE_PAGE = ((STATIC / f"{name}.html").read_text() for
 
 def options(values: Iterable[str], selected: str | None = None) -> str:
     return "".join(f"<option{' selected' if v == selected else ''}>{v}</option>" for v in values)
+
+
+# The curves' metrics: every scalar column of the metric row, in four groups, by name.
+METRIC_GROUPS = ("success", "returns", "optimisation", "time")
+METRIC_LABELS = {
+    "test_success": "meta-test success",
+    "train_success_post": "meta-train success after adaptation",
+    "train_success_pre": "meta-train success before adaptation",
+    "mean_kl": "mean KL",
+    "mean_surrogate": "mean surrogate loss",
+}
+
+
+def metric_group(column: str) -> str:
+    if "success" in column:
+        return "success"
+    if "return" in column:
+        return "returns"
+    if column.endswith("_seconds"):
+        return "time"
+    return "optimisation"
+
+
+def metric_options(selected: str) -> str:
+    """<optgroup>s of every scalar metric column, each option titled with its meaning."""
+    out = []
+    for group in METRIC_GROUPS:
+        members = [c for c in SCALAR_COLUMNS if metric_group(c) == group]
+        items = "".join(
+            f'<option value="{c}" title="{html.escape(COLUMN_MEANINGS[c])}"'
+            f"{' selected' if c == selected else ''}>{METRIC_LABELS.get(c, c)}</option>"
+            for c in members
+        )
+        out.append(f'<optgroup label="{group}">{items}</optgroup>')
+    return "".join(out)
 
 
 @functools.cache
@@ -86,7 +122,13 @@ def experiment_page(experiment_id: str) -> HTMLResponse:
 
 @functools.cache
 def experiment_shell() -> str:
-    return filled(EXPERIMENT_PAGE, {"{{FINAL_STATUSES}}": json.dumps(sorted(FINAL_STATUSES))})
+    return filled(
+        EXPERIMENT_PAGE,
+        {
+            "{{FINAL_STATUSES}}": json.dumps(sorted(FINAL_STATUSES)),
+            "{{METRIC_OPTIONS}}": metric_options("train_return_post"),
+        },
+    )
 
 
 def is_id(text: str) -> bool:
@@ -103,8 +145,9 @@ def not_found(message: str) -> HTMLResponse:
 
 @router.get("/ui/compare", response_class=HTMLResponse)
 def compare_page(ids: str = "", sweep: str = "") -> HTMLResponse:
-    """Experiments side by side (`?ids=1,2,3`, or every run of `?sweep=ID`): curves by arm
-    with the mean and a band over seeds, any metric at a chosen epoch, the fields of the
+    """Experiments side by side (`?ids=1,2,3`, or every run of `?sweep=ID`): curves of any
+    metric by arm on any axis, smoothed, with a centre and a band over seeds, its value at a
+    chosen epoch, the fields of the
     spec that differ, and Table I with the paired evaluation where seeds pair."""
     if sweep:
         if not is_id(sweep):
@@ -115,4 +158,9 @@ def compare_page(ids: str = "", sweep: str = "") -> HTMLResponse:
             return not_found(f"No experiments {ids!r}: give ?ids=1,2,3 or ?sweep=ID")
         if len(parts) > MAX_COMPARED:
             return not_found(f"Compare 1 to {MAX_COMPARED} experiments, not {len(parts)}")
-    return HTMLResponse(COMPARE_PAGE)
+    return HTMLResponse(compare_shell())
+
+
+@functools.cache
+def compare_shell() -> str:
+    return filled(COMPARE_PAGE, {"{{METRIC_OPTIONS}}": metric_options("test_success")})

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import json
+import math
+import re
 from datetime import timedelta
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response, status
 from fastapi.exceptions import RequestValidationError
+from pydantic import StringConstraints
 
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
@@ -31,6 +35,7 @@ from service.api.schemas import (
     GROUP_FIELDS,
     NAME_HELP,
     NOTE_HELP,
+    SPEC_FIELD_KINDS,
     SPEC_GROUP_FIELDS,
     TAGS_HELP,
     ExperimentGroup,
@@ -45,6 +50,8 @@ from service.api.schemas import (
 from service.storage import queue, submissions
 from service.storage.models import Experiment
 from service.storage.results import (
+    RESULT_FIELDS,
+    Comparison,
     ExperimentFilter,
     SortKey,
     metric_rows,
@@ -106,6 +113,46 @@ def submit_experiment(
     return present_experiments(session, links, [experiment])[0]
 
 
+WHERE_TERM = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_.]*)\s*(<=|>=|!=|=|<|>)\s*(.+?)\s*$")
+WHERE_HELP = (
+    "`FIELD OP VALUE`, OP one of = != < <= > >=; FIELD any spec field (a weighting's as "
+    "weighting.kind) or a result: " + ", ".join(RESULT_FIELDS) + ". VALUE a number, true, "
+    "false, or text (order operators take numbers). Repeat the parameter: every one must hold"
+)
+
+
+def comparison(term: str) -> Comparison:
+    """A `where` term read, or a 422 that names the term and what is wrong with it."""
+    found = WHERE_TERM.match(term)
+    if found is None:
+        raise where_refused(term, f"{term!r} is not FIELD OP VALUE (OP one of = != < <= > >=)")
+    field, op, text = found.groups()
+    if field not in SPEC_FIELD_KINDS and field not in RESULT_FIELDS:
+        results = ", ".join(RESULT_FIELDS)
+        raise where_refused(term, f"{field!r} is neither a spec field nor a result ({results})")
+    kind = "number" if field in RESULT_FIELDS else SPEC_FIELD_KINDS[field]
+    if kind is None:
+        raise where_refused(term, f"{field} holds a list or an object: it cannot be compared")
+    try:
+        value = json.loads(text) if kind != "text" else text
+    except ValueError:
+        value = text
+    if kind == "number" and not (
+        isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    ):
+        raise where_refused(term, f"{field} is a number: compare it with one, not {text}")
+    if kind == "bool" and not isinstance(value, bool):
+        raise where_refused(term, f"{field} is true or false, not {text}")
+    if kind != "number" and op not in ("=", "!="):
+        raise where_refused(term, f"{field} is not a number: compare it with = or !=")
+    return Comparison(field, op, value)
+
+
+def where_refused(term: str, message: str) -> RequestValidationError:
+    error = {"loc": ("query", "where"), "type": "value_error", "msg": message, "input": term}
+    return RequestValidationError([error])
+
+
 def experiment_filter(
     status_: Annotated[Status | None, Query(alias="status")] = None,
     task: Annotated[str | None, Query(max_length=64)] = None,
@@ -113,8 +160,13 @@ def experiment_filter(
     sweep: Annotated[int | None, Query(ge=1, le=2**62)] = None,
     owner: Annotated[str | None, Query(max_length=64, description="the submitter")] = None,
     tag: Annotated[str | None, Query(max_length=64, description="only those with this tag")] = None,
+    where: Annotated[
+        list[Annotated[str, StringConstraints(max_length=200)]],
+        Query(max_length=20, description=WHERE_HELP),
+    ] = [],  # noqa: B006 (FastAPI copies a query's default)
 ) -> ExperimentFilter:
-    return ExperimentFilter(status_, task, algorithm, sweep, owner, tag)
+    terms = tuple(comparison(term) for term in where)
+    return ExperimentFilter(status_, task, algorithm, sweep, owner, tag, terms)
 
 
 Matching = Annotated[ExperimentFilter, Depends(experiment_filter)]

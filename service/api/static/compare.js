@@ -31,36 +31,34 @@ function meanSd(values) {
 }
 
 function drawCurves() {
-  const metric = $("#metric").value, axis = $("#axis").value;
-  const groups = [...arms()].map(([arm, members]) => {
-    const byX = new Map();
-    for (const { rows } of members) for (const r of rows) {
-      if (r[metric] == null) continue;
-      if (!byX.has(r[axis])) byX.set(r[axis], []);
-      byX.get(r[axis]).push(r[metric]);
-    }
-    const points = [...byX].sort((a, b) => a[0] - b[0]).map(([x, v]) => ({x, ...meanSd(v)}));
-    return {arm, n: members.filter((m) => m.rows.some((r) => r[metric] != null)).length, points};
-  });
+  const metric = $("#metric").value, axis = $("#axis").value, how = $("#aggregate").value;
+  const weight = smoothingWeight($("#smooth"));
+  const groups = [...arms()].map(([arm, members]) => ({
+    arm,
+    n: members.filter((m) => m.rows.some((r) => r[metric] != null)).length,
+    points: aggregated(members.map((m) => m.rows), metric, axis, weight, how),
+  }));
   // A group whose curve is another's, point for point, would hide under it: say so.
-  const key = (g) => JSON.stringify(g.points.map((p) => [p.x, p.mean]));
+  const key = (g) => JSON.stringify(g.points.map((p) => [p.x, p.center]));
   const lines = groups.map((g, i) => {
     const twin = groups.slice(0, i).find((h) => key(h) === key(g));
-    const banded = g.points.some((p) => p.sd != null);
+    const banded = g.points.some((p) => p.low != null);
     return {
       name: `${g.arm} (n=${g.n})` + (twin ? ` = ${twin.arm}, drawn dotted` : ""),
-      x: g.points.map((p) => p.x), y: g.points.map((p) => p.mean), dash: twin ? "dot" : "solid",
-      // A twin's band is its twin's: drawn again, the stacked fills would hide the mean.
-      band: banded && !twin ? {name: `${g.arm} ± sd`, low: g.points.map((p) => p.mean - (p.sd ?? 0)),
-                      high: g.points.map((p) => p.mean + (p.sd ?? 0))} : null,
+      x: g.points.map((p) => p.x), y: g.points.map((p) => p.center), dash: twin ? "dot" : "solid",
+      // A twin's band is its twin's: drawn again, the stacked fills would hide the centre.
+      band: banded && !twin ? {name: `${g.arm} ${AGGREGATES[how].band}`,
+                               low: g.points.map((p) => p.low ?? p.center),
+                               high: g.points.map((p) => p.high ?? p.center)} : null,
     };
   });
   const rate = metric.includes("success");  // success rates on their whole scale, 0 to 1
+  const smoothing = weight ? `; each run smoothed first (EMA weight ${weight})` : "";
   lineChart($("#curves"), lines, {
-    xTitle: axis === "epoch" ? "epoch (from 0)" : "env steps (meta-train)",
-    yTitle: $("#metric").selectedOptions[0].textContent, yRange: rate ? [0, 1] : undefined,
-    height: 420, note: "the mean over each group's seeds; its band ± 1 sample sd (none for one seed)",
+    xTitle: AXIS_TITLES[axis], yTitle: $("#metric").selectedOptions[0].textContent,
+    yRange: rate ? [0, 1] : undefined, height: 420, note: AGGREGATES[how].note + smoothing,
   });
+  $("#view-link").href = location.href;
 }
 
 function drawAtEpoch() {
@@ -122,7 +120,8 @@ async function load() {
   const page = new DOMParser().parseFromString(await report.text(), "text/html");
   $("#report").innerHTML = page.body.innerHTML;
 }
-$("#metric").addEventListener("change", () => { drawCurves(); drawAtEpoch(); });
-$("#axis").addEventListener("change", drawCurves);
+function redraw() { if (runs.length) { drawCurves(); drawAtEpoch(); } }
+keepViewInUrl(["metric", "axis", "smooth", "aggregate"], redraw);
+for (const id of ["metric", "axis", "smooth", "aggregate"]) $(`#${id}`).addEventListener("change", redraw);
 $("#epoch").addEventListener("input", drawAtEpoch);
 load();

@@ -6,13 +6,50 @@ let sort = "id", order = "desc";  // newest first until a header is clicked
 const chosen = new Set();  // the rows ticked for "compare the selected", kept across refreshes
 const PAGE = 50;
 
+const FILTERS = ["status", "task", "algorithm", "sweep", "owner", "tag"];
+const control = (name) => document.querySelector(`#filters [name="${name}"]`);
+
+// The `where` box's terms, split at ";": "inner_lr=0.05; final_test_success>0.5".
+const whereTerms = () => control("where").value.split(";").map((t) => t.trim()).filter(Boolean);
+
 function filters() {
   const params = new URLSearchParams();
-  for (const name of ["status", "task", "algorithm", "sweep", "owner", "tag"]) {
-    const value = document.querySelector(`#filters [name="${name}"]`).value.trim();
+  for (const name of FILTERS) {
+    const value = control(name).value.trim();
     if (value) params.set(name, value);
   }
+  whereTerms().forEach((term) => params.append("where", term));
   return params;
+}
+
+// The view in the page's address: the filters, the grouping, the sort and the ticked runs,
+// so that a link opens the same view; each change is a history entry, and back and forward
+// restore the view they lead to.
+function viewAddress() {
+  const params = filters();
+  const grouping = control("group_by").value.trim();
+  if (grouping) params.set("group_by", grouping);
+  if (sort !== "id" || order !== "desc") { params.set("sort", sort); params.set("order", order); }
+  if (chosen.size) params.set("chosen", [...chosen].sort((a, b) => a - b).join(","));
+  const query = params.toString();
+  return location.pathname + (query ? `?${query}` : "");
+}
+
+function pushView() {
+  const address = viewAddress();
+  if (address !== location.pathname + location.search) history.pushState(null, "", address);
+}
+
+function restoreView() {
+  const params = new URLSearchParams(location.search);
+  for (const name of [...FILTERS, "group_by"]) control(name).value = params.get(name) ?? "";
+  control("where").value = params.getAll("where").join("; ");
+  sort = params.get("sort") ?? "id";
+  order = params.get("order") === "asc" ? "asc" : "desc";
+  if (!document.querySelector(`th[data-sort="${sort}"]`)) sort = "id";
+  chosen.clear();
+  for (const id of (params.get("chosen") ?? "").split(",")) if (/^\d+$/.test(id)) chosen.add(Number(id));
+  offset = 0;
 }
 
 function query() {
@@ -59,7 +96,12 @@ async function refreshGroups() {
 
 async function refresh() {
   const response = await fetch(`/experiments?${query()}`);
-  if (!response.ok) { $("#page-info").textContent = "bad filter"; return; }
+  if (!response.ok) {
+    const detail = (await response.json()).detail;
+    $("#page-info").textContent = "bad filter: " +
+      (Array.isArray(detail) ? detail.map((d) => d.msg).join("; ") : String(detail));
+    return;
+  }
   const page = await response.json();
   if (!page.items.length && offset > 0) { offset = Math.max(0, offset - PAGE); return refresh(); }
   const last = Math.min(offset + page.items.length, page.total);
@@ -140,7 +182,7 @@ async function pollCurve() {
 }
 
 document.querySelectorAll("#filters select, #filters input").forEach((el) =>
-  el.addEventListener("change", () => { offset = 0; refresh(); }));
+  el.addEventListener("change", () => { offset = 0; pushView(); refresh(); }));
 $("#newer").addEventListener("click", () => { offset = Math.max(0, offset - PAGE); refresh(); });
 $("#older").addEventListener("click", () => { offset += PAGE; refresh(); });
 
@@ -148,7 +190,7 @@ document.querySelectorAll("th[data-sort]").forEach((th) => th.addEventListener("
   // A new column starts with its best first: highest results, newest ids; a second click flips.
   order = th.dataset.sort === sort ? (order === "desc" ? "asc" : "desc")
     : (["task", "status"].includes(th.dataset.sort) ? "asc" : "desc");
-  sort = th.dataset.sort; offset = 0; refresh();
+  sort = th.dataset.sort; offset = 0; pushView(); refresh();
 }));
 
 function showChosen() {
@@ -166,6 +208,7 @@ document.addEventListener("change", (event) => {
   const id = Number(t.dataset.id);
   if (t.checked) chosen.add(id); else chosen.delete(id);
   showChosen();
+  pushView();
 });
 
 document.addEventListener("click", async (event) => {
@@ -219,6 +262,9 @@ $("#submit").addEventListener("submit", async (event) => {
   }
 });
 
+window.addEventListener("popstate", () => { restoreView(); showChosen(); refresh(); });
+restoreView();
+showChosen();
 refresh();
 setInterval(refresh, 2000);
 setInterval(pollCurve, 2000);

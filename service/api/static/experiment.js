@@ -6,13 +6,15 @@ const fmt = (v, d = 3) => v == null ? "" : Number(v).toFixed(d);
 let rows = [], lastEpoch = -1;
 
 function series(name) {
-  // The rows that have a value of `name`, against the chosen x (epoch or env steps).
-  const axis = $("#axis").value, found = rows.filter((r) => r[name] != null);
-  return {x: found.map((r) => r[axis]), y: found.map((r) => r[name])};
+  // The rows that have a value of `name`, smoothed as chosen, against the chosen x.
+  const xs = axisValues(rows, $("#axis").value);
+  const ys = smoothed(rows.map((r) => r[name]), smoothingWeight($("#smooth")));
+  const kept = ys.map((y, i) => i).filter((i) => ys[i] != null);
+  return {x: kept.map((i) => xs[i]), y: kept.map((i) => ys[i])};
 }
 
 function xTitle() {
-  return $("#axis").value === "epoch" ? "epoch (from 0)" : "env steps (meta-train)";
+  return AXIS_TITLES[$("#axis").value];
 }
 
 // Below this, the weights' spread is rounding, not weighting: the chart says there is none.
@@ -30,10 +32,13 @@ function draw(experiment) {
     {name: "mean KL", ...kl, color: "#a60"},
     {name: `max_kl ${bound}`, x: kl.x, y: kl.x.map(() => bound), color: "#b00", dash: "dash"},
   ], {xTitle: xTitle(), yTitle: "mean KL", yRange: [0, 1.1 * Math.max(bound, ...kl.y)]});
+  const metric = $("#metric").value, label = $("#metric").selectedOptions[0].textContent;
+  lineChart($("#chart-any"), [{name: label, ...series(metric), color: "#06c"}], {
+    xTitle: xTitle(), yTitle: label, yRange: metric.includes("success") ? [0, 1] : undefined});
   const weighted = rows.filter((r) => r.relative_weights);
   $("#weights-figure").hidden = !weighted.length;
   if (weighted.length) {
-    const axis = $("#axis").value, x = weighted.map((r) => r[axis]);
+    const allX = axisValues(rows, $("#axis").value), x = weighted.map((r) => allX[rows.indexOf(r)]);
     const low = weighted.map((r) => Math.min(...r.relative_weights));
     const high = weighted.map((r) => Math.max(...r.relative_weights));
     const widest = Math.max(...high.map((h, i) => h - low[i]));
@@ -186,7 +191,9 @@ async function showFamily(experiment) {
     ` Its runs: ${siblings.join(" · ")} · <a class="compare" href="${sweep.links.compare}">compare them</a>`;
 }
 let shown = null;  // the experiment last drawn, for a redraw on another x
-$("#axis").addEventListener("change", () => { if (shown) draw(shown); });
+const redraw = () => { if (shown) draw(shown); };
+keepViewInUrl(["axis", "smooth", "metric"], redraw);
+for (const id of ["axis", "smooth", "metric"]) $(`#${id}`).addEventListener("change", redraw);
 refresh();
 function keptEpochs(kept) {
   // The epochs whose policy was kept, as choices for a video; the choice stays as it was.
