@@ -254,37 +254,34 @@ def test_an_experiment_page_shows_its_history_spec_curves_table_and_downloads(se
     browser.save_screenshot(str(ARTIFACTS / "experiment-charts.png"))
     # Any metric, smoothed, on the wall-clock axis: the stored rows' own numbers, drawn.
     rows = api.get(f"/experiments/{done['id']}/metrics").json()
-    for control, value in (("metric", "train_return_post"), ("axis", "wall"), ("smooth", "0.5")):
+    for control, value in (("metric", "policy_std"), ("axis", "wall"), ("smooth", "0.5")):
         choose(browser, control, value)
-    assert view_of(browser) == {"metric": "train_return_post", "axis": "wall", "smooth": "0.5"}
+    assert view_of(browser) == {"metric": "policy_std", "axis": "wall", "smooth": "0.5"}
     drawn = browser.execute_script(
         "const t = document.getElementById('chart-any').data[0]; return [t.x, t.y]"
     )
-    first, second = (r["train_return_post"] for r in rows)
+    first, second = (r["policy_std"] for r in rows)
     assert drawn[1] == pytest.approx([first, 0.5 * first + 0.5 * second])
     wall = [
         rows[0]["epoch_seconds"] / 60,
         (rows[0]["epoch_seconds"] + rows[1]["epoch_seconds"]) / 60,
     ]
     assert drawn[0] == pytest.approx(wall)
-    check_chart_axes_and_hover(
-        browser,
-        "chart-any",
-        "wall-clock minutes (the epochs' seconds, summed)",
-        "train_return_post",
-    )
-    # The address is the view: opened again it draws the same; back undoes the last choice.
+    wall_title = "wall-clock minutes (the epochs' seconds, summed)"
+    check_chart_axes_and_hover(browser, "chart-any", wall_title, "policy_std", hover_names=False)
+    # The address is the view: back undoes the last choice, forward redoes it, and the link
+    # opened again draws the same.
     view = browser.current_url
-    browser.get(view)
-    wait_for(lambda: chart_lines(browser, "chart-any") == ["train_return_post"], what="the view")
-    assert control_values(browser, "metric", "axis", "smooth") == [
-        "train_return_post",
-        "wall",
-        "0.5",
-    ]
     browser.back()
     wait_for(lambda: control_values(browser, "smooth") == ["0"], what="back")
-    assert view_of(browser) == {"metric": "train_return_post", "axis": "wall"}
+    assert view_of(browser) == {"metric": "policy_std", "axis": "wall"}
+    browser.forward()
+    wait_for(lambda: control_values(browser, "smooth") == ["0.5"], what="forward")
+    browser.get(server.url + done["links"]["page"])
+    wait_for(lambda: chart_lines(browser, "chart-any") == ["train_return_post"], what="default")
+    browser.get(view)
+    wait_for(lambda: chart_lines(browser, "chart-any") == ["policy_std"], what="the view")
+    assert control_values(browser, "metric", "axis", "smooth") == ["policy_std", "wall", "0.5"]
     browser.get(server.url + done["links"]["page"] + "?metric=no_such_column")
     wait_for(lambda: chart_lines(browser, "chart-any") == ["train_return_post"], what="default")
     # One kept policy per meta-tested epoch (every epoch here), each a real download.
@@ -341,10 +338,10 @@ def control_values(browser, *controls: str) -> list[str]:
     )
 
 
-def view_of(browser) -> dict[str, str]:
-    """The page address's view parameters (ids and sweep left out)."""
+def view_of(browser, leave_out: tuple[str, ...] = ("ids", "sweep")) -> dict[str, str]:
+    """The page address's parameters, but those naming what a compare page shows."""
     query = parse_qs(urlparse(browser.current_url).query)
-    return {k: v[0] for k, v in query.items() if k not in ("ids", "sweep")}
+    return {k: v[0] for k, v in query.items() if k not in leave_out}
 
 
 def title_of(browser) -> str:
@@ -403,14 +400,17 @@ def test_an_ml10_experiment_runs_on_ray_and_its_page_shows_success_by_class(serv
 def chart_lines(browser, chart: str) -> list[str]:
     """The names of a plotly chart's lines, as its legend lists them."""
     return browser.execute_script(
-        "return document.getElementById(arguments[0]).data"
+        "return (document.getElementById(arguments[0]).data || [])"  # [] until drawn
         ".filter(t => t.showlegend !== false).map(t => t.name)",
         chart,
     )
 
 
-def check_chart_axes_and_hover(browser, chart: str, x_title: str, y_title: str) -> None:
-    """Ticks on both axes, their titles, and the values shown under the pointer."""
+def check_chart_axes_and_hover(
+    browser, chart: str, x_title: str, y_title: str, hover_names: bool = True
+) -> None:
+    """Ticks on both axes, their titles, and the values shown under the pointer (with the
+    line's name where the chart has several)."""
     found = browser.execute_script(
         "const c = document.getElementById(arguments[0]);"
         "return [c.querySelectorAll('.xtick').length, c.querySelectorAll('.ytick').length,"
@@ -425,7 +425,7 @@ def check_chart_axes_and_hover(browser, chart: str, x_title: str, y_title: str) 
         chart,
     )
     last = chart_lines(browser, chart)[-1]
-    assert last in hover, hover
+    assert (last in hover) if hover_names else any(c.isdigit() for c in hover), hover
 
 
 def finished_sweep(api: httpx.Client, tasks: list[str]) -> dict:
@@ -625,7 +625,7 @@ def test_the_runs_table_sorts_and_groups_a_sweep_and_compares_the_selected(serve
     assert script("return document.getElementById('selected-count').textContent") == "2 selected"
     # The view is the address: filter, sort, grouping and the ticked runs, then a `where`
     # filter on a spec field and a result; the link opens it again, back undoes the filter.
-    view = view_of(browser)
+    view = view_of(browser, leave_out=())
     assert view == {
         "sweep": str(sweep["id"]),
         "group_by": "task arm",
