@@ -106,6 +106,23 @@ def test_the_runs_table_sorts_and_groups_by_results_and_the_cli_prints_it(client
     assert "reach-v3" in grouped.stdout and "(2)" in grouped.stdout
     bad = metarl("list", "--url", api.url, "--sort", "no_such_column")
     assert bad.returncode == 1 and "sort" in bad.stderr
+    # `where` terms: the CLI's and the notebook client's are the API's.
+    best = max(runs.values(), key=lambda e: e["final_test_success"])
+    above = f"final_test_success>={best['final_test_success']}"
+    found = metarl("list", "--url", api.url, "--where", above, "--where", "task=" + best["task"])
+    assert found.returncode == 0, found.stderr
+    rows = found.stdout.splitlines()[1:-1]
+    expected = [
+        i
+        for i, e in sorted(runs.items())
+        if e["final_test_success"] >= best["final_test_success"] and e["task"] == best["task"]
+    ]
+    assert [int(r.split()[0]) for r in rows] == expected
+    frame = client.runs(where=["first_order=false", "task=push-v3"])
+    assert list(frame["id"]) == [e["id"] for e in runs.values() if e["task"] == "push-v3"]
+    refused = metarl("list", "--url", api.url, "--where", "hidden_sizes=[1]")
+    assert refused.returncode == 1 and "hidden_sizes holds a list" in refused.stderr
+    assert "Traceback" not in refused.stderr
 
 
 def test_runs_are_named_tagged_and_annotated_from_the_cli_and_found_by_tag(client):
