@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from datetime import datetime
 from types import UnionType
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
@@ -10,6 +11,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    StringConstraints,
     WithJsonSchema,
     field_validator,
     model_validator,
@@ -21,6 +23,7 @@ from core.sequential import StoppingRule, Verdict
 from core.spec import SWEEP_LISTS, ExperimentSpec, Seed
 from core.spec_rules import MAX_PAIRS, Algorithm, TaskName, cross_field_rules
 from core.weighting_spec import KINDS
+from service.storage.results import RESULT_FIELDS
 from service.storage.status import PRIORITY_HELP, PRIORITY_RANGE, Status
 
 
@@ -150,6 +153,40 @@ SPEC_FIELD_KINDS: dict[str, Literal["number", "text", "bool"] | None] = {
         for name, f in kind.model_fields.items()
     },
 }
+
+
+# A `where` term's values, as the API reads them: a JSON number of at most 15 digits and a
+# 2-digit exponent (finite, and within what SQL binds), true or false, or text.
+WHERE_VALUES = {
+    "number": r"-?(0|[1-9][0-9]{0,14})(\.[0-9]{1,15})?([eE][+-]?[0-9]{1,2})?",
+    "bool": "(true|false)",
+    "text": ".+",
+}
+WHERE_OPERATORS = {"number": "(<=|>=|!=|=|<|>)", "bool": "(!=|=)", "text": "(!=|=)"}
+
+
+def where_schema() -> dict[str, Any]:
+    """The JSON Schema of one `where` term: per kind of field, its fields, operators and
+    values, so that a term the schema admits is one the API accepts."""
+    fields = {
+        kind: sorted([*(n for n, k in SPEC_FIELD_KINDS.items() if k == kind)])
+        + (list(RESULT_FIELDS) if kind == "number" else [])
+        for kind in WHERE_VALUES
+    }
+    return {
+        "type": "string",
+        "maxLength": 200,
+        "anyOf": [
+            {
+                "pattern": f"^ *({'|'.join(re.escape(f) for f in fields[kind])}) *"
+                f"{WHERE_OPERATORS[kind]} *{WHERE_VALUES[kind]}$"
+            }
+            for kind in WHERE_VALUES
+        ],
+    }
+
+
+WhereTerm = Annotated[str, StringConstraints(max_length=200), WithJsonSchema(where_schema())]
 
 
 class ExperimentGroup(BaseModel):

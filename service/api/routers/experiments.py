@@ -10,7 +10,6 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response, status
 from fastapi.exceptions import RequestValidationError
-from pydantic import StringConstraints
 
 from core.metrics import EpochMetrics
 from core.spec import ExperimentSpec
@@ -45,6 +44,7 @@ from service.api.schemas import (
     GroupField,
     Labels,
     Tag,
+    WhereTerm,
     error_responses,
 )
 from service.storage import queue, submissions
@@ -137,10 +137,12 @@ def comparison(term: str) -> Comparison:
         value = json.loads(text) if kind != "text" else text
     except ValueError:
         value = text
-    if kind == "number" and not (
-        isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    ):
-        raise where_refused(term, f"{field} is a number: compare it with one, not {text}")
+    if kind == "number":
+        if not (isinstance(value, int | float) and not isinstance(value, bool)):
+            raise where_refused(term, f"{field} is a number: compare it with one, not {text}")
+        value = float(value)  # an integer beyond 64 bits would not bind
+        if not math.isfinite(value):
+            raise where_refused(term, f"{field} is a number: compare it with a finite one")
     if kind == "bool" and not isinstance(value, bool):
         raise where_refused(term, f"{field} is true or false, not {text}")
     if kind != "number" and op not in ("=", "!="):
@@ -160,10 +162,7 @@ def experiment_filter(
     sweep: Annotated[int | None, Query(ge=1, le=2**62)] = None,
     owner: Annotated[str | None, Query(max_length=64, description="the submitter")] = None,
     tag: Annotated[str | None, Query(max_length=64, description="only those with this tag")] = None,
-    where: Annotated[
-        list[Annotated[str, StringConstraints(max_length=200)]],
-        Query(max_length=20, description=WHERE_HELP),
-    ] = [],  # noqa: B006 (FastAPI copies a query's default)
+    where: Annotated[list[WhereTerm], Query(max_length=20, description=WHERE_HELP)] = [],  # noqa: B006 (FastAPI copies a query's default)
 ) -> ExperimentFilter:
     terms = tuple(comparison(term) for term in where)
     return ExperimentFilter(status_, task, algorithm, sweep, owner, tag, terms)
