@@ -38,7 +38,8 @@ function draw(experiment) {
   const weighted = rows.filter((r) => r.relative_weights);
   $("#weights-figure").hidden = !weighted.length;
   if (weighted.length) {
-    const allX = axisValues(rows, $("#axis").value), x = weighted.map((r) => allX[rows.indexOf(r)]);
+    const allX = axisValues(rows, $("#axis").value);
+    const x = rows.flatMap((r, i) => (r.relative_weights ? [allX[i]] : []));
     const low = weighted.map((r) => Math.min(...r.relative_weights));
     const high = weighted.map((r) => Math.max(...r.relative_weights));
     const widest = Math.max(...high.map((h, i) => h - low[i]));
