@@ -532,7 +532,7 @@ def test_a_comparison_page_puts_arms_side_by_side(server, browser):
         ),
         what="the view from its address",
     )
-    wait_for(lambda: chart_lines(browser, "curves")[0] == "maml (n=2)", what="its curves")
+    wait_for(lambda: chart_lines(browser, "curves")[:1] == ["maml (n=2)"], what="its curves")
     band = "return document.getElementById('curves').data[1].name"
     assert browser.execute_script(band) == "maml interquartile range"
 
