@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import operator
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, Literal
+from dataclasses import dataclass, fields
+from typing import Any, Literal, get_args
 
 from sqlalchemy import ColumnElement, Subquery, Text, case, func, select, type_coerce
 from sqlalchemy.orm import Session, selectinload
@@ -104,16 +104,8 @@ SortKey = Literal[
 ]
 
 
-# The results a `Comparison` may test besides the spec: the runs table's numbers.
-RESULT_FIELDS = (
-    "epochs_done",
-    "env_steps",
-    "wall_seconds",
-    "best_test_success",
-    "final_test_success",
-    "adaptation_gain",
-    "policy_std",
-)
+# The results a `Comparison` may test besides the spec: the sort keys the summary holds.
+RESULT_FIELDS = tuple(k for k in get_args(SortKey) if k in {f.name for f in fields(Summary)})
 COUNTED_FROM_ZERO = ("epochs_done", "env_steps", "wall_seconds")
 OPERATORS: dict[str, Callable[[Any, Any], ColumnElement[bool]]] = {
     "=": operator.eq,
