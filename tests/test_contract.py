@@ -29,6 +29,9 @@ def test_schemathesis_finds_no_contract_failure(tmp_path):
     # Authentication on, reads included: every operation is checked as an admin sees it.
     options += ["--header", "Authorization: Bearer contract-admin-key"]
     env = {"METARL_API_TOKEN": "contract-admin-key", "METARL_READ_AUTH": "true"}
+    # Refusals are what fuzzing sends most: under the default limit most answers would be
+    # 429 and the logic behind them untested.
+    env["METARL_REFUSAL_LIMIT_PER_MINUTE"] = "1000000"
     server = Server(tmp_path, {"METARL_RUN_WORKERS": "false", **env}).start()
     try:
         result = subprocess.run(

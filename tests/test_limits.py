@@ -4,6 +4,7 @@ bounded audit log, rate limits per caller, the admin token's strength; on SQLite
 PostgreSQL where a database is involved."""
 
 import os
+import re
 import secrets
 import stat
 import threading
@@ -155,6 +156,43 @@ def test_nul_and_lone_surrogates_are_a_422_naming_where_and_the_refusal_is_audit
         (method, 422) for method, *_ in writes
     ]
     assert rows[-1]["path"] == "/experiments/1\\u0000/cancel"  # stored as an escape
+
+
+def test_the_schema_says_which_text_is_refused_wherever_a_request_carries_free_text(tmp_path):
+    """A schema-valid request is never the 422 above: every string a request may carry
+    either has its own pattern or enum, or the one that keeps NUL (and, in a body, lone
+    surrogates) out."""
+
+    def strings(node, seen=()):
+        if isinstance(node, list):
+            for item in node:
+                yield from strings(item, seen)
+        elif isinstance(node, dict):
+            if node.get("type") == "string":
+                yield node
+            name = node.get("$ref", "").rsplit("/", 1)[-1]
+            if name and name not in seen:
+                yield from strings(components[name], (*seen, name))
+            for key, value in node.items():
+                yield from strings(value, seen) if key != "$ref" else ()
+
+    with client_for(tmp_path) as api:
+        schema = api.get("/openapi.json").json()
+    components = schema["components"]["schemas"]
+    carried = []
+    for operations in schema["paths"].values():
+        for operation in operations.values():
+            for parameter in operation.get("parameters", []):
+                if parameter["in"] in ("query", "path"):
+                    carried += [("parameter", s) for s in strings(parameter["schema"])]
+            for content in operation.get("requestBody", {}).get("content", {}).values():
+                carried += [("body", s) for s in strings(content["schema"])]
+    free = [(where, s) for where, s in carried if not {"enum", "const", "format"} & set(s)]
+    assert len(free) > 20, free  # names, notes, filters, where terms, tags
+    for where, string in free:
+        pattern = re.compile(string["pattern"].encode().decode("unicode_escape"))
+        assert not pattern.fullmatch("a\x00"), (where, string)
+        assert not (where == "body" and pattern.fullmatch("\ud800")), string
 
 
 def test_a_refused_input_is_echoed_without_failing_the_error_handler():

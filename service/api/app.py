@@ -24,6 +24,7 @@ from service.api.guards import (
     RateLimit,
     StorableText,
     bearer_key,
+    declare_storable_text,
     read_whole,
     replaying,
 )
@@ -266,12 +267,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(module.router)
     app.include_router(experiments.groups_router)
     app.state.links = Links.of(app)  # after the routes: every link names one of them
-    publish_optional_token(app)
+    publish_schema(app)
     return app
 
 
-def publish_optional_token(app: FastAPI) -> None:
-    """A bearer key is required only while authentication is on: say so in OpenAPI."""
+def publish_schema(app: FastAPI) -> None:
+    """The OpenAPI schema says what the middleware enforces: a bearer key is required only
+    while authentication is on, and no text may hold what no database stores."""
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
@@ -282,6 +284,7 @@ def publish_optional_token(app: FastAPI) -> None:
                 for operation in operations.values():
                     if "security" in operation:
                         operation["security"] = [{}, *operation["security"]]
+            declare_storable_text(schema)
             app.openapi_schema = schema
         return app.openapi_schema
 

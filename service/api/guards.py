@@ -256,6 +256,44 @@ def unstorable_in(value: Any, loc: tuple[str | int, ...]) -> tuple[str | int, ..
     return None
 
 
+# The same refusal in the OpenAPI schema, so a client (or a contract test) knows it: a
+# query or path parameter cannot carry a lone surrogate at all (its percent-escapes are
+# decoded as UTF-8), so there only NUL is said.
+STORABLE_BODY_TEXT = r"^[^\u0000\ud800-\udfff]*$"
+STORABLE_PARAMETER_TEXT = r"^[^\u0000]*$"
+
+
+def declare_storable_text(schema: dict[str, Any]) -> None:
+    """Give every free-text string a request carries (a parameter, or a field of a body's
+    schema) the pattern that `StorableText` enforces; strings with a pattern, an enum or a
+    format of their own say already what they take."""
+    components = schema.get("components", {}).get("schemas", {})
+
+    def constrain(node: Any, pattern: str, seen: set[str]) -> None:
+        if isinstance(node, list):
+            for item in node:
+                constrain(item, pattern, seen)
+        if not isinstance(node, dict):
+            return
+        if node.get("type") == "string" and not {"pattern", "enum", "const", "format"} & set(node):
+            node["pattern"] = pattern
+        reference = node.get("$ref", "").removeprefix("#/components/schemas/")
+        if reference in components and reference not in seen:
+            seen.add(reference)
+            constrain(components[reference], pattern, seen)
+        for key, value in node.items():
+            if key != "$ref":
+                constrain(value, pattern, seen)
+
+    for operations in schema["paths"].values():
+        for operation in operations.values():
+            for parameter in operation.get("parameters", []):
+                if parameter["in"] in ("query", "path"):
+                    constrain(parameter["schema"], STORABLE_PARAMETER_TEXT, set())
+            for content in operation.get("requestBody", {}).get("content", {}).values():
+                constrain(content["schema"], STORABLE_BODY_TEXT, set())
+
+
 class StorableText:
     """422 for text that no database stores (NUL, lone surrogates) in the path, a query
     parameter or a JSON body, naming where it is, before any handler or query sees it."""
