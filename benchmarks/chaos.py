@@ -29,10 +29,10 @@ from pathlib import Path
 
 import httpx
 
-from core.experiment import run_in_process
-from core.metrics import CSV_COLUMNS, TIMING_COLUMNS
-from core.presets import TINY_FIELDS
-from core.spec import ExperimentSpec
+from core.run.experiment import run_in_process
+from core.run.metrics import CSV_COLUMNS, TIMING_COLUMNS
+from core.specs.model import ExperimentSpec
+from core.specs.presets import TINY_FIELDS
 from service.cli.local import LocalService
 
 KINDS = ("actor", "learner", "worker", "ray", "service", "freeze")

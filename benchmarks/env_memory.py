@@ -2,7 +2,7 @@
 
     python benchmarks/env_memory.py --task ML10 --backend batched
 
-An actor keeps the K envs of up to `core.envs.CLASSES_KEPT` classes; this builds them as an
+An actor keeps the K envs of up to `core.envs.tasks.CLASSES_KEPT` classes; this builds them as an
 actor meets them (train classes, then held-out ones), resets each group once, and prints
 the process's resident memory after each class.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from core.envs import GOALS_PER_CLASS, Benchmark, EnvConfig, EpisodeEnvs, TaskRef, set_classes
+from core.envs.tasks import GOALS_PER_CLASS, Benchmark, EnvConfig, EpisodeEnvs, TaskRef, set_classes
 
 
 def resident_mb() -> float:

@@ -31,10 +31,10 @@ import numpy as np
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from core.learner import LEARNER_THREADS, MetaLearner
-from core.policy import flatten
-from core.sampling import EpisodeBatch
-from core.spec import ExperimentSpec
+from core.algo.policy import flatten
+from core.algo.sampling import EpisodeBatch
+from core.run.learner import LEARNER_THREADS, MetaLearner
+from core.specs.model import ExperimentSpec
 
 MODES: dict[str, dict[str, Any]] = {
     "exact": {"curvature": "exact"},

@@ -27,10 +27,10 @@ ROOT = Path(__file__).resolve().parents[1]
 UPDATE = """
 import hashlib, time
 import numpy as np, torch
-from core.learner import MetaLearner
-from core.policy import flatten
-from core.sampling import EpisodeBatch
-from core.spec import ExperimentSpec
+from core.run.learner import MetaLearner
+from core.algo.policy import flatten
+from core.algo.sampling import EpisodeBatch
+from core.specs.model import ExperimentSpec
 
 torch.set_num_threads({threads})
 rng = np.random.default_rng(0)

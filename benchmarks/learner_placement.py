@@ -55,8 +55,8 @@ def timed_update(
     import torch
 
     from benchmarks.learner import synthetic_batch
-    from core.learner import LEARNER_THREADS, MetaLearner
-    from core.spec import ExperimentSpec
+    from core.run.learner import LEARNER_THREADS, MetaLearner
+    from core.specs.model import ExperimentSpec
 
     torch.set_num_threads(LEARNER_THREADS)
     pre, post = batches or synthetic_batch(np.random.default_rng(0), tasks, episodes, steps)

@@ -27,11 +27,11 @@ import math
 
 import numpy as np
 
-from core.envs import TaskRef, n_tasks
-from core.experiment import adapt_and_sample, run_epochs
-from core.learner import MetaLearner
-from core.sampling import Phase
-from core.spec import ExperimentSpec
+from core.algo.sampling import Phase
+from core.envs.tasks import TaskRef, n_tasks
+from core.run.experiment import adapt_and_sample, run_epochs
+from core.run.learner import MetaLearner
+from core.specs.model import ExperimentSpec
 
 
 def per_episode_successes(spec: ExperimentSpec, sampler, learner: MetaLearner) -> np.ndarray:
@@ -59,7 +59,7 @@ def main() -> None:
 
     import torch
 
-    from core.learner import LEARNER_THREADS
+    from core.run.learner import LEARNER_THREADS
     from workers.cluster import connect_ray
     from workers.rollout import RaySampler
 

@@ -29,11 +29,11 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from peer_ml10 import ITERATIONS  # noqa: E402
 from study import STUDIES, load_runs  # noqa: E402
 
-from core.adaptation import adaptation_gain  # noqa: E402
-from core.envs import set_classes  # noqa: E402
-from core.paired import spread  # noqa: E402
-from core.paper_claims import ML10_PUBLISHED  # noqa: E402
-from core.report import Run, final_std  # noqa: E402
+from core.analysis.adaptation import adaptation_gain  # noqa: E402
+from core.analysis.paired import spread  # noqa: E402
+from core.analysis.paper_claims import ML10_PUBLISHED  # noqa: E402
+from core.analysis.report import Run, final_std  # noqa: E402
+from core.envs.tasks import set_classes  # noqa: E402
 from service.api.report_pages import fmt, markdown_table, spread_cell  # noqa: E402
 
 OURS = "ml10-peer/ours"
@@ -213,7 +213,8 @@ def summary_lines(ours: list[Run], peer: dict[int, Any]) -> list[str]:
         "## What the inner step adds",
         "",
         "Post- minus pre-adaptation success (and return) on the training tasks over the second "
-        "half of training, with a 95 % circular block bootstrap interval (core/adaptation.py); "
+        "half of training, with a 95 % circular block bootstrap interval "
+        "(core/analysis/adaptation.py); "
         "the peer's from its logged inner-step lines.",
         "",
         *markdown_table(["run", "success gain", "return gain", "final sigma"], gains),

@@ -36,8 +36,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from sqlalchemy import select  # noqa: E402
 
-from core.metrics import CSV_COLUMNS, TIMING_COLUMNS  # noqa: E402
-from core.spec import ExperimentSpec  # noqa: E402
+from core.run.metrics import CSV_COLUMNS, TIMING_COLUMNS  # noqa: E402
+from core.specs.model import ExperimentSpec  # noqa: E402
 from service.execution.pool import WorkerPool  # noqa: E402
 from service.settings import Settings  # noqa: E402
 from service.storage import results, submissions  # noqa: E402

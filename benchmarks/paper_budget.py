@@ -22,9 +22,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from study import STUDIES, SUITES, load_runs, run_name  # noqa: E402
 
-from core.envs import set_classes  # noqa: E402
-from core.paired import spread  # noqa: E402
-from core.paper_claims import (  # noqa: E402
+from core.analysis.paired import spread  # noqa: E402
+from core.analysis.paper_claims import (  # noqa: E402
     ML10_PUBLISHED,
     PAPER_GAINS,
     PAPER_TABLE_ONE,
@@ -38,7 +37,8 @@ from core.paper_claims import (  # noqa: E402
     time_to_reach,
     verdict,
 )
-from core.report import Run, build_report, weight_trace  # noqa: E402
+from core.analysis.report import Run, build_report, weight_trace  # noqa: E402
+from core.envs.tasks import set_classes  # noqa: E402
 from service.api.report_pages import (  # noqa: E402
     ADAPTATION_CAPTION,
     adaptation_rows,

@@ -3,7 +3,7 @@
     python benchmarks/sampling_loop.py --task reach-v3 --rounds 5 --profile 12
 
 In alternating rounds, one group of K episodes (500 steps) is collected by
-`core.sampling.collect_episodes` (a batched policy forward a step, the noise, the
+`core.algo.sampling.collect_episodes` (a batched policy forward a step, the noise, the
 bookkeeping), then the very actions it took are replayed through `env.step` on the same K
 envs with nothing else in the loop. Both step the same states, so their ratio is the share of
 the env's own rate that the loop keeps: the ceiling of sampling on one core, before any
@@ -30,10 +30,10 @@ import numpy as np
 import torch
 from metaworld.types import Task
 
-from core.envs import Benchmark, TaskRef
-from core.policy import init_params, to_numpy
-from core.sampling import EpisodeBatch, Phase, SeedKey, collect_episodes
-from core.spec import ExperimentSpec
+from core.algo.policy import init_params, to_numpy
+from core.algo.sampling import EpisodeBatch, Phase, SeedKey, collect_episodes
+from core.envs.tasks import Benchmark, TaskRef
+from core.specs.model import ExperimentSpec
 
 T = TypeVar("T")
 

@@ -1,5 +1,5 @@
 """The sequential design's error rates, power and pairs used, by simulation, beside a fixed
-design of the same largest size (core/sequential.py).
+design of the same largest size (core/analysis/sequential.py).
 
 Each cell simulates `--studies` studies of up to N paired differences, normal or
 heavy-tailed (Student t with 3 degrees of freedom, scaled to the same sd), with a true mean
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from core.sequential import Design, Spending, simulate
+from core.analysis.sequential import Design, Spending, simulate
 
 ALPHA, MARGIN = 0.05, 0.05
 SDS = (0.05, 0.10, 0.16)  # the spread of a paired final-score difference seen here

@@ -22,7 +22,7 @@ difficulty is its place among the tasks it is drawn with). Printed per signal an
     explains, over the variance of all looks (one-way random effects);
   - looks per task.
 
-Then, for the return gap, the direct update (core/weighting.py) replayed on the recorded
+Then, for the return gap, the direct update (core/weighting/rules.py) replayed on the recorded
 looks for each prior strength k and temperature tau: how well the estimate before an epoch
 predicts that epoch's centred signal (r over the batch, mean over the epochs after the
 warm-up), and the spread max/min of the weights it applies (median over those epochs), for
@@ -44,13 +44,13 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from core import weighting  # noqa: E402
-from core.experiment import local_sampler, run_epochs  # noqa: E402
-from core.learner import LEARNER_THREADS, MetaLearner, UpdateStats  # noqa: E402
-from core.policy import NumpyParams  # noqa: E402
-from core.sampling import EpisodeBatch  # noqa: E402
-from core.spec import ExperimentSpec  # noqa: E402
-from core.weighting import MAX_STEP_REWARD  # noqa: E402
+from core.algo.policy import NumpyParams  # noqa: E402
+from core.algo.sampling import EpisodeBatch  # noqa: E402
+from core.run.experiment import local_sampler, run_epochs  # noqa: E402
+from core.run.learner import LEARNER_THREADS, MetaLearner, UpdateStats  # noqa: E402
+from core.specs.model import ExperimentSpec  # noqa: E402
+from core.weighting import rules  # noqa: E402
+from core.weighting.rules import MAX_STEP_REWARD  # noqa: E402
 
 WARMUP = 5  # the study's weighting.warmup_epochs
 
@@ -134,7 +134,7 @@ def replay_direct(
 ) -> tuple[float, float]:
     """(mean predictive r, median max/min of the applied weights) of the direct update."""
     config = spec.weighting_config()
-    state = weighting.initial_state(config, spec.meta_batch_size)
+    state = rules.initial_state(config, spec.meta_batch_size)
     r_max = MAX_STEP_REWARD * spec.max_episode_steps
     by_epoch: dict[int, list[tuple[int, float]]] = {}
     for e, t, _, _, r_post, _ in looks:
@@ -144,13 +144,13 @@ def replay_direct(
         index = torch.tensor([t for t, _ in by_epoch[epoch]])
         signal = torch.tensor([v for _, v in by_epoch[epoch]], dtype=torch.float64)
         if epoch >= WARMUP:
-            estimate = weighting.estimated_signal(config, state.estimate)[index]
-            r = weighting.correlation(estimate, signal)
+            estimate = rules.estimated_signal(config, state.estimate)[index]
+            r = rules.correlation(estimate, signal)
             if r is not None:
                 predictive.append(r)
-            p = weighting.designed_weights(config, state.estimate, index)
+            p = rules.designed_weights(config, state.estimate, index)
             spread.append(float(p.max() / p.min()))
-        state = weighting.update(config, state, index, signal, epoch=epoch, seed=spec.seed)
+        state = rules.update(config, state, index, signal, epoch=epoch, seed=spec.seed)
     return statistics.fmean(predictive), statistics.median(spread)
 
 

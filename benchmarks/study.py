@@ -50,11 +50,11 @@ ROOT = Path(__file__).resolve().parents[1]
 # and Ray workers follow from here: LocalService runs them on the checkout it comes from).
 sys.path.insert(0, str(ROOT))
 
-from core.metrics import CSV_COLUMNS, parse_csv_row, write_csv  # noqa: E402
-from core.policy import from_numpy, log_std, read_policy_file  # noqa: E402
-from core.presets import EARLIER_DEFAULTS, TINY_FIELDS  # noqa: E402
-from core.report import Run, build_report  # noqa: E402
-from core.spec import ExperimentSpec  # noqa: E402
+from core.algo.policy import from_numpy, log_std, read_policy_file  # noqa: E402
+from core.analysis.report import Run, build_report  # noqa: E402
+from core.run.metrics import CSV_COLUMNS, parse_csv_row, write_csv  # noqa: E402
+from core.specs.model import ExperimentSpec  # noqa: E402
+from core.specs.presets import EARLIER_DEFAULTS, TINY_FIELDS  # noqa: E402
 from service.api.report_pages import to_html, to_markdown  # noqa: E402
 from service.cli.client import ApiClient  # noqa: E402
 from service.cli.local import LocalService  # noqa: E402

@@ -5,7 +5,7 @@
 
 For each task, in alternating rounds (the machine is shared; medians are quoted):
   1. limit: raw metaworld `env.step` with random actions, one process per core, summed;
-  1f. the same on the fast env path (`env_backend: fast`, the default; core/fast_env.py);
+  1f. the same on the fast env path (`env_backend: fast`, the default; core/envs/fast.py);
   1e. with --envpool-python: EnvPool's C++ Meta-World, as many envs as cores on as many
             threads (benchmarks/envpool_rate.py, run by that interpreter);
   2. paper: one process, one env, one policy forward per step (the paper's Runner);
@@ -30,7 +30,7 @@ With --physics, the columns are measured against the physics alone instead:
             mocap targets of the same random actions, computed before the clock starts; the
             resets every 500 steps off the clock, which every other column pays for);
   1, 1f. raw metaworld and fast `env.step`, as above;
-  1b. the batched env path (core/batched_env.py): K = 10 envs of the task stepped as one,
+  1b. the batched env path (core/envs/batched.py): K = 10 envs of the task stepped as one,
             one process per core;
   3d. sampling of a default epoch on Ray (the batched path where it covers the task);
   4d. the default epoch, and the meta-update's share of it;
@@ -56,11 +56,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from core.envs import Benchmark, EnvConfig, TaskRef, sample_train_tasks
-from core.experiment import adapt_and_sample, rollout_request
-from core.policy import init_params, to_numpy
-from core.sampling import Phase, SeedKey, collect_episodes
-from core.spec import ExperimentSpec
+from core.algo.policy import init_params, to_numpy
+from core.algo.sampling import Phase, SeedKey, collect_episodes
+from core.envs.tasks import Benchmark, EnvConfig, TaskRef, sample_train_tasks
+from core.run.experiment import adapt_and_sample, rollout_request
+from core.specs.model import ExperimentSpec
 
 HORIZON = 500
 

@@ -33,12 +33,12 @@ import numpy as np
 import torch
 from learner import batch_parser, synthetic_batch  # benchmarks/learner.py, beside this script
 
-import core.curvature
-import core.learner
-import core.maml
-import core.trpo
-from core.learner import LEARNER_THREADS, MetaLearner
-from core.spec import ExperimentSpec
+import core.algo.curvature
+import core.algo.maml
+import core.algo.trpo
+import core.run.learner
+from core.run.learner import LEARNER_THREADS, MetaLearner
+from core.specs.model import ExperimentSpec
 
 PHASES = ("advantages", "gradient", "curvature", "cg", "line search", "other")
 
@@ -92,11 +92,11 @@ def main() -> None:
     args = batch_parser(__doc__ or "").parse_args()
     torch.set_num_threads(LEARNER_THREADS)
     clock = Clock()
-    clock.wrap(core.maml, "compute_advantages", "advantages")
-    clock.wrap(core.learner, "meta_gradient", "gradient")
-    clock.wrap_product(core.learner, "kl_curvature_product")
-    clock.wrap(core.trpo, "conjugate_gradient", "cg")
-    clock.wrap(core.learner, "backtracking_line_search", "line search")
+    clock.wrap(core.algo.maml, "compute_advantages", "advantages")
+    clock.wrap(core.run.learner, "meta_gradient", "gradient")
+    clock.wrap_product(core.run.learner, "kl_curvature_product")
+    clock.wrap(core.algo.trpo, "conjugate_gradient", "cg")
+    clock.wrap(core.run.learner, "backtracking_line_search", "line search")
     spec = ExperimentSpec(task="reach-v3", meta_batch_size=args.tasks, hidden_sizes=args.hidden)
     pre, post = synthetic_batch(np.random.default_rng(0), args.tasks, args.episodes, args.steps)
     rounds: list[dict[str, float]] = []

@@ -1,4 +1,9 @@
-"""The paper's algorithms: pure functions over tensors, one module per idea."""
+"""The paper's methods in rooms by concern, floors from the ground up: this module and
+numbers, streams, machine (the ground: numeric pins, JSON numbers, random streams); envs;
+algo; weighting; specs; analysis; run. A room imports its own floor and those below.
+
+This module sets the numeric pins before torch or NumPy loads.
+"""
 
 import os
 from pathlib import Path

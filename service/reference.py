@@ -1,6 +1,6 @@
 """docs/SPEC.md, docs/METRICS.md and the CLI's spec flags (service/cli/spec_flags.json),
-written from their one declaration each: the spec's fields (core/spec.py) and the metric
-row's columns (core/metrics.py).
+written from their one declaration each: the spec's fields (core/specs/model.py) and the metric
+row's columns (core/run/metrics.py).
 
     python -m service.reference           # write them
     python -m service.reference --check   # exit 1 if any differs from what it would write
@@ -17,10 +17,10 @@ from typing import Any, Literal, get_args, get_origin
 
 from pydantic.fields import FieldInfo
 
-from core.metrics import COLUMN_MEANINGS, CSV_COLUMNS, column_type
-from core.spec import SWEEP_LISTS, ExperimentSpec
-from core.spec_rules import Algorithm
-from core.weighting_spec import KINDS, SharedWeighting
+from core.run.metrics import COLUMN_MEANINGS, CSV_COLUMNS, column_type
+from core.specs.constraints import Algorithm
+from core.specs.model import SWEEP_LISTS, ExperimentSpec
+from core.weighting.schema import KINDS, SharedWeighting
 from service.cli.spec_flags import SPEC_FLAGS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,13 +63,13 @@ def spec_page() -> str:
         "",
         GENERATED,
         "",
-        "Every field of `ExperimentSpec` (core/spec.py), in its order. The defaults are the "
+        "Every field of `ExperimentSpec` (core/specs/model.py), in its order. The defaults are the "
         "`standard` preset's; `preset: paper` changes those the paper states (docs/API.md, "
         "docs/ALGORITHM.md). The server enforces each bound below with a 422 that names the "
         "field. The rules between fields, which the OpenAPI schema states too "
-        "(`core.spec_rules.cross_field_rules`): weights by class need a task set; maml-spsa-track "
-        "weights by slot and moves them by SPSA; the batched env path runs only the tasks it "
-        "covers.",
+        "(`core.specs.constraints.cross_field_rules`): weights by class need a task set; "
+        "maml-spsa-track weights by slot and moves them by SPSA; the batched env path runs "
+        "only the tasks it covers.",
         "",
         "| field | values | default | meaning |",
         "|---|---|---|---|",
@@ -86,7 +86,7 @@ def spec_page() -> str:
         "## The weighting",
         "",
         "`weighting` is one object, of the kind its `kind` names (the paper's where it names "
-        "none; core/weighting_spec.py): every kind takes the fields marked *all*, and each "
+        "none; core/weighting/schema.py): every kind takes the fields marked *all*, and each "
         "kind the knobs of its rule. `metarl` sets one with `--set weighting.kind=tilted`. "
         "Specs stored before 0.4.0 had these as flat fields (`weights_by`, `tilt_temperature`, "
         "`spsa_alpha`, ...); they load as this object.",
@@ -130,7 +130,7 @@ def metrics_page() -> str:
         "",
         "One row per epoch: `metrics.csv` (`metarl run`), `GET /experiments/{id}/metrics` and "
         "its `.csv`, and the `metrics` table all have these columns, in this order "
-        "(`core.metrics.EpochMetrics`). In the CSV an empty cell is a missing value and a "
+        "(`core.run.metrics.EpochMetrics`). In the CSV an empty cell is a missing value and a "
         "vector's entries are joined by `;`.",
         "",
         "| column | type | may be empty | meaning |",

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from core.presets import TINY_FIELDS
-from core.spec import ExperimentSpec
+from core.specs.model import ExperimentSpec
+from core.specs.presets import TINY_FIELDS
 from service.cli.local import LocalService
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,7 +101,7 @@ def most_at_once(intervals: list[tuple[datetime, datetime]]) -> int:
 def tiny_flags(max_steps: int = 30, eval_every: int = 0) -> list[str]:
     """`metarl run|submit` flags of TINY_FIELDS on reach-v3: a spec flag where the field has
     one, `--set` for the rest."""
-    from core.spec import SWEEP_LISTS
+    from core.specs.model import SWEEP_LISTS
     from service.cli.spec_flags import SPEC_FLAGS
 
     fields = {

@@ -8,9 +8,9 @@ import statistics
 import numpy as np
 import pytest
 
-from core.adaptation import adaptation_gain, block_bootstrap, class_gains, window_rows
-from core.paired import paired_bootstrap
-from core.report import Run, build_report
+from core.analysis.adaptation import adaptation_gain, block_bootstrap, class_gains, window_rows
+from core.analysis.paired import paired_bootstrap
+from core.analysis.report import Run, build_report
 from service.api.report_pages import to_markdown
 from tests.test_api import SPEC, client_for, epoch_zero
 

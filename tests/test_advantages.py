@@ -1,6 +1,6 @@
 import torch
 
-from core.advantages import (
+from core.algo.advantages import (
     AdvantageConfig,
     baseline_features,
     compute_advantages,

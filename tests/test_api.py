@@ -10,8 +10,8 @@ from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from core.spec import ALGORITHMS, ExperimentSpec
-from core.spec_rules import ML1_TASKS
+from core.specs.constraints import ML1_TASKS
+from core.specs.model import ALGORITHMS, ExperimentSpec
 from service.api.app import create_app
 from service.settings import Settings
 from tests.conftest import TINY_FIELDS, wait_for
@@ -383,7 +383,7 @@ def test_fuzzed_sweeps_paths_and_queries_never_give_a_server_error(
 
 def epoch_zero():
     """A metric row for epoch 0 (its values do not matter here)."""
-    from core.metrics import VECTOR_COLUMNS, EpochMetrics
+    from core.run.metrics import VECTOR_COLUMNS, EpochMetrics
 
     row = {name: 0.0 for name in EpochMetrics.__dataclass_fields__}
     row.update(epoch=0, env_steps=1, ls_step=0, **dict.fromkeys(VECTOR_COLUMNS))
@@ -410,8 +410,8 @@ def load_policy(path):
 def test_the_trained_policy_downloads_and_acts_like_the_services(api, data_dir, tmp_path):
     import torch
 
-    from core.learner import MetaLearner
-    from core.policy import action_mean
+    from core.algo.policy import action_mean
+    from core.run.learner import MetaLearner
     from service.storage import queue
     from service.storage.db import make_engine, make_sessionmaker
 
@@ -442,7 +442,7 @@ def test_the_policy_of_every_meta_tested_epoch_is_kept(api, data_dir, tmp_path):
 
     import torch
 
-    from core.learner import MetaLearner
+    from core.run.learner import MetaLearner
     from service.storage import queue
     from service.storage.db import make_engine, make_sessionmaker
 
@@ -588,7 +588,7 @@ def test_a_report_of_any_experiments_and_its_refusals(api):
 
 
 def test_a_video_needs_a_kept_policy_then_renders_once_and_is_cached(api, data_dir):
-    from core.learner import MetaLearner
+    from core.run.learner import MetaLearner
     from service.storage import queue
     from service.storage.db import make_engine, make_sessionmaker
 

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from metaworld.policies import ENV_POLICY_MAP
 
-from core.batched_env import BatchedEnvs
-from core.batched_rewards import CLASSES
-from core.envs import Benchmark, EnvConfig, StepEach, TaskRef
-from core.experiment import run_in_process
-from core.metrics import TIMING_COLUMNS
+from core.envs.batched import BatchedEnvs
+from core.envs.rewards import CLASSES
+from core.envs.tasks import Benchmark, EnvConfig, StepEach, TaskRef
+from core.run.experiment import run_in_process
+from core.run.metrics import TIMING_COLUMNS
 from tests.conftest import tiny_spec
 
 COVERED = sorted(CLASSES)

@@ -5,10 +5,10 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from core import weighting
-from core.envs import sample_train_tasks
-from core.experiment import run_in_process
-from core.spec import ExperimentSpec
+from core.envs.tasks import sample_train_tasks
+from core.run.experiment import run_in_process
+from core.specs.model import ExperimentSpec
+from core.weighting import rules
 from tests.conftest import tiny_spec
 
 # Measured on reach-v3 (results/reach-v3-2e6, epochs 2-19): the return gap's level falls as
@@ -18,7 +18,7 @@ TASK_SD, LOOK_SD = 0.07, 0.086
 EPOCHS = 60  # 10 tasks an epoch over 50: 12 looks per task
 
 
-def direct(**fields) -> weighting.WeightingConfig:
+def direct(**fields) -> rules.WeightingConfig:
     weights = {"by": "task", "signal": "return-gap", "update": "direct", "warmup_epochs": 0}
     spec = ExperimentSpec(
         task="reach-v3", algorithm="maml-spsa-delta", weighting={**weights, **fields}
@@ -26,21 +26,21 @@ def direct(**fields) -> weighting.WeightingConfig:
     return spec.weighting_config()
 
 
-def simulate(config: weighting.WeightingConfig, difficulty: torch.Tensor, seed: int):
+def simulate(config: rules.WeightingConfig, difficulty: torch.Tensor, seed: int):
     """(state, [(applied relative weights, the true optimum's, on the batch) per epoch])."""
     rng = np.random.default_rng(seed)
-    state = weighting.initial_state(config, 10)
+    state = rules.initial_state(config, 10)
     epochs = []
     for epoch in range(EPOCHS):
         tasks = [t.index for t in sample_train_tasks("reach-v3", 10, seed, epoch)]
-        index = weighting.entries(config, 10, tasks)
+        index = rules.entries(config, 10, tasks)
         level = 0.6 - 0.4 * epoch / EPOCHS  # the policy learns: every task gets easier
         truth = level + difficulty
-        applied = weighting.applied_values(config, state, index, seed=seed, epoch=epoch)
+        applied = rules.applied_values(config, state, index, seed=seed, epoch=epoch)
         designed_on_truth = config.rule.relative(config.rule.optimum(truth[index]))
         epochs.append((config.rule.relative(applied), designed_on_truth))
         look = truth[index] + LOOK_SD * torch.from_numpy(rng.standard_normal(10))
-        state = weighting.update(config, state, index, look, epoch=epoch, seed=seed)
+        state = rules.update(config, state, index, look, epoch=epoch, seed=seed)
     return state, epochs
 
 
@@ -56,10 +56,10 @@ def test_the_direct_weights_reach_the_optimum_at_the_true_difficulties_in_a_doze
             difficulty = TASK_SD * torch.from_numpy(np.random.default_rng(seed).standard_normal(50))
             state, _ = simulate(config, difficulty, seed)
             assert 11 <= float(state.estimate.looks.mean()) <= 13
-            learned = weighting.designed_weights(config, state.estimate, torch.arange(50))
+            learned = rules.designed_weights(config, state.estimate, torch.arange(50))
             level = 0.6 - 0.4 * (EPOCHS - 1) / EPOCHS
             truth = config.rule.relative(config.rule.optimum(level + difficulty))
-            rs.append(weighting.correlation(learned, truth))
+            rs.append(rules.correlation(learned, truth))
         mean, each = floor[kind]
         assert np.mean(rs) >= mean and min(rs) >= each, (kind, rs)
 
@@ -71,7 +71,7 @@ def test_the_permuted_control_applies_the_same_weights_with_no_task_in_them():
         config = direct(kind="tilted", temperature=0.25, permute=permute)
         _, epochs = simulate(config, difficulty, 7)
         late = epochs[EPOCHS // 2 :]  # each task has had ~5 looks
-        rs = [weighting.correlation(applied, truth) for applied, truth in late]
+        rs = [rules.correlation(applied, truth) for applied, truth in late]
         spread = [float(applied.max() / applied.min()) for applied, _ in late]
         by_arm[permute] = (float(np.mean(rs)), float(np.median(spread)))
     (r_direct, spread_direct), (r_permuted, spread_permuted) = by_arm[False], by_arm[True]
@@ -82,8 +82,8 @@ def test_the_permuted_control_applies_the_same_weights_with_no_task_in_them():
 def test_an_estimate_pulls_a_task_with_few_looks_toward_the_average():
     config = direct(kind="tilted", prior_looks=2.0)
     config = replace(config, entries=4)
-    state = weighting.initial_state(config, 2)
-    state = weighting.update(
+    state = rules.initial_state(config, 2)
+    state = rules.update(
         config, state, torch.tensor([0, 1]), torch.tensor([0.5, 0.3]), epoch=0, seed=0
     )
     # Centred looks +0.1 and -0.1, each shrunk by 1 / (1 + 2); the level is the batch's 0.4.
@@ -91,7 +91,7 @@ def test_an_estimate_pulls_a_task_with_few_looks_toward_the_average():
     assert torch.allclose(state.values, expected)
     never = direct(kind="tilted", prior_looks=0.0)
     never = replace(never, entries=4)
-    fresh = weighting.estimated_signal(never, weighting.initial_state(never, 2).estimate)
+    fresh = rules.estimated_signal(never, rules.initial_state(never, 2).estimate)
     assert torch.equal(fresh, torch.zeros(4, dtype=torch.float64))  # no look: no NaN
 
 
@@ -127,9 +127,9 @@ def test_the_gradient_update_steps_along_ms_exact_gradient():
             weighting={"kind": kind, "by": "task", "update": "gradient", "warmup_epochs": 0},
         )
         config = replace(spec.weighting_config(), entries=3)
-        state = weighting.initial_state(config, 2)
+        state = rules.initial_state(config, 2)
         signal = torch.tensor([0.2, 0.4], dtype=torch.float64)
-        state = weighting.update(config, state, torch.tensor([0, 2]), signal, epoch=0, seed=0)
+        state = rules.update(config, state, torch.tensor([0, 2]), signal, epoch=0, seed=0)
         untouched = 0.5 if kind == "paper" else 0.0
         expected = torch.tensor([expected[0], untouched, expected[1]]).double()
         assert torch.allclose(state.values, expected)

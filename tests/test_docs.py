@@ -1,7 +1,7 @@
 """The reference pages written from the declarations (service/reference.py) are current."""
 
-from core.metrics import COLUMN_MEANINGS, CSV_COLUMNS
-from core.spec import ExperimentSpec
+from core.run.metrics import COLUMN_MEANINGS, CSV_COLUMNS
+from core.specs.model import ExperimentSpec
 from service.reference import DOCS, PAGES, stale
 
 

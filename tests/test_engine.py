@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from core.envs import Benchmark, StepEach, TaskRef, sample_train_tasks
-from core.experiment import adapt_and_sample, local_sampler, run_epochs
-from core.learner import MetaLearner
-from core.metrics import CSV_COLUMNS, TIMING_COLUMNS
-from core.policy import PolicyConfig, flatten, init_params, to_numpy
-from core.sampling import LocalSampler, Phase, SeedKey, collect_episodes
+from core.algo.policy import PolicyConfig, flatten, init_params, to_numpy
+from core.algo.sampling import LocalSampler, Phase, SeedKey, collect_episodes
+from core.envs.tasks import Benchmark, StepEach, TaskRef, sample_train_tasks
+from core.run.experiment import adapt_and_sample, local_sampler, run_epochs
+from core.run.learner import MetaLearner
+from core.run.metrics import CSV_COLUMNS, TIMING_COLUMNS
 from tests.conftest import metarl, tiny_flags, tiny_spec
 
 

@@ -30,7 +30,7 @@ def test_this_environment_is_exactly_the_lock():
 def test_doctor_passes_on_the_lock_and_reproduces_the_golden_run():
     done = metarl("doctor")
     assert done.returncode == 0, done.stdout + done.stderr
-    from core.golden import golden_runs, recorded
+    from core.run.golden import golden_runs, recorded
 
     # Every paper algorithm's run, and each backend run this platform has a record of.
     checked = [run for run in golden_runs() if run in (recorded() or {})]

@@ -3,9 +3,9 @@
 import numpy as np
 from metaworld.evaluation import Timestep
 
-from core.evaluation import MetaWorldAgent, metaworld_score, per_goal_score, trained_learner
-from core.learner import MetaLearner
-from core.sampling import EpisodeBatch
+from core.algo.sampling import EpisodeBatch
+from core.run.evaluation import MetaWorldAgent, metaworld_score, per_goal_score, trained_learner
+from core.run.learner import MetaLearner
 from tests.conftest import tiny_spec
 
 SPEC = tiny_spec(episodes_per_task=2, max_episode_steps=20)

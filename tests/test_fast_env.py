@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from metaworld.policies import ENV_POLICY_MAP
 
-from core.envs import Benchmark, EnvConfig, TaskRef
-from core.experiment import run_in_process
-from core.fast_env import SCIPY_FRAMES, accelerate
-from core.metrics import TIMING_COLUMNS
+from core.envs.fast import SCIPY_FRAMES, accelerate
+from core.envs.tasks import Benchmark, EnvConfig, TaskRef
+from core.run.experiment import run_in_process
+from core.run.metrics import TIMING_COLUMNS
 from tests.conftest import tiny_spec
 
 ALL_TASKS = sorted(metaworld.env_dict.ALL_V3_ENVIRONMENTS)
@@ -103,7 +103,7 @@ def test_replayed_episodes_give_the_same_rewards_success_and_observations(task):
 def test_the_quaternion_takes_scipys_sign_on_every_branch():
     from scipy.spatial.transform import Rotation
 
-    from core.fast_env import object_quaternion
+    from core.envs.fast import object_quaternion
 
     rotations = Rotation.random(2000, random_state=0).as_matrix()
     for matrix in rotations:

@@ -8,9 +8,9 @@ import time
 import httpx
 import pytest
 
-from core.experiment import run_in_process
-from core.metrics import TIMING_COLUMNS
-from core.spec import ExperimentSpec
+from core.run.experiment import run_in_process
+from core.run.metrics import TIMING_COLUMNS
+from core.specs.model import ExperimentSpec
 from tests.conftest import TINY_FIELDS, Server, metarl, wait_for
 
 pytestmark = [pytest.mark.subprocess, pytest.mark.ray]

@@ -1,5 +1,5 @@
 """Golden metrics: a seconds-long run of each paper algorithm must give the recorded numbers
-(core/golden.py says what they pin and how to record them again, on purpose)."""
+(core/run/golden.py says what they pin and how to record them again, on purpose)."""
 
 import json
 import os
@@ -10,18 +10,26 @@ import tomllib
 import pytest
 
 from core import NUMERIC_PINS
-from core.golden import RECORDED, UNNAMED, VARIANT_RUNS, golden_rows, golden_runs, recorded, records
 from core.machine import numeric_platform
-from core.spec import ALGORITHMS
+from core.run.golden import (
+    RECORDED,
+    UNNAMED,
+    VARIANT_RUNS,
+    golden_rows,
+    golden_runs,
+    recorded,
+    records,
+)
+from core.specs.model import ALGORITHMS
 
 
 @pytest.mark.parametrize("run", golden_runs())
 def test_the_golden_metrics_hold(run):
     rows = recorded()  # this platform's record, else the unnamed one
-    assert rows is not None, f"none for {numeric_platform()}: python -m core.golden --record"
+    assert rows is not None, f"none for {numeric_platform()}: python -m core.run.golden --record"
     if run in VARIANT_RUNS and run not in rows:
         pytest.skip(
-            f"{run} is not recorded for {numeric_platform()} (python -m core.golden --record)"
+            f"{run} is not recorded for {numeric_platform()} (python -m core.run.golden --record)"
         )
     expected = rows[run]
     assert golden_rows(run, list(expected[0])) == expected
@@ -70,7 +78,7 @@ def test_numbers_that_change_for_a_recorded_platform_come_with_a_new_release():
     if not tags:
         pytest.skip("not a git checkout with release tags")
     tag = tags.split()[0]
-    released = json.loads(git("show", f"{tag}:core/golden_metrics.json") or "{}")
+    released = json.loads(git("show", f"{tag}:core/run/golden_metrics.json") or "{}")
     version = tomllib.loads((RECORDED.parents[1] / "pyproject.toml").read_text())["project"][
         "version"
     ]

@@ -1,6 +1,8 @@
-"""Imports run one way, down the floors: core <- workers <- service, and inside service
-storage <- execution <- api <- cli (settings, provenance and environment on the ground
-floor of service). Read from the source with ast, lazy imports inside functions included."""
+"""Imports run one way, down the floors: core <- workers <- service; inside core the ground
+(the package, numbers, streams, machine) <- envs <- algo <- weighting <- spec <- analysis
+<- run; inside service storage <- execution <- api <- cli (settings, provenance and
+environment on the ground floor of service). Read from the source with ast, lazy imports
+inside functions included."""
 
 import ast
 
@@ -8,7 +10,13 @@ from tests.conftest import ROOT
 
 # A module may import its own floor and any floor below it, never one above.
 FLOORS = [
-    ("core",),
+    ("core", "core.numbers", "core.streams", "core.machine"),
+    ("core.envs",),
+    ("core.algo",),
+    ("core.weighting",),
+    ("core.specs",),
+    ("core.analysis",),
+    ("core.run",),
     ("workers",),
     (
         "service.settings",
@@ -24,10 +32,15 @@ FLOORS = [
 
 
 def floor(module: str) -> int | None:
-    for level, prefixes in enumerate(FLOORS):
-        if any(module == p or module.startswith(p + ".") for p in prefixes):
-            return level
-    return None
+    """The floor of the longest prefix that names the module (core.envs.tasks: core.envs);
+    `core` names only the package itself, so a new room of core must be given a floor."""
+    matches = [
+        (len(prefix), level)
+        for level, prefixes in enumerate(FLOORS)
+        for prefix in prefixes
+        if module == prefix or (module.startswith(prefix + ".") and prefix != "core")
+    ]
+    return max(matches)[1] if matches else None
 
 
 def imports(path) -> set[str]:

@@ -190,7 +190,7 @@ def test_the_schema_says_which_text_is_refused_wherever_a_request_carries_free_t
     free = [(where, s) for where, s in carried if not {"enum", "const", "format"} & set(s)]
     assert len(free) > 20, free  # names, notes, filters, where terms, tags
     for where, string in free:
-        pattern = re.compile(string["pattern"].encode().decode("unicode_escape"))
+        pattern = re.compile(string["pattern"])  # JSON Schema's \uXXXX is Python's too
         assert not pattern.fullmatch("a\x00"), (where, string)
         assert not (where == "body" and pattern.fullmatch("\ud800")), string
 

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from core.maml import (
+from core.algo.maml import (
     InnerStep,
     OuterTask,
     TaskData,
@@ -9,8 +9,8 @@ from core.maml import (
     outer_losses_and_kls,
     outer_task,
 )
-from core.policy import PolicyConfig, flat, flatten, init_params, unflatten
-from core.trpo import (
+from core.algo.policy import PolicyConfig, flat, flatten, init_params, unflatten
+from core.algo.trpo import (
     backtracking_line_search,
     conjugate_gradient,
     hessian_vector_product,
@@ -193,9 +193,9 @@ POLICY_SHAPES = pytest.mark.parametrize(
 def test_the_gauss_newton_curvature_equals_pearlmutters_product_and_subsampling_is_close(
     policy: PolicyConfig, steps: int
 ):
-    """J^T F J multiplied out by hand (core/curvature.py) is the Hessian that autograd gets
+    """J^T F J multiplied out by hand (core/algo/curvature.py) is the Hessian that autograd gets
     by differentiating the KL twice through the adaptation steps, to float64 rounding."""
-    from core.curvature import kl_curvature_product, meta_terms
+    from core.algo.curvature import kl_curvature_product, meta_terms
 
     theta, tasks = tiny_tasks(n_tasks=3, n_steps=400, policy=policy, inner_steps=steps)
     for first_order in (False, True):
@@ -225,7 +225,7 @@ def test_the_meta_gradient_by_hand_equals_autograds_through_the_adaptation(
     """sum_i w_i J_i grad L_i(theta'_i) is the gradient of the weighted objective that
     autograd takes through the inner step (second order) or past it (first order), whatever
     the subsample of the curvature's estimate."""
-    from core.curvature import meta_gradient, meta_terms
+    from core.algo.curvature import meta_gradient, meta_terms
 
     theta, tasks = tiny_tasks(n_tasks=3, n_steps=50, policy=policy, inner_steps=steps)
     w = torch.tensor([0.5, 0.2, 0.3], dtype=torch.float64)
@@ -247,7 +247,7 @@ def test_the_meta_gradient_by_hand_equals_autograds_through_the_adaptation(
 def test_the_line_searchs_values_by_hand_equal_autograds(policy: PolicyConfig, steps: int):
     """L_i and KL_i at a trial theta (`outer_values`, no autograd) are the values autograd
     computes through the adaptation, at theta (KL 0) and away from it."""
-    from core.curvature import outer_values
+    from core.algo.curvature import outer_values
 
     theta, tasks = tiny_tasks(n_tasks=3, n_steps=400, policy=policy, inner_steps=steps)
     direction = torch.randn(flatten(theta).numel(), generator=torch.Generator().manual_seed(1))

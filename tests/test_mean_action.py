@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from core.envs import TaskRef
-from core.experiment import local_sampler, rollout_request, run_in_process
-from core.metrics import TIMING_COLUMNS
-from core.policy import action_mean, from_numpy, init_params, to_numpy
-from core.sampling import Phase
+from core.algo.policy import action_mean, from_numpy, init_params, to_numpy
+from core.algo.sampling import Phase
+from core.envs.tasks import TaskRef
+from core.run.experiment import local_sampler, rollout_request, run_in_process
+from core.run.metrics import TIMING_COLUMNS
 from tests.conftest import tiny_spec
 
 MEAN_COLUMNS = {

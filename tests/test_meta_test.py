@@ -4,11 +4,11 @@ adapting, training untouched."""
 import pytest
 from pydantic import ValidationError
 
-from core.envs import TaskRef
-from core.experiment import local_sampler, rollout_request, run_in_process
-from core.metrics import TIMING_COLUMNS
-from core.policy import init_params, to_numpy
-from core.sampling import Phase
+from core.algo.policy import init_params, to_numpy
+from core.algo.sampling import Phase
+from core.envs.tasks import TaskRef
+from core.run.experiment import local_sampler, rollout_request, run_in_process
+from core.run.metrics import TIMING_COLUMNS
 from tests.conftest import tiny_spec
 
 TEST_COLUMNS = {"test_success", "test_return", "final_test_success", "final_test_return"}

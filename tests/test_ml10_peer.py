@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from core.metrics import CSV_COLUMNS, write_csv
+from core.run.metrics import CSV_COLUMNS, write_csv
 from tests.conftest import ROOT
 
 pytestmark = pytest.mark.subprocess

@@ -7,9 +7,9 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 from sqlalchemy import func, select
 
-from core.experiment import run_in_process
-from core.metrics import TIMING_COLUMNS
-from core.spec import ExperimentSpec
+from core.run.experiment import run_in_process
+from core.run.metrics import TIMING_COLUMNS
+from core.specs.model import ExperimentSpec
 from service.execution.pool import WorkerPool
 from service.settings import Settings
 from service.storage import queue, submissions

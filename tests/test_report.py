@@ -3,7 +3,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from core.paired import (
+from core.analysis.paired import (
     detectable_effect,
     paired_bootstrap,
     paired_t,
@@ -11,7 +11,7 @@ from core.paired import (
     sign_flip_p,
     t_power,
 )
-from core.report import (
+from core.analysis.report import (
     Run,
     build_report,
     ema,
@@ -21,7 +21,7 @@ from core.report import (
     last_mean,
     weight_trace,
 )
-from core.spec import ExperimentSpec
+from core.specs.model import ExperimentSpec
 from service.api.report_pages import to_html, to_markdown
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from core.sequential import Design, StoppingRule, Verdict, decide, simulate
+from core.analysis.sequential import Design, StoppingRule, Verdict, decide, simulate
 from tests.conftest import TINY_FIELDS
 from tests.test_api import client_for, epoch_zero
 

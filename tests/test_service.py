@@ -13,7 +13,7 @@ import httpx
 import pytest
 from PIL import Image
 
-from core.metrics import CSV_COLUMNS, csv_value
+from core.run.metrics import CSV_COLUMNS, csv_value
 from tests.conftest import ROOT, TINY_FIELDS, Server, metarl, tiny_flags, wait_for
 
 pytestmark = [pytest.mark.subprocess, pytest.mark.ray]

@@ -4,7 +4,7 @@ import types
 import typing
 from dataclasses import fields
 
-from core.metrics import CSV_COLUMNS, VECTOR_COLUMNS, EpochMetrics
+from core.run.metrics import CSV_COLUMNS, VECTOR_COLUMNS, EpochMetrics
 from service.storage.models import MetricRow
 
 STORAGE_ONLY = {"id", "experiment_id", "recorded_at"}
@@ -34,8 +34,8 @@ def test_the_metrics_endpoint_declares_the_dataclass_as_its_response(tmp_path):
 def test_the_learner_is_declared_once_and_its_ray_proxy_forwards_every_method():
     import inspect
 
-    from core.experiment import LEARNER_METHODS, Learner
-    from core.learner import MetaLearner
+    from core.run.experiment import LEARNER_METHODS, Learner
+    from core.run.learner import MetaLearner
     from workers.learner import RemoteLearner
 
     assert {"adapt", "meta_update", "state_dict", "load_state_dict"} <= LEARNER_METHODS
@@ -51,7 +51,7 @@ def test_the_learner_is_declared_once_and_its_ray_proxy_forwards_every_method():
 
 def test_an_update_reports_epoch_metrics_columns_under_their_names_and_types():
     """UpdateStats is the learner's part of a row: `run_epoch` spreads it into EpochMetrics."""
-    from core.learner import UpdateStats
+    from core.run.learner import UpdateStats
 
     row = typing.get_type_hints(EpochMetrics)  # Annotated's descriptions stripped
     for name, hint in typing.get_type_hints(UpdateStats).items():

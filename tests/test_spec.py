@@ -1,9 +1,9 @@
 import pytest
 from pydantic import ValidationError
 
-from core.spec import ExperimentSpec
-from core.spec_rules import ML1_TASKS
-from core.weighting_spec import FLAT_FIELDS, KINDS
+from core.specs.constraints import ML1_TASKS
+from core.specs.model import ExperimentSpec
+from core.weighting.schema import FLAT_FIELDS, KINDS
 from service.cli.spec_flags import parse_overrides
 
 
@@ -146,7 +146,7 @@ def test_the_flat_weighting_fields_of_stored_specs_resolve_to_the_knobs_they_ran
 def test_meta_tests_take_every_held_out_task_and_no_more():
     """A task set's meta-tests may use all its held-out goals (250 on ML10, spread evenly:
     50 a class), an ML1 task's its 50; one more is refused, naming the field."""
-    from core.envs import choose_test_tasks, class_index
+    from core.envs.tasks import choose_test_tasks, class_index
 
     everything = ExperimentSpec(task="ML10", n_test_tasks=250, final_test_tasks=250)
     tasks = choose_test_tasks("ML10", everything.final_test_tasks, everything.seed)

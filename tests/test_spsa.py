@@ -2,7 +2,8 @@ import math
 
 import torch
 
-from core.spsa import (
+from core.weighting.rules import PaperRule, WeightingConfig, WeightState, update
+from core.weighting.spsa import (
     SpsaConfig,
     perturbation,
     spsa_delta_step,
@@ -10,7 +11,6 @@ from core.spsa import (
     step_sizes,
     weighted_meta_loss,
 )
-from core.weighting import PaperRule, WeightingConfig, WeightState, update
 
 
 def config(**kw) -> SpsaConfig:

@@ -220,8 +220,8 @@ def test_a_resume_point_keeps_rows_and_checkpoints_but_not_the_kept_policies(tmp
     import dataclasses
     import sqlite3
 
-    from core.learner import MetaLearner
-    from core.spec import ExperimentSpec
+    from core.run.learner import MetaLearner
+    from core.specs.model import ExperimentSpec
     from service.storage import queue
     from service.storage.db import make_engine, make_sessionmaker
     from tests.test_api import SPEC, client_for, epoch_zero

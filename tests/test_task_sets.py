@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from core.envs import (
+from core.algo.sampling import EpisodeBatch
+from core.envs.tasks import (
     GOALS_PER_CLASS,
     TASK_SETS,
     Benchmark,
@@ -18,12 +19,11 @@ from core.envs import (
     sample_train_tasks,
     set_classes,
 )
-from core.experiment import local_sampler, run_epochs, run_in_process, success_by_class
-from core.learner import MetaLearner
-from core.metrics import CSV_COLUMNS, TIMING_COLUMNS, parse_csv_row, write_csv
-from core.presets import MAX_EPOCHS
-from core.sampling import EpisodeBatch
-from core.spec import ExperimentSpec
+from core.run.experiment import local_sampler, run_epochs, run_in_process, success_by_class
+from core.run.learner import MetaLearner
+from core.run.metrics import CSV_COLUMNS, TIMING_COLUMNS, parse_csv_row, write_csv
+from core.specs.model import ExperimentSpec
+from core.specs.presets import MAX_EPOCHS
 from tests.conftest import TINY_FIELDS
 
 ML10_TINY = {

@@ -6,12 +6,12 @@ from itertools import pairwise
 import numpy as np
 from PIL import Image
 
-from core.envs import GOALS_PER_CLASS, TaskRef, set_classes
-from core.evaluation import trained_learner
-from core.experiment import adapt_and_sample, local_sampler
-from core.policy import init_params, to_numpy
-from core.sampling import Phase
-from core.video import caption, frame_indices, record, to_gif
+from core.algo.policy import init_params, to_numpy
+from core.algo.sampling import Phase
+from core.envs.tasks import GOALS_PER_CLASS, TaskRef, set_classes
+from core.run.evaluation import trained_learner
+from core.run.experiment import adapt_and_sample, local_sampler
+from core.run.video import caption, frame_indices, record, to_gif
 from tests.conftest import tiny_spec
 
 

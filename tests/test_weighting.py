@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from core import weighting
-from core.envs import sample_train_tasks
-from core.experiment import adapt_and_sample, local_sampler, run_epochs, run_in_process
-from core.learner import MetaLearner
-from core.metrics import CSV_COLUMNS, TIMING_COLUMNS
-from core.policy import flatten
-from core.sampling import EpisodeBatch, Phase
-from core.spec import ExperimentSpec
+from core.algo.policy import flatten
+from core.algo.sampling import EpisodeBatch, Phase
+from core.envs.tasks import sample_train_tasks
+from core.run.experiment import adapt_and_sample, local_sampler, run_epochs, run_in_process
+from core.run.learner import MetaLearner
+from core.run.metrics import CSV_COLUMNS, TIMING_COLUMNS
+from core.specs.model import ExperimentSpec
+from core.weighting import rules
 from tests.conftest import tiny_spec
 
 DELTA = "maml-spsa-delta"
@@ -46,21 +46,21 @@ WEIGHT_COLUMNS = {
 }
 
 
-def config(**weights) -> weighting.WeightingConfig:
+def config(**weights) -> rules.WeightingConfig:
     """maml-spsa-delta's weighting on reach-v3, with these fields of the weighting."""
     spec = ExperimentSpec(task="reach-v3", algorithm=DELTA, weighting=weights)
     return spec.weighting_config()
 
 
-def simulate(cfg: weighting.WeightingConfig, difficulty: torch.Tensor, epochs: int):
+def simulate(cfg: rules.WeightingConfig, difficulty: torch.Tensor, epochs: int):
     """Weight updates fed by a noisy synthetic difficulty of each of the 50 train tasks."""
     rng = np.random.default_rng(123)
-    state = weighting.initial_state(cfg, 10)
+    state = rules.initial_state(cfg, 10)
     for epoch in range(epochs):
         tasks = [t.index for t in sample_train_tasks("reach-v3", 10, 0, epoch)]
         noisy = difficulty[tasks] + 0.05 * torch.from_numpy(rng.standard_normal(10))
-        index = weighting.entries(cfg, 10, tasks)
-        state = weighting.update(cfg, state, index, noisy, epoch=epoch, seed=0)
+        index = rules.entries(cfg, 10, tasks)
+        state = rules.update(cfg, state, index, noisy, epoch=epoch, seed=0)
     return state.values
 
 
@@ -69,13 +69,13 @@ def test_new_weightings_learn_their_optimum_and_the_papers_do_not():
     common = dict(by="task", warmup_epochs=0)
     # uncertainty: s* = ln l, so p ~ 1/l (easy tasks up); tilted: eta* = l / tau (hard up).
     s = simulate(config(kind="uncertainty", **common), difficulty, 1000)
-    assert weighting.correlation(s, difficulty.log().clamp(math.log(1e-2), 0)) > 0.9
+    assert rules.correlation(s, difficulty.log().clamp(math.log(1e-2), 0)) > 0.9
     eta = simulate(config(kind="tilted", **common), difficulty, 1000)
-    assert weighting.correlation(eta, (difficulty / 0.25).clamp(-4, 4)) > 0.9
+    assert rules.correlation(eta, (difficulty / 0.25).clamp(-4, 4)) > 0.9
     # The paper's F has its optimum at w^2 = l too, but from w = 0.1 with beta_n ~ 13 the
     # weights hardly move and follow the perturbation signs, not the difficulties.
     w = simulate(config(**common), difficulty, 1000)
-    assert abs(weighting.correlation(w, difficulty.sqrt())) < 0.5
+    assert abs(rules.correlation(w, difficulty.sqrt())) < 0.5
     p = config(**common).rule.relative(w)
     assert float(p.max() - p.min()) < 0.1
 
@@ -101,40 +101,36 @@ def test_objectives_measurements_and_relative_weights_by_hand():
 
 def test_only_the_sampled_tasks_move_and_clips_hold():
     cfg = config(kind="tilted", by="task", warmup_epochs=0, gain=50.0)
-    state = weighting.initial_state(cfg, 3)
+    state = rules.initial_state(cfg, 3)
     index = torch.tensor([4, 17, 30])
-    new = weighting.update(cfg, state, index, torch.tensor([0.9, 0.1, 0.5]), epoch=0, seed=0)
+    new = rules.update(cfg, state, index, torch.tensor([0.9, 0.1, 0.5]), epoch=0, seed=0)
     moved = set(torch.nonzero(new.values != state.values).flatten().tolist())
     assert moved and moved <= {4, 17, 30}
     assert float(new.values.abs().max()) <= 4.0
     unc = config(kind="uncertainty", by="task", warmup_epochs=0, gain=50.0)
-    new = weighting.update(
-        unc, weighting.initial_state(unc, 3), index, torch.zeros(3), epoch=0, seed=0
-    )
+    new = rules.update(unc, rules.initial_state(unc, 3), index, torch.zeros(3), epoch=0, seed=0)
     assert float(new.values.min()) >= math.log(1e-2) and float(new.values.max()) <= 0.0
 
 
 def test_the_permutation_control_shuffles_what_is_applied_not_what_is_learned():
     cfg = config(kind="tilted", permute=True)
-    state = weighting.WeightState.unobserved(torch.arange(10, dtype=torch.float64))
+    state = rules.WeightState.unobserved(torch.arange(10, dtype=torch.float64))
     index = torch.arange(10)
-    applied = [
-        weighting.applied_values(cfg, state, index, seed=0, epoch=epoch) for epoch in range(5)
-    ]
+    applied = [rules.applied_values(cfg, state, index, seed=0, epoch=epoch) for epoch in range(5)]
     assert all(sorted(a.tolist()) == list(range(10)) for a in applied)
     assert len({tuple(a.tolist()) for a in applied}) == 5
     plain = config(kind="tilted")
-    assert torch.equal(weighting.applied_values(plain, state, index, seed=0, epoch=3), state.values)
+    assert torch.equal(rules.applied_values(plain, state, index, seed=0, epoch=3), state.values)
 
 
 def test_signals():
     surrogate = torch.tensor([0.1, -0.2])
     returns, success = torch.tensor([500.0, 2500.0]), torch.tensor([0.0, 0.8])
-    gap = weighting.task_signal(config(signal="return-gap"), surrogate, returns, success, 500)
+    gap = rules.task_signal(config(signal="return-gap"), surrogate, returns, success, 500)
     assert torch.allclose(gap, torch.tensor([0.9, 0.5], dtype=torch.float64))
-    fail = weighting.task_signal(config(signal="failure-rate"), surrogate, returns, success, 500)
+    fail = rules.task_signal(config(signal="failure-rate"), surrogate, returns, success, 500)
     assert torch.allclose(fail, torch.tensor([1.0, 0.2], dtype=torch.float64))
-    paper = weighting.task_signal(config(), surrogate, returns, success, 500)
+    paper = rules.task_signal(config(), surrogate, returns, success, 500)
     assert torch.equal(paper, surrogate.double())
 
 
@@ -167,7 +163,7 @@ def one_batch(spec: ExperimentSpec) -> tuple[list[EpisodeBatch], list[EpisodeBat
 def update_step(spec: ExperimentSpec, batch, weights: torch.Tensor | None = None) -> torch.Tensor:
     learner = MetaLearner(spec)
     if weights is not None:
-        learner.weights = weighting.WeightState.unobserved(weights)
+        learner.weights = rules.WeightState.unobserved(weights)
     before = flatten(learner.theta)
     pre, post, tasks = batch
     learner.meta_update(post, 0, tasks, pre=pre)
@@ -229,7 +225,7 @@ def test_resuming_from_a_checkpoint_is_bit_exact_for_every_arm(arm):
 
 
 def test_kl_follows_the_log_prob_reduction():
-    from core.policy import PolicyConfig, init_params, kl_divergence
+    from core.algo.policy import PolicyConfig, init_params, kl_divergence
 
     summed, averaged = PolicyConfig((8,)), PolicyConfig((8,), log_prob_reduction="mean")
     old, new = init_params(summed, 0), init_params(summed, 1)

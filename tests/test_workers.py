@@ -13,9 +13,9 @@ from datetime import datetime
 import pytest
 import ray
 
-from core.experiment import run_in_process
-from core.metrics import TIMING_COLUMNS
-from core.sampling import Phase
+from core.algo.sampling import Phase
+from core.run.experiment import run_in_process
+from core.run.metrics import TIMING_COLUMNS
 from service.cli.client import ApiClient
 from service.cli.local import free_port, kill_tree
 from tests.conftest import (

@@ -8,9 +8,9 @@ from typing import Any
 import ray
 import torch
 
-from core.experiment import LEARNER_METHODS
-from core.learner import LEARNER_THREADS, MetaLearner
-from core.spec import ExperimentSpec
+from core.run.experiment import LEARNER_METHODS
+from core.run.learner import LEARNER_THREADS, MetaLearner
+from core.specs.model import ExperimentSpec
 from workers.cluster import ACTOR_RUNTIME_ENV
 
 
@@ -28,7 +28,7 @@ RemoteLearnerActor: Any = ray.remote(num_cpus=0, runtime_env=ACTOR_RUNTIME_ENV)(
 
 
 class RemoteLearner:
-    """`core.experiment.Learner` over Ray: each method the protocol declares is called on the
+    """`core.run.experiment.Learner` over Ray: each method the protocol declares is called on the
     actor and waited for, so a method added to the protocol is forwarded with no line here.
     It can be rebuilt from a state after its actor died."""
 

@@ -20,10 +20,10 @@ import ray
 import torch
 from ray.exceptions import RayActorError
 
-from core.envs import Benchmark, EpisodeEnvs, TaskRef
-from core.policy import NumpyParams
-from core.sampling import EpisodeBatch, FollowUp, RolloutRequest, SeedKey, collect_episodes
-from core.spec import ExperimentSpec
+from core.algo.policy import NumpyParams
+from core.algo.sampling import EpisodeBatch, FollowUp, RolloutRequest, SeedKey, collect_episodes
+from core.envs.tasks import Benchmark, EpisodeEnvs, TaskRef
+from core.specs.model import ExperimentSpec
 from workers.cluster import ACTOR_RUNTIME_ENV, Reservation
 
 log = logging.getLogger(__name__)
@@ -72,7 +72,7 @@ RemoteRolloutActor: Any = ray.remote(num_cpus=1, runtime_env=ACTOR_RUNTIME_ENV)(
 
 
 class RaySampler:
-    """A pool of rollout actors for one experiment; implements `core.sampling.Sampler`.
+    """A pool of rollout actors for one experiment; implements `core.algo.sampling.Sampler`.
 
     With a reservation, actor i (and any replacement of it) runs on the reservation's CPU i.
     """

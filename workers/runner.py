@@ -14,10 +14,10 @@ from typing import Any
 
 from ray.exceptions import RayActorError
 
-from core.experiment import run_epochs
-from core.learner import LEARNER_THREADS
-from core.metrics import EpochMetrics
-from core.spec import ExperimentSpec
+from core.run.experiment import run_epochs
+from core.run.learner import LEARNER_THREADS
+from core.run.metrics import EpochMetrics
+from core.specs.model import ExperimentSpec
 from workers.cluster import Reservation, rollout_actor_count
 from workers.learner import RemoteLearner
 from workers.rollout import RaySampler

@@ -10,8 +10,8 @@ import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
-from core.report import PHASES, Run, ema
-from core.sequential import Design, Look
+from core.analysis.report import PHASES, Run, ema
+from core.analysis.sequential import Design, Look
 
 COLOURS = {"maml": "tab:blue", "maml-spsa-delta": "tab:orange", "maml-spsa-track": "tab:green"}
 OTHER_COLOURS = ("tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")

@@ -10,11 +10,11 @@ from typing import Any
 from fastapi import Response
 from sqlalchemy.orm import Session
 
-from core.envs import n_tasks, set_classes
-from core.metrics import CSV_COLUMNS, write_csv
+from core.analysis.paired import Spread, spread
+from core.analysis.sequential import Verdict, in_words
+from core.envs.tasks import n_tasks, set_classes
 from core.numbers import finite_or_none
-from core.paired import Spread, spread
-from core.sequential import Verdict, in_words
+from core.run.metrics import CSV_COLUMNS, write_csv
 from service.api.links import Links
 from service.api.schemas import (
     GROUP_FIELDS,

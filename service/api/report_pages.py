@@ -1,5 +1,5 @@
 """The report as text: Table I, the paired evaluation, the held-out classes and the weights
-as cells, Markdown and one HTML page. The statistics are core/report.py's; this only
+as cells, Markdown and one HTML page. The statistics are core/analysis/report.py's; this only
 writes them out (the API's report pages, and each study's report.md and report.html)."""
 
 from __future__ import annotations
@@ -7,10 +7,10 @@ from __future__ import annotations
 import html
 import math
 
-from core.envs import set_classes
-from core.paired import Interval, Paired, Spread
-from core.report import EVALUATION_STATISTICS, PHASES, Report
-from core.sequential import Design, Look, StoppingRule, in_words, interval_text
+from core.analysis.paired import Interval, Paired, Spread
+from core.analysis.report import EVALUATION_STATISTICS, PHASES, Report
+from core.analysis.sequential import Design, Look, StoppingRule, in_words, interval_text
+from core.envs.tasks import set_classes
 
 
 def fmt(value: float | None, pattern: str = "{:.3f}") -> str:

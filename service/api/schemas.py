@@ -17,12 +17,12 @@ from pydantic import (
     model_validator,
 )
 
+from core.analysis.paired import Spread
+from core.analysis.sequential import StoppingRule, Verdict
 from core.numbers import Int
-from core.paired import Spread
-from core.sequential import StoppingRule, Verdict
-from core.spec import SWEEP_LISTS, ExperimentSpec, Seed
-from core.spec_rules import MAX_PAIRS, Algorithm, TaskName, cross_field_rules
-from core.weighting_spec import KINDS
+from core.specs.constraints import MAX_PAIRS, Algorithm, TaskName, cross_field_rules
+from core.specs.model import SWEEP_LISTS, ExperimentSpec, Seed
+from core.weighting.schema import KINDS
 from service.storage.results import RESULT_FIELDS
 from service.storage.status import PRIORITY_HELP, PRIORITY_RANGE, Status
 
@@ -250,7 +250,7 @@ class ExperimentPatch(LabelsPatch):
     """The fields of an experiment that may change after it is submitted."""
 
     # The bounds before Int's validator, or the union's schema carries pydantic's "ge"/"le"
-    # instead of minimum/maximum (as core.spec.MetaTestEpisodes).
+    # instead of minimum/maximum (as core.specs.model.MetaTestEpisodes).
     priority: (
         Annotated[int, Field(ge=PRIORITY_RANGE[0], le=PRIORITY_RANGE[1]), *Int.__metadata__] | None
     ) = Field(None, description=PRIORITY_HELP)

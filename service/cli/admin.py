@@ -222,7 +222,7 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     if not args.skip_golden:
         import time
 
-        from core.golden import VARIANT_RUNS, first_difference, golden_runs, recorded
+        from core.run.golden import VARIANT_RUNS, first_difference, golden_runs, recorded
 
         platform_runs = recorded() or {}
         for run in golden_runs():

@@ -11,8 +11,8 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from core.metrics import SCALAR_COLUMNS, CsvWriter, EpochMetrics
-from core.spec import ExperimentSpec
+from core.run.metrics import SCALAR_COLUMNS, CsvWriter, EpochMetrics
+from core.specs.model import ExperimentSpec
 from service.cli.remote import client
 from service.cli.spec_flags import spec_fields
 from service.files import PRIVATE_FILE, open_private, write_private
@@ -86,7 +86,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def iterate_run(spec: ExperimentSpec, args: argparse.Namespace) -> Iterator[EpochMetrics]:
     if args.in_process:
-        from core.experiment import run_in_process
+        from core.run.experiment import run_in_process
 
         yield from run_in_process(spec)
         return
@@ -105,8 +105,8 @@ def iterate_run(spec: ExperimentSpec, args: argparse.Namespace) -> Iterator[Epoc
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from core.evaluation import metaworld_score, per_goal_score
-    from core.policy import read_policy_file
+    from core.algo.policy import read_policy_file
+    from core.run.evaluation import metaworld_score, per_goal_score
 
     if args.policy:
         data = Path(args.policy).read_bytes()

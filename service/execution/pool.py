@@ -19,7 +19,7 @@ from typing import Any
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session, sessionmaker
 
-from core.spec import ExperimentSpec
+from core.specs.model import ExperimentSpec
 from service import provenance
 from service.settings import Settings
 from service.storage import checkpoints, queue

@@ -10,7 +10,7 @@ import numpy as np
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
-from core.metrics import EpochMetrics
+from core.run.metrics import EpochMetrics
 from service.storage.models import Checkpoint, MetricRow, PolicySnapshot
 
 

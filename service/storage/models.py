@@ -24,8 +24,8 @@ from sqlalchemy import (
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeEngine
 
-from core.metrics import CSV_COLUMNS, column_type
-from core.spec import ExperimentSpec
+from core.run.metrics import CSV_COLUMNS, column_type
+from core.specs.model import ExperimentSpec
 from service.storage.status import Status
 
 
@@ -98,8 +98,8 @@ class Sweep(Labelled, Base):
     request: Mapped[dict[str, Any]] = mapped_column(JSON)
     # The user who submitted it; None where no user existed (authentication off).
     owner: Mapped[str | None] = mapped_column(String(64), index=True)
-    # A sequential sweep's design (`core.sequential.Design`: looks and bounds, computed once
-    # when it was created), and the answer that stopped it: None while it goes on.
+    # A sequential sweep's design (`core.analysis.sequential.Design`: looks and bounds,
+    # computed once when it was created), and the answer that stopped it: None while it goes on.
     design: Mapped[dict[str, Any] | None] = mapped_column(JSON(none_as_null=True))
     verdict: Mapped[str | None] = mapped_column(String(16))
     verdict_pairs: Mapped[int | None] = mapped_column(Integer)
@@ -167,7 +167,7 @@ class StatusEvent(Base):
 
 
 def epoch_metric_columns() -> dict[str, Any]:
-    """One column per field of `core.metrics.EpochMetrics`, of its type and nullability:
+    """One column per field of `core.run.metrics.EpochMetrics`, of its type and nullability:
     adding a metric there adds it here (and a migration says so)."""
     sql_type: dict[type, TypeEngine[Any] | type[TypeEngine[Any]]] = {
         int: Integer,
@@ -182,7 +182,7 @@ def epoch_metric_columns() -> dict[str, Any]:
 
 
 class MetricRow(Base):
-    """One epoch of one experiment: the columns of `core.metrics.EpochMetrics`."""
+    """One epoch of one experiment: the columns of `core.run.metrics.EpochMetrics`."""
 
     __tablename__ = "metrics"
     __table_args__ = (UniqueConstraint("experiment_id", "epoch"),)

@@ -17,7 +17,7 @@ from typing import Any
 from sqlalchemy import ColumnElement, func, select, update
 from sqlalchemy.orm import Session
 
-from core.metrics import EpochMetrics
+from core.run.metrics import EpochMetrics
 from service.storage.checkpoints import encode_state, keeps_policy
 from service.storage.db import changed
 from service.storage.models import (

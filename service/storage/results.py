@@ -19,7 +19,7 @@ from service.storage.status import Status
 
 def summaries() -> Subquery:
     """One row per experiment with metric rows: the aggregates of the runs table. The
-    adaptation gain is the mean over the last half of the epochs done (core/adaptation.py's
+    adaptation gain is the mean over the last half of the epochs done (core/analysis/adaptation.py's
     window: the last ceil(n / 2) rows) of post- minus pre-adaptation meta-train success."""
     partition = MetricRow.experiment_id
     ranked = select(

@@ -1,5 +1,5 @@
 """A sequential sweep: each seed's pair of final scores in the sweep's seed order, the
-design's answer over them (core/sequential.py), and the stop that answer makes.
+design's answer over them (core/analysis/sequential.py), and the stop that answer makes.
 
 The stop is taken in the transaction that records a run's success, under a lock on the
 sweep's row, so two runs finishing at once both count and the sweep stops exactly once."""
@@ -13,8 +13,8 @@ from typing import Any
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
+from core.analysis.sequential import Design, Look, StoppingRule, Verdict, decide
 from core.numbers import finite_or_none
-from core.sequential import Design, Look, StoppingRule, Verdict, decide
 from service.storage.db import changed
 from service.storage.models import METRIC, Experiment, MetricRow, StatusEvent, Sweep, utcnow
 from service.storage.status import Status

@@ -17,7 +17,7 @@ from sqlalchemy import select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from core.spec import ExperimentSpec
+from core.specs.model import ExperimentSpec
 from service.settings import Settings
 from service.storage.db import changed
 from service.storage.models import AdmissionLock, Experiment, Sweep, utcnow

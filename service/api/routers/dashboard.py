@@ -12,10 +12,10 @@ from pathlib import Path
 from fastapi import APIRouter
 from fastapi.responses import HTMLResponse, Response
 
-from core.envs import TASK_SETS
-from core.metrics import COLUMN_MEANINGS, SCALAR_COLUMNS
-from core.spec import ALGORITHMS
-from core.spec_rules import ML1_TASKS
+from core.envs.tasks import TASK_SETS
+from core.run.metrics import COLUMN_MEANINGS, SCALAR_COLUMNS
+from core.specs.constraints import ML1_TASKS
+from core.specs.model import ALGORITHMS
 from service.api.schemas import MAX_COMPARED
 from service.storage.status import FINAL_STATUSES, Status
 

@@ -11,8 +11,8 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response, status
 from fastapi.exceptions import RequestValidationError
 
-from core.metrics import EpochMetrics
-from core.spec import ExperimentSpec
+from core.run.metrics import EpochMetrics
+from core.specs.model import ExperimentSpec
 from service.api.deps import (
     CallerDep,
     ChangeableExperiment,

@@ -9,11 +9,11 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Header, HTTPException, Path, Query, Response
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 
-from core.envs import GOALS_PER_CLASS, MAX_HELD_OUT_CLASSES, n_tasks
-from core.policy import policy_file
-from core.report import Run, build_report
-from core.sequential import Design, in_words
-from core.video import record, to_gif
+from core.algo.policy import policy_file
+from core.analysis.report import Run, build_report
+from core.analysis.sequential import Design, in_words
+from core.envs.tasks import GOALS_PER_CLASS, MAX_HELD_OUT_CLASSES, n_tasks
+from core.run.video import record, to_gif
 from service.api.deps import (
     ExperimentDep,
     LinksDep,
@@ -167,7 +167,7 @@ def experiment_video(
 ) -> Response:
     """The policy (latest, or of a kept `epoch`) on held-out goal `goal`: its first episode
     before adaptation, then after, each with its class, goal and success so far on the
-    frame, as an animated GIF (core/video.py). The first ask starts its rendering in the
+    frame, as an animated GIF (core/run/video.py). The first ask starts its rendering in the
     background (seconds to a minute) and gets 202 with Retry-After; once rendered it is
     served from data_dir/videos/ at once."""
     spec = experiment.resolved_spec

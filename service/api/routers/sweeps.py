@@ -10,7 +10,7 @@ from fastapi import APIRouter, HTTPException, Query, Response, status
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 
-from core.spec import SWEEP_LISTS, ExperimentSpec
+from core.specs.model import SWEEP_LISTS, ExperimentSpec
 from service.api.deps import (
     ChangeableSweep,
     LinksDep,

@@ -152,7 +152,7 @@ $("#labels").addEventListener("submit", async (event) => {
 
 async function showAdaptation(experiment) {
   // The gain as the runs table has it while the run goes on; once it is finished, the
-  // report's, with its block bootstrap interval (core/adaptation.py).
+  // report's, with its block bootstrap interval (core/analysis/adaptation.py).
   const sigma = `final sigma ${fmt(experiment.policy_std) || "-"}`;
   let text = `Adaptation gain (last half of the epochs done): ${signed(experiment.adaptation_gain)}; ${sigma}`;
   if (experiment.status === "succeeded") {
