@@ -12,7 +12,6 @@ import pytest
 from core import NUMERIC_PINS
 from core.machine import numeric_platform
 from core.run.golden import (
-    RECORDED,
     UNNAMED,
     VARIANT_RUNS,
     golden_rows,
@@ -21,6 +20,7 @@ from core.run.golden import (
     records,
 )
 from core.specs.model import ALGORITHMS
+from tests.conftest import ROOT
 
 
 @pytest.mark.parametrize("run", golden_runs())
@@ -63,7 +63,7 @@ def test_a_process_of_ours_runs_the_pinned_kernels_unless_its_caller_set_other_o
 
 
 def git(*args: str) -> str | None:
-    done = subprocess.run(["git", *args], capture_output=True, text=True, cwd=RECORDED.parent)
+    done = subprocess.run(["git", *args], capture_output=True, text=True, cwd=ROOT)
     return done.stdout if done.returncode == 0 else None
 
 
@@ -71,22 +71,41 @@ def version_tuple(text: str) -> tuple[int, ...]:
     return tuple(int(part) for part in text.lstrip("v").split("."))
 
 
+def project_version(pyproject: str) -> str:
+    return tomllib.loads(pyproject)["project"]["version"]
+
+
+# Where the golden record lived at a commit: core/run/ since the rooms by concern.
+RECORD_PATHS = ("core/run/golden_metrics.json", "core/golden_metrics.json")
+
+
 def test_numbers_that_change_for_a_recorded_platform_come_with_a_new_release():
-    """Against the newest release tag: a platform recorded there whose rows differ now needs
-    a newer version in pyproject.toml (a new platform's record needs none)."""
-    tags = git("tag", "--list", "v*", "--sort=-v:refname")
-    if not tags:
-        pytest.skip("not a git checkout with release tags")
-    tag = tags.split()[0]
-    released = json.loads(git("show", f"{tag}:core/run/golden_metrics.json") or "{}")
-    version = tomllib.loads((RECORDED.parents[1] / "pyproject.toml").read_text())["project"][
-        "version"
-    ]
+    """A release is the commit that sets the version in pyproject.toml, with its section in
+    CHANGELOG.md; found in the history (tags do not travel with a clone). A platform that
+    release recorded, whose rows differ now, needs a newer version (a new platform's record
+    needs none)."""
+    if git("rev-parse", "--git-dir") is None:
+        pytest.skip("not a git checkout: no release history to hold the numbers against")
+    if git("rev-parse", "--is-shallow-repository") == "true\n":
+        pytest.skip("a shallow clone: the release commit may be outside it")
+    release = git("log", "-1", "--format=%H", "-G", "^version = ", "--", "pyproject.toml")
+    assert release, "no commit in the history sets the version in pyproject.toml"
+    release = release.strip()
+    released_version = project_version(git("show", f"{release}:pyproject.toml") or "")
+    section = f"## {released_version} "
+    released_changelog = git("show", f"{release}:CHANGELOG.md") or ""
+    assert any(line.startswith(section) for line in released_changelog.splitlines()), (
+        f"release {released_version} ({release[:12]}) has no CHANGELOG.md section"
+    )
+    shown = (git("show", f"{release}:{path}") for path in RECORD_PATHS)
+    released = json.loads(next((text for text in shown if text), "{}"))
+    assert released, f"release {released_version} ({release[:12]}) holds no golden record"
+    version = project_version((ROOT / "pyproject.toml").read_text())
     moved = [p for p, rows in records().items() if p in released and released[p] != rows]
     if moved:
-        assert version_tuple(version) > version_tuple(tag), (
-            f"the golden numbers of {moved} differ from {tag}'s: bump the version in "
-            "pyproject.toml and say why in CHANGELOG.md"
+        assert version_tuple(version) > version_tuple(released_version), (
+            f"the golden numbers of {moved} differ from release {released_version}'s "
+            f"({release[:12]}): bump the version in pyproject.toml and say why in CHANGELOG.md"
         )
     else:
-        assert version_tuple(version) >= version_tuple(tag)
+        assert version_tuple(version) >= version_tuple(released_version)
