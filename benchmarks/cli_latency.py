@@ -6,7 +6,7 @@ Starts `metarl serve --no-workers` on a fresh data directory, queues one experim
 runs each command `--rounds` times as a new process (the installed console script's code,
 `python -m service.cli`) and prints the median, min and max seconds of each. No REST
 command loads torch, Meta-World or Ray: `submit` and `sweep` take their spec flags from
-service/cli/spec_flags.json (tests/test_service.py checks the import log).
+service/cli/spec_flags.json (tests/system/test_service.py checks the import log).
 """
 
 from __future__ import annotations

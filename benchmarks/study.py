@@ -266,7 +266,7 @@ STUDIES = {
             "spending": "obrien-fleming",
         },
     ),
-    # Seconds long: checks the script itself (tests/test_study.py), and its sequential mode.
+    # Seconds long: checks the script itself (tests/studies/test_study.py), and its sequential mode.
     "smoke-sequential": Study(
         name="smoke-sequential",
         common=dict(

@@ -4,7 +4,7 @@ Each draw is a pure function of the experiment seed and of where it is used (epo
 slot), never of a running generator: a resumed run, a re-run group after a dead actor and
 a run split over any number of workers draw the same numbers without checkpointing any RNG
 state. The salts keep the streams apart; changing one changes every result of the project
-(`tests/test_golden.py` and `metarl doctor` fail), so they are fixed forever.
+(`tests/run/test_golden.py` and `metarl doctor` fail), so they are fixed forever.
 
     stream                 key                                   used by
     task draw              (seed, epoch, TASK_DRAW)              the epoch's meta-batch

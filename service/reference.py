@@ -5,7 +5,7 @@ row's columns (core/run/metrics.py).
     python -m service.reference           # write them
     python -m service.reference --check   # exit 1 if any differs from what it would write
 
-`tests/test_docs.py` runs the check in CI, so the tables cannot drift from the code.
+`tests/service/test_docs.py` runs the check in CI, so the tables cannot drift from the code.
 """
 
 from __future__ import annotations

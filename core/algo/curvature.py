@@ -21,7 +21,7 @@ products per layer on activations cached once per meta-update, with no autograd 
 double backward through tanh, and none of the third-order terms that Pearlmutter's product
 through the adaptation step computes and that vanish at this theta.
 
-Every function is pure; `tests/test_maml_trpo.py` checks each against autograd.
+Every function is pure; `tests/core/test_maml_trpo.py` checks each against autograd.
 """
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ What the step leaves out of Meta-World's, and why it changes no returned number:
 `mj_forward` also saves the constraint solver's warm start for the next step, and without
 it the state departs by 1e-16 at the next step and by 1e-10 within 20 (measured on reach).
 
-Equality is proven by replay (tests/test_batched_env.py): full 500-step episodes of random
+Equality is proven by replay (tests/core/test_batched_env.py): full 500-step episodes of random
 and scripted-expert actions through Meta-World's env and this path, with resets and goal
 changes. Observations and rewards agree within 1e-12 and success flags are identical on every
 step. They need not be identical: Meta-World's norms go through BLAS, and a norm over the

@@ -16,7 +16,7 @@ numbers without Python-level overhead:
 - the name lookups the rewards and `step` make every step (`tcp_center`, `get_body_com`,
   `_get_site_pos`, `_set_pos_site`): ids resolved once.
 
-Equality (tests/test_fast_env.py replays random and scripted-expert episodes through both, on
+Equality (tests/core/test_fast_env.py replays random and scripted-expert episodes through both, on
 every task): rewards, success flags and info are identical; observations agree to 1e-12 and
 differ only in a quaternion built by SciPy, where SciPy and MuJoCo round differently
 (~1e-16). That quaternion is returned in SciPy's order (x, y, z, w) and with SciPy's sign:

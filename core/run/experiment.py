@@ -7,7 +7,6 @@ workers, and a caller can stop, checkpoint and resume between any two epochs.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -232,7 +231,7 @@ def run_epochs(
             train_success_pre_by_class=success_by_class(spec, tasks, pre),
             **score_columns(test, final=False),
             **score_columns(final, final=True),
-            **dataclasses.asdict(stats),  # the update's own columns, as the learner gave them
+            **stats.columns(),  # the update's own columns, as the learner gave them
         )
 
 

@@ -8,7 +8,7 @@ path and that curvature, both named in SPEC.
 They pin every invariant that keeps runs reproducible: the random streams and their salts
 (core/streams.py), the learner's fixed thread count, episodes stepped as groups of K, the
 baseline's solver, and the paper's equations. A change that moves any of them, or a
-package version that computes differently, gives other numbers here. `tests/test_golden.py`
+package version that computes differently, gives other numbers here. `tests/run/test_golden.py`
 checks them in CI and `metarl doctor` on any machine; if a change is meant, record the file
 again (`python -m core.run.golden --record`), say so in the commit and in CHANGELOG.md.
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import ctypes
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -39,7 +39,7 @@ from core.algo.trpo import (
 )
 from core.specs.model import ExperimentSpec
 from core.weighting import rules
-from core.weighting.epoch import EpochSignal, learn, weigh
+from core.weighting.epoch import EpochSignal, WeightColumns, learn, weigh
 
 # A fixed thread count for every learner, not the machine's cores: the count decides how
 # reductions are split, hence the last bits of every update. Fixed, a run resumed on another
@@ -49,16 +49,21 @@ LEARNER_THREADS = 2
 
 @dataclass(frozen=True)
 class UpdateStats:
+    """The learner's part of an epoch's metric row."""
+
     mean_kl: float
     ls_step: int
     meta_loss: float  # the objective the line search minimised (weighted for SPSA)
     mean_surrogate: float  # mean_i L_i at the accepted theta: comparable across algorithms
-    spsa_weights: tuple[float, ...] | None  # x after the update, every entry
-    relative_weights: tuple[float, ...] | None  # r_i as applied this epoch, slot order
-    weight_signal: tuple[float, ...] | None  # l_i of this epoch, slot order
-    weight_signal_corr: float | None  # Pearson's r of the two above
-    weight_design_corr: float | None  # r of the applied r_i and the optimum at the estimates
     policy_std: float  # mean of sigma = exp(log_std) at the new theta
+    weighting: WeightColumns | None  # the weights' columns; None for MAML
+
+    def columns(self) -> dict[str, Any]:
+        """The row's columns by name: the weighting's are empty for MAML."""
+        own = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "weighting"}
+        if self.weighting is None:
+            return own | dict.fromkeys(f.name for f in fields(WeightColumns))
+        return own | asdict(self.weighting)
 
 
 # glibc's mallopt parameters, and the largest heap-served allocation it allows (32 MiB).
@@ -157,12 +162,8 @@ class MetaLearner:
             ls_step=result.step,
             meta_loss=result.loss,
             mean_surrogate=float(surrogate.mean()),
-            spsa_weights=None,
-            relative_weights=None,
-            weight_signal=None,
-            weight_signal_corr=None,
-            weight_design_corr=None,
             policy_std=float(log_std(self.theta).exp().mean()),
+            weighting=None,
         )
         if self.weighting is None or self.weights is None:
             return stats
@@ -176,7 +177,7 @@ class MetaLearner:
         self.weights, columns = learn(
             self.weighting, self.weights, weights, measured, seed=self.spec.seed, epoch=epoch
         )
-        return replace(stats, **asdict(columns))
+        return replace(stats, weighting=columns)
 
     def _outer_tasks(
         self, post: list[EpisodeBatch], epoch: int, pre: list[EpisodeBatch] | None

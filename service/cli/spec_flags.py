@@ -1,7 +1,7 @@
 """The spec's fields as command-line flags (`metarl run`, `submit`, `sweep`): a flag of its
 own for the common ones, typed and described as `ExperimentSpec` declares them, `--set
 KEY=VALUE` for the rest. They are read from spec_flags.json, which `python -m
-service.reference` writes from the spec (tests/test_docs.py checks it is current), so that
+service.reference` writes from the spec (tests/service/test_docs.py checks it is current), so that
 building them loads neither torch nor Meta-World: `submit` and `sweep` answer at once."""
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from core.specs.model import ExperimentSpec
 from service import provenance
 from service.settings import Settings
-from service.storage import checkpoints, queue
+from service.storage import checkpoints, queue, results
 from service.storage.models import Experiment
 from service.storage.status import Status
 from workers.cluster import Cluster, Reservation
@@ -251,7 +251,7 @@ class WorkerPool:
             due = (metrics.epoch + 1) % s.checkpoint_every == 0 or last or self.stopping.is_set()
             due = due or checkpoints.keeps_policy(metrics)  # its policy is kept with the checkpoint
             with self.sessions() as session:
-                cancel = queue.record_epoch(
+                cancel = results.record_epoch(
                     session,
                     experiment_id,
                     self.worker_id,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import secrets
 from datetime import timedelta
 
-from sqlalchemy import delete, update
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
 from service.storage.models import AuditEntry, utcnow
@@ -50,3 +50,19 @@ def actor_of(session: Session, key: str, api_token: str | None) -> str | None:
         return API_TOKEN_ACTOR
     user = user_by_key(session, key)
     return None if user is None else user.name
+
+
+def page_of_audit(
+    session: Session, actor: str | None, limit: int, offset: int
+) -> tuple[int, list[AuditEntry]]:
+    """(how many, one page newest first) of the audit log, one actor's where given."""
+    conditions = [] if actor is None else [AuditEntry.actor == actor]
+    total = session.scalar(select(func.count()).select_from(AuditEntry).where(*conditions)) or 0
+    entries = session.scalars(
+        select(AuditEntry)
+        .where(*conditions)
+        .order_by(AuditEntry.id.desc())
+        .limit(limit)
+        .offset(offset)
+    )
+    return total, list(entries)

@@ -17,14 +17,9 @@ from typing import Any
 from sqlalchemy import ColumnElement, func, select, update
 from sqlalchemy.orm import Session
 
-from core.run.metrics import EpochMetrics
-from service.storage.checkpoints import encode_state, keeps_policy
 from service.storage.db import changed
 from service.storage.models import (
-    Checkpoint,
     Experiment,
-    MetricRow,
-    PolicySnapshot,
     StatusEvent,
     Sweep,
     utcnow,
@@ -107,7 +102,8 @@ def claim_next(
     return session.get(Experiment, claimed)
 
 
-def _owned(experiment_id: int, worker_id: str) -> tuple[Any, ...]:
+def owned(experiment_id: int, worker_id: str) -> tuple[Any, ...]:
+    """The fence of every write a pool makes to a claimed experiment: its lease holds."""
     return (
         Experiment.id == experiment_id,
         Experiment.worker_id == worker_id,
@@ -132,43 +128,6 @@ def heartbeat(
     session.commit()
 
 
-def record_epoch(
-    session: Session,
-    experiment_id: int,
-    worker_id: str,
-    metrics: EpochMetrics,
-    lease_seconds: float,
-    checkpoint: dict[str, Any] | None,
-) -> bool:
-    """Store one epoch's row (and a checkpoint) in one transaction; True if cancel was asked."""
-    cancel = session.execute(
-        update(Experiment)
-        .where(*_owned(experiment_id, worker_id))
-        .values(lease_expires_at=utcnow() + timedelta(seconds=lease_seconds))
-        .returning(Experiment.cancel_requested)
-    ).scalar()
-    if cancel is None:
-        session.rollback()
-        raise LeaseLostError(experiment_id)
-    session.add(MetricRow(experiment_id=experiment_id, **metrics.to_row()))
-    if checkpoint is not None:
-        session.merge(
-            Checkpoint(
-                experiment_id=experiment_id,
-                epoch=metrics.epoch,
-                state=encode_state(checkpoint),
-                saved_at=utcnow(),
-            )
-        )
-        if keeps_policy(metrics):
-            theta = encode_state(checkpoint["theta"])
-            session.merge(
-                PolicySnapshot(experiment_id=experiment_id, epoch=metrics.epoch, theta=theta)
-            )
-    session.commit()
-    return bool(cancel)
-
-
 def _leave_running(
     session: Session,
     move: str,
@@ -180,7 +139,7 @@ def _leave_running(
     """Move the experiment out of running (not yet committed); its sweep's id."""
     sweep_id = session.execute(
         update(Experiment)
-        .where(*_owned(experiment_id, worker_id), moving(move, values["status"]))
+        .where(*owned(experiment_id, worker_id), moving(move, values["status"]))
         .values(lease_expires_at=None, **values)
         .returning(Experiment.sweep_id)
     ).first()

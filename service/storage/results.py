@@ -1,19 +1,33 @@
-"""What the API reads: the runs table (each experiment's metric rows summed up: progress,
-best and final meta-test success, wall time; pages filtered and sorted by any of those or by
-the experiments' own columns), metric rows, sweeps and their members, status counts and the
-audit log. Reads only; the writes are in `queue`, `checkpoints`, `users` and `audit`."""
+"""An experiment's results, written and read here: its metric rows, stored one epoch at a
+time with its checkpoint (fenced by the worker's lease), and read back by epoch, by
+experiment or by sweep; the runs table (each experiment's rows summed up: progress, best
+and final meta-test success, wall time; pages filtered and sorted by any of those or by the
+experiments' own columns); sweeps with their members and status counts."""
 
 from __future__ import annotations
 
 import operator
 from collections.abc import Callable
 from dataclasses import dataclass, fields
+from datetime import timedelta
 from typing import Any, Literal, get_args
 
-from sqlalchemy import ColumnElement, Subquery, Text, case, func, select, type_coerce
+from sqlalchemy import ColumnElement, Subquery, Text, case, func, select, type_coerce, update
 from sqlalchemy.orm import Session, selectinload
 
-from service.storage.models import METRIC, AuditEntry, Experiment, MetricRow, StatusEvent, Sweep
+from core.run.metrics import EpochMetrics
+from service.storage.checkpoints import encode_state, keeps_policy
+from service.storage.models import (
+    METRIC,
+    Checkpoint,
+    Experiment,
+    MetricRow,
+    PolicySnapshot,
+    StatusEvent,
+    Sweep,
+    utcnow,
+)
+from service.storage.queue import LeaseLostError, owned
 from service.storage.status import Status
 
 
@@ -281,17 +295,38 @@ def version_of(session: Session, experiment_id: int) -> tuple[int, int | None, i
     return rows, last_row, events or 0
 
 
-def page_of_audit(
-    session: Session, actor: str | None, limit: int, offset: int
-) -> tuple[int, list[AuditEntry]]:
-    """(how many, one page newest first) of the audit log, one actor's where given."""
-    conditions = [] if actor is None else [AuditEntry.actor == actor]
-    total = session.scalar(select(func.count()).select_from(AuditEntry).where(*conditions)) or 0
-    entries = session.scalars(
-        select(AuditEntry)
-        .where(*conditions)
-        .order_by(AuditEntry.id.desc())
-        .limit(limit)
-        .offset(offset)
-    )
-    return total, list(entries)
+def record_epoch(
+    session: Session,
+    experiment_id: int,
+    worker_id: str,
+    metrics: EpochMetrics,
+    lease_seconds: float,
+    checkpoint: dict[str, Any] | None,
+) -> bool:
+    """Store one epoch's row (and a checkpoint) in one transaction; True if cancel was asked."""
+    cancel = session.execute(
+        update(Experiment)
+        .where(*owned(experiment_id, worker_id))
+        .values(lease_expires_at=utcnow() + timedelta(seconds=lease_seconds))
+        .returning(Experiment.cancel_requested)
+    ).scalar()
+    if cancel is None:
+        session.rollback()
+        raise LeaseLostError(experiment_id)
+    session.add(MetricRow(experiment_id=experiment_id, **metrics.to_row()))
+    if checkpoint is not None:
+        session.merge(
+            Checkpoint(
+                experiment_id=experiment_id,
+                epoch=metrics.epoch,
+                state=encode_state(checkpoint),
+                saved_at=utcnow(),
+            )
+        )
+        if keeps_policy(metrics):
+            theta = encode_state(checkpoint["theta"])
+            session.merge(
+                PolicySnapshot(experiment_id=experiment_id, epoch=metrics.epoch, theta=theta)
+            )
+    session.commit()
+    return bool(cancel)

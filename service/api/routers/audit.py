@@ -8,7 +8,7 @@ from fastapi import APIRouter, Query
 
 from service.api.deps import Admin, SessionDep
 from service.api.schemas import AuditEntryOut, AuditPage, error_responses
-from service.storage.results import page_of_audit
+from service.storage.audit import page_of_audit
 
 router = APIRouter(prefix="/audit", tags=["audit"], responses=error_responses(400, 401, 403, 429))
 
