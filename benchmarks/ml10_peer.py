@@ -32,7 +32,7 @@ from study import STUDIES, load_runs  # noqa: E402
 from core.analysis.adaptation import adaptation_gain  # noqa: E402
 from core.analysis.paired import spread  # noqa: E402
 from core.analysis.paper_claims import ML10_PUBLISHED  # noqa: E402
-from core.analysis.report import Run, final_std  # noqa: E402
+from core.analysis.runs import Run, final_std  # noqa: E402
 from core.envs.tasks import set_classes  # noqa: E402
 from service.api.report_pages import fmt, markdown_table, spread_cell  # noqa: E402
 

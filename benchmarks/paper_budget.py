@@ -37,7 +37,9 @@ from core.analysis.paper_claims import (  # noqa: E402
     time_to_reach,
     verdict,
 )
-from core.analysis.report import Run, build_report, weight_trace  # noqa: E402
+from core.analysis.report import build_report  # noqa: E402
+from core.analysis.runs import Run  # noqa: E402
+from core.analysis.weights import weight_trace  # noqa: E402
 from core.envs.tasks import set_classes  # noqa: E402
 from service.api.report_pages import (  # noqa: E402
     ADAPTATION_CAPTION,

@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from study import STUDIES, load_runs  # noqa: E402
 
-from core.analysis.report import final_score  # noqa: E402
+from core.analysis.runs import final_score  # noqa: E402
 from core.analysis.sequential import Design, Spending, decide, in_words  # noqa: E402
 from service.api.report_pages import look_rows, markdown_table  # noqa: E402
 

@@ -51,7 +51,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from core.algo.policy import from_numpy, log_std, read_policy_file  # noqa: E402
-from core.analysis.report import Run, build_report  # noqa: E402
+from core.analysis.report import build_report  # noqa: E402
+from core.analysis.runs import Run  # noqa: E402
 from core.run.metrics import CSV_COLUMNS, parse_csv_row, write_csv  # noqa: E402
 from core.specs.model import ExperimentSpec  # noqa: E402
 from core.specs.presets import EARLIER_DEFAULTS, TINY_FIELDS  # noqa: E402

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from core.analysis.report import Run, first_reach, held_out_by_class, max_success
+from core.analysis.runs import Run, first_reach, held_out_by_class, max_success
 
 TOLERANCE = 0.10
 

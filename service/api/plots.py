@@ -10,7 +10,7 @@ import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
-from core.analysis.report import PHASES, Run, ema
+from core.analysis.runs import PHASES, Run, ema
 from core.analysis.sequential import Design, Look
 
 COLOURS = {"maml": "tab:blue", "maml-spsa-delta": "tab:orange", "maml-spsa-track": "tab:green"}

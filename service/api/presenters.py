@@ -15,9 +15,9 @@ from core.analysis.sequential import Verdict, in_words
 from core.envs.tasks import n_tasks, set_classes
 from core.numbers import finite_or_none
 from core.run.metrics import CSV_COLUMNS, write_csv
+from service.api.filters import GROUP_FIELDS
 from service.api.links import Links
 from service.api.schemas import (
-    GROUP_FIELDS,
     ExperimentGroup,
     ExperimentOut,
     LabelsOut,

@@ -8,7 +8,8 @@ import html
 import math
 
 from core.analysis.paired import Interval, Paired, Spread
-from core.analysis.report import EVALUATION_STATISTICS, PHASES, Report
+from core.analysis.report import EVALUATION_STATISTICS, Report
+from core.analysis.runs import PHASES
 from core.analysis.sequential import Design, Look, StoppingRule, in_words, interval_text
 from core.envs.tasks import set_classes
 

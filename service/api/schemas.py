@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-import re
 from datetime import datetime
-from types import UnionType
-from typing import Annotated, Any, Literal, Union, get_args, get_origin
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
-    StringConstraints,
-    WithJsonSchema,
     field_validator,
     model_validator,
 )
@@ -22,8 +18,6 @@ from core.analysis.sequential import StoppingRule, Verdict
 from core.numbers import Int
 from core.specs.constraints import MAX_PAIRS, Algorithm, TaskName, cross_field_rules
 from core.specs.model import SWEEP_LISTS, ExperimentSpec, Seed
-from core.weighting.schema import KINDS
-from service.storage.results import RESULT_FIELDS
 from service.storage.status import PRIORITY_HELP, PRIORITY_RANGE, Status
 
 
@@ -111,82 +105,6 @@ class ExperimentOut(LabelsOut):
         "by-class metric columns (an ML1 task: itself in both)"
     )
     held_out_goals: int = Field(description="the held-out goals a video or an evaluation may name")
-
-
-# What a group of the runs table can be keyed by, besides any spec field (the resolved spec's).
-GROUP_FIELDS = ("task", "algorithm", "arm", "seed", "status", "owner", "sweep_id")
-# The spec fields a runs table groups by: each field, and each field of the weighting object.
-SPEC_GROUP_FIELDS: tuple[str, ...] = (
-    *ExperimentSpec.model_fields,
-    *dict.fromkeys(f"weighting.{n}" for kind in KINDS.values() for n in kind.model_fields),
-)
-GroupField = Annotated[
-    str, WithJsonSchema({"type": "string", "enum": [*GROUP_FIELDS, *SPEC_GROUP_FIELDS]})
-]
-
-
-def value_kind(annotation: Any) -> Literal["number", "text", "bool"] | None:
-    """What a spec field's values are, for a `where` term to compare: None for a list or an
-    object, which it cannot."""
-    members = [a for a in get_args(annotation) if a is not type(None)]
-    if get_origin(annotation) in (Union, UnionType):
-        if len(members) != 1:
-            return None
-        annotation = members[0]
-    if get_origin(annotation) is Annotated:
-        annotation = get_args(annotation)[0]
-    if annotation is bool:
-        return "bool"
-    if annotation in (int, float):
-        return "number"
-    literal = get_origin(annotation) is Literal
-    if annotation is str or (literal and all(isinstance(a, str) for a in get_args(annotation))):
-        return "text"
-    return None
-
-
-SPEC_FIELD_KINDS: dict[str, Literal["number", "text", "bool"] | None] = {
-    **{name: value_kind(f.annotation) for name, f in ExperimentSpec.model_fields.items()},
-    **{
-        f"weighting.{name}": value_kind(f.annotation)
-        for kind in KINDS.values()
-        for name, f in kind.model_fields.items()
-    },
-}
-
-
-# A `where` term's values, as the API reads them: a JSON number of at most 15 digits and a
-# 2-digit exponent (finite, and within what SQL binds), true or false, or text.
-WHERE_VALUES = {
-    "number": r"-?(0|[1-9][0-9]{0,14})(\.[0-9]{1,15})?([eE][+-]?[0-9]{1,2})?",
-    "bool": "(true|false)",
-    "text": ".+",
-}
-WHERE_OPERATORS = {"number": "(<=|>=|!=|=|<|>)", "bool": "(!=|=)", "text": "(!=|=)"}
-
-
-def where_schema() -> dict[str, Any]:
-    """The JSON Schema of one `where` term: per kind of field, its fields, operators and
-    values, so that a term the schema admits is one the API accepts."""
-    fields = {
-        kind: sorted([*(n for n, k in SPEC_FIELD_KINDS.items() if k == kind)])
-        + (list(RESULT_FIELDS) if kind == "number" else [])
-        for kind in WHERE_VALUES
-    }
-    return {
-        "type": "string",
-        "maxLength": 200,
-        "anyOf": [
-            {
-                "pattern": f"^ *({'|'.join(re.escape(f) for f in fields[kind])}) *"
-                f"{WHERE_OPERATORS[kind]} *{WHERE_VALUES[kind]}$"
-            }
-            for kind in WHERE_VALUES
-        ],
-    }
-
-
-WhereTerm = Annotated[str, StringConstraints(max_length=200), WithJsonSchema(where_schema())]
 
 
 class ExperimentGroup(BaseModel):

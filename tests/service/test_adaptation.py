@@ -10,7 +10,8 @@ import pytest
 
 from core.analysis.adaptation import adaptation_gain, block_bootstrap, class_gains, window_rows
 from core.analysis.paired import paired_bootstrap
-from core.analysis.report import Run, build_report
+from core.analysis.report import build_report
+from core.analysis.runs import Run
 from service.api.report_pages import to_markdown
 from tests.service.conftest import SPEC, client_for, epoch_zero
 

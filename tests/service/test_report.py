@@ -11,16 +11,9 @@ from core.analysis.paired import (
     sign_flip_p,
     t_power,
 )
-from core.analysis.report import (
-    Run,
-    build_report,
-    ema,
-    final_score,
-    first_reach,
-    hindsight_corr,
-    last_mean,
-    weight_trace,
-)
+from core.analysis.report import build_report
+from core.analysis.runs import Run, ema, final_score, first_reach, last_mean
+from core.analysis.weights import hindsight_corr, weight_trace
 from core.specs.model import ExperimentSpec
 from service.api.report_pages import to_html, to_markdown
 

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import math
-import re
 from datetime import timedelta
 from typing import Annotated, Any, Literal
 
@@ -24,6 +21,14 @@ from service.api.deps import (
     Submitter,
     allowed_priority,
 )
+from service.api.filters import (
+    GROUP_FIELDS,
+    SPEC_GROUP_FIELDS,
+    WHERE_HELP,
+    GroupField,
+    WhereTerm,
+    comparison,
+)
 from service.api.presenters import (
     csv_response,
     group_experiments,
@@ -31,27 +36,20 @@ from service.api.presenters import (
     present_experiments,
 )
 from service.api.schemas import (
-    GROUP_FIELDS,
     NAME_HELP,
     NOTE_HELP,
-    SPEC_FIELD_KINDS,
-    SPEC_GROUP_FIELDS,
     TAGS_HELP,
     ExperimentGroup,
     ExperimentOut,
     ExperimentPage,
     ExperimentPatch,
-    GroupField,
     Labels,
     Tag,
-    WhereTerm,
     error_responses,
 )
 from service.storage import queue, submissions
 from service.storage.models import Experiment
 from service.storage.results import (
-    RESULT_FIELDS,
-    Comparison,
     ExperimentFilter,
     SortKey,
     metric_rows,
@@ -111,48 +109,6 @@ def submit_experiment(
     if not created:
         response.status_code = status.HTTP_200_OK
     return present_experiments(session, links, [experiment])[0]
-
-
-WHERE_TERM = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_.]*)\s*(<=|>=|!=|=|<|>)\s*(.+?)\s*$")
-WHERE_HELP = (
-    "`FIELD OP VALUE`, OP one of = != < <= > >=; FIELD any spec field (a weighting's as "
-    "weighting.kind) or a result: " + ", ".join(RESULT_FIELDS) + ". VALUE a number, true, "
-    "false, or text (order operators take numbers). Repeat the parameter: every one must hold"
-)
-
-
-def comparison(term: str) -> Comparison:
-    """A `where` term read, or a 422 that names the term and what is wrong with it."""
-    found = WHERE_TERM.match(term)
-    if found is None:
-        raise where_refused(term, f"{term!r} is not FIELD OP VALUE (OP one of = != < <= > >=)")
-    field, op, text = found.groups()
-    if field not in SPEC_FIELD_KINDS and field not in RESULT_FIELDS:
-        results = ", ".join(RESULT_FIELDS)
-        raise where_refused(term, f"{field!r} is neither a spec field nor a result ({results})")
-    kind = "number" if field in RESULT_FIELDS else SPEC_FIELD_KINDS[field]
-    if kind is None:
-        raise where_refused(term, f"{field} holds a list or an object: it cannot be compared")
-    try:
-        value = json.loads(text) if kind != "text" else text
-    except ValueError:
-        value = text
-    if kind == "number":
-        if not (isinstance(value, int | float) and not isinstance(value, bool)):
-            raise where_refused(term, f"{field} is a number: compare it with one, not {text}")
-        value = float(value)  # an integer beyond 64 bits would not bind
-        if not math.isfinite(value):
-            raise where_refused(term, f"{field} is a number: compare it with a finite one")
-    if kind == "bool" and not isinstance(value, bool):
-        raise where_refused(term, f"{field} is true or false, not {text}")
-    if kind != "number" and op not in ("=", "!="):
-        raise where_refused(term, f"{field} is not a number: compare it with = or !=")
-    return Comparison(field, op, value)
-
-
-def where_refused(term: str, message: str) -> RequestValidationError:
-    error = {"loc": ("query", "where"), "type": "value_error", "msg": message, "input": term}
-    return RequestValidationError([error])
 
 
 def experiment_filter(

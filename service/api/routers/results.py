@@ -10,7 +10,8 @@ from fastapi import APIRouter, Header, HTTPException, Path, Query, Response
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 
 from core.algo.policy import policy_file
-from core.analysis.report import Run, build_report
+from core.analysis.report import build_report
+from core.analysis.runs import Run
 from core.analysis.sequential import Design, in_words
 from core.envs.tasks import GOALS_PER_CLASS, MAX_HELD_OUT_CLASSES, n_tasks
 from core.run.video import record, to_gif
