@@ -55,7 +55,8 @@ from core.analysis.report import build_report  # noqa: E402
 from core.analysis.runs import Run  # noqa: E402
 from core.run.metrics import CSV_COLUMNS, parse_csv_row, write_csv  # noqa: E402
 from core.specs.model import ExperimentSpec  # noqa: E402
-from core.specs.presets import EARLIER_DEFAULTS, TINY_FIELDS  # noqa: E402
+from core.specs.presets import TINY_FIELDS  # noqa: E402
+from core.specs.upgrade import EARLIER_DEFAULTS  # noqa: E402
 from service.api.report_pages import to_html, to_markdown  # noqa: E402
 from service.cli.client import ApiClient  # noqa: E402
 from service.cli.local import LocalService  # noqa: E402

@@ -37,15 +37,15 @@ from core.numbers import Bool, Float, Int, json_number
 from core.specs.constraints import Algorithm, TaskName, canonical_task_name, cross_field_rules
 from core.specs.presets import (
     DEFAULT_EPOCHS,
-    EARLIER_DEFAULTS,
     MAX_EPOCHS,
     PAPER_EPOCHS,
     PRESETS,
     TASK_SET_META_BATCH,
     TASK_SET_STEPS_PER_CLASS,
 )
+from core.specs.upgrade import FLAT_FIELDS, upgrade
 from core.weighting.rules import WeightingConfig
-from core.weighting.schema import FLAT_FIELDS, PaperWeighting, Weighting, nest_flat_fields
+from core.weighting.schema import PaperWeighting, Weighting
 
 ALGORITHMS: tuple[str, ...] = ("maml", "maml-spsa-delta", "maml-spsa-track")
 
@@ -233,13 +233,12 @@ class ExperimentSpec(BaseModel):
     env_backend: EnvBackend = Field(
         "fast",
         description="batched, fast or metaworld; by default batched where it covers every "
-        "class of the task (the 15 classes of ML10), else fast. Batched steps the K episodes "
-        "of a group as one object, MuJoCo per env and everything else as arrays over K "
-        "(core/envs/batched.py); fast runs Meta-World's own envs without their Python hot "
-        "spots, on every task (core/envs/fast.py). Both replay Meta-World's episodes with "
-        "observations and rewards within 1e-12 and the same success flags. Stored specs keep "
-        "the backend they ran with",
+        "class of the task (the 15 classes of ML10), else fast. Batched steps a group's K "
+        "episodes as arrays over K, fast runs Meta-World's own envs faster; both replay its "
+        "episodes to 1e-12 with the same success flags (docs/API.md)",
     )
+    # Batched: core/envs/batched.py; fast: core/envs/fast.py. A stored spec keeps the
+    # backend it ran with (core/specs/upgrade.py).
 
     # Multi-task weights (SPSA variants only; core/weighting/schema.py).
     weighting: Weighting = Field(
@@ -348,10 +347,9 @@ class ExperimentSpec(BaseModel):
 
     @classmethod
     def from_stored(cls, stored: dict[str, Any]) -> ExperimentSpec:
-        """A spec as stored (the whole spec since 0.2.0): a field it lacks gets the default
-        of the release that stored it, and the flat weighting fields of before 0.4.0 go into
-        the sub-object, so an old run resumes and reports as it ran."""
-        return cls.model_validate(nest_flat_fields({**EARLIER_DEFAULTS, **stored}))
+        """A spec as stored by any release, through the upgrader's steps (core/specs/upgrade.py),
+        so an old run resumes and reports as it ran."""
+        return cls.model_validate(upgrade(stored))
 
     def policy_config(self) -> PolicyConfig:
         return PolicyConfig(

@@ -42,7 +42,3 @@ MAX_EPOCHS = 100_000
 # 2e6 training env steps per train class, hence the epochs that spend them.
 TASK_SET_META_BATCH = {"ML10": 20, "ML45": 45}
 TASK_SET_STEPS_PER_CLASS = 2_000_000
-
-# Fields whose default has changed, with the default they had before. A stored spec that
-# lacks one was written by a release from before the field existed, so it ran with this.
-EARLIER_DEFAULTS: dict[str, Any] = {"env_backend": "metaworld", "curvature": "exact"}

@@ -7,10 +7,6 @@ Every kind shares how its x is indexed (`by`), what feeds it (`signal`), how it 
 (and of the softmax kinds' SPSA) and the direct estimate's prior `prior_looks`; each kind
 adds the knobs of its rule in core/weighting/rules.py, under the names the rule gives them. A
 sub-object without `kind` is the paper's.
-
-Specs stored before 0.4.0 carry the weighting as flat spec fields (`weighting: tilted`,
-`tilt_temperature`, `spsa_alpha`, ...): `nest_flat_fields` moves them into the sub-object,
-keeping only the knobs its kind reads, so such a spec resolves to the numbers it ran with.
 """
 
 from __future__ import annotations
@@ -144,42 +140,8 @@ Weighting = Annotated[
     Discriminator(_kind_of),
 ]
 
-# Each flat field of the specs stored before 0.4.0, and its name in the sub-object.
-FLAT_FIELDS: dict[str, str] = {
-    "weighting": "kind",
-    "weights_by": "by",
-    "weight_signal": "signal",
-    "weight_update": "update",
-    "weight_permutation": "permute",
-    "weight_gain": "gain",
-    "weight_prior_looks": "prior_looks",
-    "weight_perturbation": "perturbation",
-    "tilt_temperature": "temperature",
-    "tilt_clip": "tilt_clip",
-    "uncertainty_floor": "floor",
-    "spsa_warmup_epochs": "warmup_epochs",
-    "spsa_alpha": "alpha",
-    "spsa_alpha_decay": "alpha_decay",
-    "spsa_beta": "beta",
-    "spsa_beta_decay": "beta_decay",
-    "spsa_schedule": "schedule",
-    "spsa_normalize_every": "normalize_every",
-    "spsa_min_weight": "min_weight",
-}
 KINDS: dict[str, type[SharedWeighting]] = {
     "paper": PaperWeighting,
     "uncertainty": UncertaintyWeighting,
     "tilted": TiltedWeighting,
 }
-
-
-def nest_flat_fields(spec: dict[str, Any]) -> dict[str, Any]:
-    """A spec with the flat weighting fields of before 0.4.0 as the sub-object; the knobs of
-    other kinds, which the run never read, dropped. A spec without them is returned as is."""
-    if not any(k in spec for k in FLAT_FIELDS) or isinstance(spec.get("weighting"), dict):
-        return spec
-    flat = {FLAT_FIELDS[k]: v for k, v in spec.items() if k in FLAT_FIELDS}
-    kind = KINDS.get(flat.setdefault("kind", "paper"))
-    taken = set(kind.model_fields) if kind is not None else set(flat)
-    rest = {k: v for k, v in spec.items() if k not in FLAT_FIELDS}
-    return {**rest, "weighting": {k: v for k, v in flat.items() if k in taken}}

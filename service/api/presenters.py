@@ -15,6 +15,7 @@ from core.analysis.sequential import Verdict, in_words
 from core.envs.tasks import n_tasks, set_classes
 from core.numbers import finite_or_none
 from core.run.metrics import CSV_COLUMNS, write_csv
+from core.specs.upgrade import upgrade
 from service.api.filters import GROUP_FIELDS
 from service.api.links import Links
 from service.api.schemas import (
@@ -65,7 +66,7 @@ def present_experiments(
                 seed=e.seed,
                 owner=e.owner,
                 sweep_id=e.sweep_id,
-                spec=e.spec,
+                spec=upgrade(e.spec),  # any release's, in today's shape
                 epochs_done=summary.epochs_done,
                 epochs_total=e.epochs,
                 env_steps=summary.env_steps,

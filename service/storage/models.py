@@ -145,9 +145,8 @@ class Experiment(Labelled, Base):
 
     @property
     def resolved_spec(self) -> ExperimentSpec:
-        """The stored spec as today's ExperimentSpec reads it: a spec stored before a field
-        existed gets the default that field had then (`ExperimentSpec.from_stored`), which
-        keeps its old behaviour. The one place a stored spec becomes a spec again."""
+        """The stored spec as today's ExperimentSpec reads it, through the upgrader's steps
+        (`ExperimentSpec.from_stored`): the one place a stored spec becomes a spec again."""
         return ExperimentSpec.from_stored(self.spec)
 
 

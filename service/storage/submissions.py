@@ -18,6 +18,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from core.specs.model import ExperimentSpec
+from core.specs.upgrade import stamped
 from service.settings import Settings
 from service.storage.db import changed
 from service.storage.models import AdmissionLock, Experiment, Sweep, utcnow
@@ -72,7 +73,7 @@ def new_experiment(
         task=spec.task,
         algorithm=spec.algorithm,
         seed=spec.seed,
-        spec=spec.model_dump(mode="json"),
+        spec=stamped(spec.model_dump(mode="json")),
         epochs=spec.epochs,
         sweep_id=sweep_id,
         idempotency_key=idempotency_key,

@@ -716,3 +716,22 @@ def test_experiments_are_filtered_by_any_spec_field_and_any_result(tmp_path, dat
                 assert response.status_code == 422, (term, response.text)
                 (error,) = response.json()["detail"]
                 assert error["loc"] == ["query", "where"] and message in error["msg"], error
+
+
+def test_a_spec_is_stored_with_its_version_and_shown_in_todays_shape(tmp_path):
+    from core.specs.upgrade import SPEC_VERSION, VERSION_KEY
+
+    with client_for(tmp_path) as api:
+        created = api.post("/experiments", json=SPEC).json()
+    assert VERSION_KEY not in created["spec"]  # the storage's stamp, not a spec field
+    with sqlite3.connect(tmp_path / "metarl.sqlite") as db:
+        stored = json.loads(db.execute("SELECT spec FROM experiments").fetchone()[0])
+        assert stored[VERSION_KEY] == SPEC_VERSION
+        # The same experiment as 0.3.0 stored it: no stamp, the weighting's flat fields.
+        old = {k: v for k, v in stored.items() if k not in (VERSION_KEY, "weighting")}
+        old |= {"weighting": "tilted", "tilt_temperature": 0.5}
+        db.execute("UPDATE experiments SET spec = ?", (json.dumps(old),))
+    with client_for(tmp_path) as api:
+        shown = api.get(f"/experiments/{created['id']}").json()["spec"]
+    assert shown["weighting"]["kind"] == "tilted" and shown["weighting"]["temperature"] == 0.5
+    assert "tilt_temperature" not in shown and VERSION_KEY not in shown

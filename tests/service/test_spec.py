@@ -3,7 +3,8 @@ from pydantic import ValidationError
 
 from core.specs.constraints import ML1_TASKS
 from core.specs.model import ExperimentSpec
-from core.weighting.schema import FLAT_FIELDS, KINDS
+from core.specs.upgrade import FLAT_FIELDS
+from core.weighting.schema import KINDS
 from service.cli.spec_flags import parse_overrides
 
 
