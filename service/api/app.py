@@ -214,6 +214,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         upgrade_to_head(url)
         engine = make_engine(url)
         app.state.sessions = make_sessionmaker(engine)
+        with app.state.sessions() as session:
+            submissions.fill_arms(session)
         app.state.pool = None
         if settings.runs_experiments:
             from service.execution.process import WorkerSupervisor

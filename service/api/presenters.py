@@ -62,7 +62,7 @@ def present_experiments(
                 status=e.status,
                 task=e.task,
                 algorithm=e.algorithm,
-                arm=e.resolved_spec.arm,
+                arm=e.arm,
                 seed=e.seed,
                 owner=e.owner,
                 sweep_id=e.sweep_id,

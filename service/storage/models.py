@@ -122,6 +122,8 @@ class Experiment(Labelled, Base):
     idempotency_key: Mapped[str | None] = mapped_column(String(200), unique=True)
     task: Mapped[str] = mapped_column(String(64), index=True)
     algorithm: Mapped[str] = mapped_column(String(32), index=True)
+    # ExperimentSpec.arm, at submission; NULL only until start-up fills a row of before 0013.
+    arm: Mapped[str] = mapped_column(String(200), nullable=True)
     seed: Mapped[int] = mapped_column(Integer)
     owner: Mapped[str | None] = mapped_column(String(64), index=True)  # as the sweep's
     spec: Mapped[dict[str, Any]] = mapped_column(JSON)

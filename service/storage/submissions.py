@@ -72,6 +72,7 @@ def new_experiment(
         priority=priority,
         task=spec.task,
         algorithm=spec.algorithm,
+        arm=spec.arm,
         seed=spec.seed,
         spec=stamped(spec.model_dump(mode="json")),
         epochs=spec.epochs,
@@ -82,6 +83,19 @@ def new_experiment(
     session.flush()
     add_event(session, experiment.id, Status.QUEUED, "submitted")
     return experiment
+
+
+def fill_arms(session: Session) -> int:
+    """Give each experiment stored before arms were (schema 0013) its arm, from its spec;
+    one that today's spec refuses keeps its algorithm's name. How many were filled."""
+    missing = list(session.scalars(select(Experiment).where(Experiment.arm.is_(None))))
+    for experiment in missing:
+        try:
+            experiment.arm = experiment.resolved_spec.arm
+        except ValueError:
+            experiment.arm = experiment.algorithm
+    session.commit()
+    return len(missing)
 
 
 class IdempotencyConflictError(Exception):

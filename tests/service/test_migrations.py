@@ -1,3 +1,5 @@
+import json
+
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import inspect
@@ -94,3 +96,25 @@ def test_the_status_column_takes_only_the_five_statuses(database_url):
     with engine.connect() as connection:
         count = connection.execute(text("SELECT count(*) FROM experiments")).scalar()
     assert count == len(Status)
+
+
+def test_the_service_gives_every_experiment_of_an_old_database_its_arm_once(tmp_path):
+    """0.1.0's database has no arm column: 0013 adds it, the start-up fills it from each
+    stored spec, and the listing shows it without computing it."""
+    import shutil
+    import sqlite3
+
+    from core.specs.model import ExperimentSpec
+    from tests.conftest import ROOT
+    from tests.service.conftest import client_for
+
+    shutil.copy(ROOT / "tests" / "fixtures" / "release-0.1.0.sqlite", tmp_path / "metarl.sqlite")
+    with client_for(tmp_path) as api:
+        listed = {e["id"]: e["arm"] for e in api.get("/experiments").json()["items"]}
+    with sqlite3.connect(tmp_path / "metarl.sqlite") as db:
+        stored = {
+            i: (arm, spec) for i, arm, spec in db.execute("SELECT id, arm, spec FROM experiments")
+        }
+    assert stored and set(listed) == set(stored)
+    for i, (arm, spec) in stored.items():
+        assert arm == listed[i] == ExperimentSpec.from_stored(json.loads(spec)).arm
