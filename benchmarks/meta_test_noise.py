@@ -79,7 +79,10 @@ def main() -> None:
             curvature="gauss-newton",
             curvature_subsample=5,
         )
-        sampler, learner = RaySampler(spec, args.rollout_workers), MetaLearner(spec)
+        sampler, learner = (
+            RaySampler(spec.sampler_config(), args.rollout_workers),
+            MetaLearner(spec),
+        )
         for _ in run_epochs(spec, sampler, learner):
             pass
         successes = per_episode_successes(spec, sampler, learner)

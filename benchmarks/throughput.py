@@ -246,7 +246,7 @@ def sampling_only(tasks: list[str], rounds: int, steps: int, cpus: int) -> None:
     )
     for task in tasks:
         spec = ExperimentSpec(task=task, env_backend="metaworld")
-        learner, sampler = RemoteLearner(spec), RaySampler(spec, cpus)
+        learner, sampler = RemoteLearner(spec), RaySampler(spec.sampler_config(), cpus)
         sampler.prepare(TaskRef("train", 0))
         figures: dict[str, list[float]] = defaultdict(list)
         names = list(SAMPLING_VARIANTS)
@@ -305,7 +305,7 @@ def against_physics(tasks: list[str], rounds: int, steps: int, cpus: int) -> Non
     )
     for task in tasks:
         spec = ExperimentSpec(task=task)  # the defaults: batched where it covers the task
-        learner, sampler = RemoteLearner(spec), RaySampler(spec, cpus)
+        learner, sampler = RemoteLearner(spec), RaySampler(spec.sampler_config(), cpus)
         sampler.prepare(TaskRef("train", 0))
         figures: dict[str, list[float]] = defaultdict(list)
         names = list(raw)
@@ -408,7 +408,7 @@ def main() -> None:
             for name in list(specs) if r % 2 == 0 else reversed(specs):
                 spec, learner = specs[name], learners[name]
                 # One column's actors at a time: each holds a core.
-                sampler = RaySampler(spec, cpus)
+                sampler = RaySampler(spec.sampler_config(), cpus)
                 sampler.prepare(TaskRef("train", 0))  # the actors up, their envs built (not timed)
                 # The barrier variant before the epoch in even rounds, after it in odd ones.
                 if name == "metaworld" and r % 2 == 0:

@@ -21,20 +21,26 @@ import torch
 from ray.exceptions import RayActorError
 
 from core.algo.policy import NumpyParams
-from core.algo.sampling import EpisodeBatch, FollowUp, RolloutRequest, SeedKey, collect_episodes
+from core.algo.sampling import (
+    EpisodeBatch,
+    FollowUp,
+    RolloutRequest,
+    SamplerConfig,
+    SeedKey,
+    collect_episodes,
+)
 from core.envs.tasks import Benchmark, EpisodeEnvs, TaskRef
-from core.specs.model import ExperimentSpec
 from workers.cluster import ACTOR_RUNTIME_ENV, Reservation
 
 log = logging.getLogger(__name__)
 
 
 class RolloutActor:
-    def __init__(self, spec: ExperimentSpec) -> None:
+    def __init__(self, config: SamplerConfig) -> None:
         torch.set_num_threads(1)  # one env loop per core; intra-op threads only contend
-        self.policy = spec.policy_config()
-        self.max_steps = spec.max_episode_steps
-        self.envs = EpisodeEnvs(Benchmark(spec.env_config()), spec.episodes_per_task)
+        self.policy = config.policy
+        self.max_steps = config.max_episode_steps
+        self.envs = EpisodeEnvs(Benchmark(config.envs), config.episodes)
         # (group, start, end) of the latest groups, on the node's monotonic clock: what each
         # actor did when, for diagnostics and the scheduling test.
         self.spans: deque[tuple[SeedKey, float, float]] = deque(maxlen=256)
@@ -79,12 +85,12 @@ class RaySampler:
 
     def __init__(
         self,
-        spec: ExperimentSpec,
+        config: SamplerConfig,
         n_workers: int,
         reservation: Reservation | None = None,
         max_replacements: int = 5,
     ) -> None:
-        self.spec = spec
+        self.config = config
         self.reservation = reservation
         self.workers = [self._start(i) for i in range(n_workers)]
         self.replacements_left = max_replacements
@@ -92,9 +98,9 @@ class RaySampler:
 
     def _start(self, index: int) -> ray.actor.ActorHandle:
         if self.reservation is None:
-            return RemoteRolloutActor.remote(self.spec)
+            return RemoteRolloutActor.remote(self.config)
         options = self.reservation.actor_options(index)
-        return RemoteRolloutActor.options(**options).remote(self.spec)
+        return RemoteRolloutActor.options(**options).remote(self.config)
 
     def _replace(self, index: int, error: Exception) -> None:
         if self.replacements_left <= 0:

@@ -37,9 +37,9 @@ class ExperimentRunner:
         """One rollout actor per CPU of `reservation`, else `rollout_workers` (capped)."""
         self.spec = spec
         if reservation is not None:
-            self.sampler = RaySampler(spec, reservation.size, reservation)
+            self.sampler = RaySampler(spec.sampler_config(), reservation.size, reservation)
         else:
-            self.sampler = RaySampler(spec, rollout_actor_count(rollout_workers))
+            self.sampler = RaySampler(spec.sampler_config(), rollout_actor_count(rollout_workers))
         self.learner = RemoteLearner(spec, learner_threads)
         self.max_learner_restarts = max_learner_restarts
         self.learner_restarts = 0

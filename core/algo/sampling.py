@@ -19,7 +19,7 @@ import torch
 
 from core import streams
 from core.algo.policy import NumpyParams, PolicyConfig, action_mean, from_numpy, log_std
-from core.envs.tasks import Benchmark, EnvGroup, EpisodeEnvs, TaskRef
+from core.envs.tasks import Benchmark, EnvConfig, EnvGroup, EpisodeEnvs, TaskRef
 
 
 class Phase(IntEnum):
@@ -153,15 +153,23 @@ def collect_episodes(
     return EpisodeBatch(observations, actions, rewards, successes)
 
 
+@dataclass(frozen=True)
+class SamplerConfig:
+    """What a sampler, and each rollout actor, takes of a spec: no more."""
+
+    envs: EnvConfig  # the task (or task set), its goals' seed and the env backend
+    policy: PolicyConfig
+    episodes: int  # K: a group's episodes, per task and phase
+    max_episode_steps: int
+
+
 class LocalSampler:
     """Collects every group in this process, with K environments of each class."""
 
-    def __init__(
-        self, benchmark: Benchmark, policy: PolicyConfig, episodes: int, max_episode_steps: int
-    ) -> None:
-        self.policy = policy
-        self.max_episode_steps = max_episode_steps
-        self.envs = EpisodeEnvs(benchmark, episodes)
+    def __init__(self, config: SamplerConfig) -> None:
+        self.policy = config.policy
+        self.max_episode_steps = config.max_episode_steps
+        self.envs = EpisodeEnvs(Benchmark(config.envs), config.episodes)
 
     def sample(self, requests: list[RolloutRequest]) -> list[EpisodeBatch]:
         return [

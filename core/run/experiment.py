@@ -27,7 +27,6 @@ from core.algo.sampling import (
 )
 from core.envs.tasks import (
     TASK_SETS,
-    Benchmark,
     TaskRef,
     choose_test_tasks,
     class_index,
@@ -236,12 +235,7 @@ def run_epochs(
 
 
 def local_sampler(spec: ExperimentSpec) -> LocalSampler:
-    return LocalSampler(
-        Benchmark(spec.env_config()),
-        spec.policy_config(),
-        spec.episodes_per_task,
-        spec.max_episode_steps,
-    )
+    return LocalSampler(spec.sampler_config())
 
 
 def run_in_process(spec: ExperimentSpec) -> Iterator[EpochMetrics]:

@@ -1,26 +1,21 @@
 """The golden run: a seconds-long run of each paper algorithm whose every number is recorded.
 
-The numbers in golden_metrics.json were recorded again for 0.3.0, whose default curvature
-(`gauss-newton`, J^T F J by hand, core/algo/curvature.py) multiplies by the KL's Hessian, takes
-the meta-gradient and values the line search's trial points with other rounding than
-autograd did; the run uses the defaults, the fast env
-path and that curvature, both named in SPEC.
-They pin every invariant that keeps runs reproducible: the random streams and their salts
-(core/streams.py), the learner's fixed thread count, episodes stepped as groups of K, the
-baseline's solver, and the paper's equations. A change that moves any of them, or a
-package version that computes differently, gives other numbers here. `tests/run/test_golden.py`
-checks them in CI and `metarl doctor` on any machine; if a change is meant, record the file
-again (`python -m core.run.golden --record`), say so in the commit and in CHANGELOG.md.
+The run uses the spec's defaults with the fast env path and the `gauss-newton` curvature,
+both named in SPEC. Its numbers pin every invariant that keeps runs reproducible: the random
+streams and their salts (core/streams.py), the learner's fixed thread count, episodes
+stepped as groups of K, the baseline's solver, and the paper's equations. A change that
+moves any of them, or a package version that computes differently, gives other numbers
+here. `tests/run/test_golden.py` checks them in CI and `metarl doctor` on any machine; if a
+change is meant, record the file again (`python -m core.run.golden --record`), say so in
+the commit and in CHANGELOG.md, which says when each record was made.
 
 The bits also depend on the CPU (core/machine.py), so the file holds one record per numeric
-platform, keyed `vendor capability [pinned]` (`AuthenticAMD AVX2 pinned`: the numeric pins of
-core/__init__.py hold, as they do in every process of ours on a CPU with AVX2; the records
-without `pinned` were made before the pins, and a process whose caller unset them is
-compared with them). `--record` writes this machine's
-and keeps the others'; a change that moves the numbers on purpose records every platform
-that CI runs on. The record made before platforms were named (`UNNAMED`, on a machine whose
-CPU was not written down; not an AMD AVX2 one, whose numbers differ) is what a platform
-without a record of its own is compared with, as every machine was then.
+platform, keyed `vendor capability [pinned]` (`AuthenticAMD AVX2 pinned`: the numeric pins
+of core/__init__.py hold, as they do in every process of ours on a CPU with AVX2; a key
+without `pinned` is compared with a process whose caller unset them). `--record` writes this
+machine's and keeps the others'; a change that moves the numbers on purpose records every
+platform that CI runs on. `UNNAMED`, on a CPU that was not written down (not an AMD AVX2
+one, whose numbers differ), is what a platform without a record of its own is compared with.
 """
 
 from __future__ import annotations
@@ -50,7 +45,7 @@ SPEC: dict[str, Any] = dict(
 )
 
 
-# The variant runs, added in 0.3.0: every code path besides the three algorithms' whose bits
+# The variant runs: every code path besides the three algorithms' whose bits
 # may depend on the CPU, each named and recorded like them. Each env backend besides SPEC's
 # replays maml (the batched path is a second definition of its tasks), the exact curvature
 # does, and each weighting kind and update runs under maml-spsa-delta with weights by task

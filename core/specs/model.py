@@ -22,6 +22,7 @@ from pydantic import (
 from core.algo.advantages import AdvantageConfig, Scaling
 from core.algo.maml import InnerStep
 from core.algo.policy import PolicyConfig, Reduction
+from core.algo.sampling import SamplerConfig
 from core.algo.trpo import Curvature, TrpoConfig
 from core.envs.rewards import CLASSES as BATCHED_CLASSES
 from core.envs.tasks import (
@@ -360,6 +361,11 @@ class ExperimentSpec(BaseModel):
 
     def env_config(self) -> EnvConfig:
         return EnvConfig(task=self.task, seed=self.seed, backend=self.env_backend)
+
+    def sampler_config(self) -> SamplerConfig:
+        return SamplerConfig(
+            self.env_config(), self.policy_config(), self.episodes_per_task, self.max_episode_steps
+        )
 
     def inner_step(self) -> InnerStep:
         return InnerStep(lr=self.inner_lr, steps=self.inner_steps, first_order=self.first_order)

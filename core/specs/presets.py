@@ -1,5 +1,5 @@
 """The values a spec takes where the request sets none: the two presets, the epochs, the task
-sets' Meta-World+ settings, the defaults of earlier releases, and the tiny spec of the tests.
+sets' Meta-World+ settings, and the tiny spec of the tests.
 See docs/ALGORITHM.md, "Presets"."""
 
 from __future__ import annotations
