@@ -5,7 +5,6 @@ import pytest
 from pydantic import ValidationError
 
 from core.envs.tasks import (
-    Benchmark,
     choose_test_tasks,
     class_index,
     sample_train_tasks,
@@ -13,11 +12,6 @@ from core.envs.tasks import (
 )
 from core.specs.model import ExperimentSpec
 from core.specs.presets import MAX_EPOCHS
-
-
-@pytest.fixture(scope="module")
-def ml10() -> Benchmark:
-    return Benchmark(ExperimentSpec(task="ML10").env_config())
 
 
 @pytest.mark.parametrize("task_set", ["ML10", "ML45"])

@@ -11,6 +11,7 @@ from core.algo.sampling import EpisodeBatch
 from core.envs.tasks import (
     GOALS_PER_CLASS,
     TASK_SETS,
+    Benchmark,
     TaskRef,
     class_index,
     set_classes,
@@ -33,6 +34,11 @@ ML10_TINY = {
 
 def without(rows, columns):
     return [{k: v for k, v in r.to_row().items() if k not in columns} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def ml10() -> Benchmark:
+    return Benchmark(ExperimentSpec(task="ML10").env_config())
 
 
 def test_the_benchmark_orders_tasks_by_class_and_holds_out_other_classes(ml10):
